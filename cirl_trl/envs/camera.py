@@ -1,0 +1,107 @@
+"""The ego camera: a top-down view centred on the car and turned with its heading.
+
+The car looks up the image (the top-down analogue of CARLA's forward camera) and sits at
+``ego_row_fraction`` of the height, so most of the view is ahead. Rendering is a gather
+from the town's static raster at precomputed pixel offsets, then the moving objects are
+stamped in: it costs tens of microseconds, not a pygame redraw of the town.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cirl_trl.envs.raster import CLASS_COLOURS, SemanticClass, TownRaster
+
+MIN_CAMERA_PX = 16
+MAX_CAMERA_PX = 512
+
+
+class Camera:
+    """Renders ``(height_px, width_px)`` views covering ``m_per_px`` metres per pixel."""
+
+    def __init__(self, height_px: int, width_px: int, m_per_px: float,
+                 ego_row_fraction: float, car_length_m: float, car_width_m: float) -> None:
+        for name, value in (("height_px", height_px), ("width_px", width_px)):
+            if not isinstance(value, int) or not MIN_CAMERA_PX <= value <= MAX_CAMERA_PX:
+                raise ValueError(
+                    f"camera {name}={value!r} cannot be rendered; use an integer in "
+                    f"[{MIN_CAMERA_PX}, {MAX_CAMERA_PX}]")
+        if not 0.05 <= m_per_px <= 2.0:
+            raise ValueError(f"camera m_per_px={m_per_px!r} is outside [0.05, 2.0]")
+        if not 0.0 < ego_row_fraction < 1.0:
+            raise ValueError(f"camera ego_row_fraction={ego_row_fraction!r} is outside (0, 1)")
+        self.shape = (height_px, width_px)
+        self.m_per_px = m_per_px
+        self.ego_row = ego_row_fraction * height_px
+        self.ego_col = width_px / 2
+        rows, cols = np.mgrid[0:height_px, 0:width_px] + 0.5
+        # pixel centres in the car's frame: metres ahead and metres to the right
+        self._ahead2d = (self.ego_row - rows) * m_per_px
+        self._right2d = (cols - self.ego_col) * m_per_px
+        self._ahead, self._right = self._ahead2d.ravel(), self._right2d.ravel()
+        self._ego_mask = (np.abs(self._ahead) <= car_length_m / 2) & (
+            np.abs(self._right) <= car_width_m / 2)
+        self.view_radius_m = float(np.hypot(max(self.ego_row, height_px - self.ego_row),
+                                            width_px / 2) * m_per_px)
+
+    def world_points(self, position: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
+        """World x and y [m] of every pixel centre, flattened row-major."""
+        c, s = np.cos(heading), np.sin(heading)
+        x = position[0] + self._ahead * c - self._right * s
+        y = position[1] + self._ahead * s + self._right * c
+        return x, y
+
+    def render(self, raster: TownRaster, position: np.ndarray, heading: float,
+               boxes: np.ndarray, dots: np.ndarray, semantic: bool = False) -> np.ndarray:
+        """The view from a pose: colours (H, W, 3) uint8, or class labels (H, W) if semantic.
+
+        ``boxes`` are other vehicles (n, 5): x, y, heading, length, width; ``dots`` are
+        pedestrians (m, 3): x, y, radius, all in metres and radians.
+        """
+        x, y = self.world_points(position, heading)
+        index = raster.flat_index(x, y)
+        if semantic:
+            pixels = raster.classes.ravel().take(index, mode="clip")
+            pixels[self._ego_mask] = SemanticClass.EGO
+            pixels = pixels.reshape(self.shape)
+            paint = {k: k for k in (SemanticClass.VEHICLE, SemanticClass.PEDESTRIAN)}
+        else:
+            packed = raster.packed_colours.take(index, mode="clip")
+            pixels = packed.view(np.uint8).reshape((*self.shape, 4))[..., :3]
+            pixels[self._ego_mask.reshape(self.shape)] = CLASS_COLOURS[SemanticClass.EGO]
+            paint = {k: CLASS_COLOURS[k] for k in (SemanticClass.VEHICLE, SemanticClass.PEDESTRIAN)}
+        self._stamp(pixels, position, heading, boxes, dots, paint)
+        return pixels
+
+    def _stamp(self, pixels: np.ndarray, position: np.ndarray, heading: float,
+               boxes: np.ndarray, dots: np.ndarray, paint: dict) -> None:
+        """Paint vehicles and pedestrians over the pixels whose centres they cover.
+
+        Each object only tests the pixel window around it, so the cost grows with the
+        number of visible objects, not with their number times the image size.
+        """
+        if not len(boxes) and not len(dots):
+            return
+        c, s = np.cos(heading), np.sin(heading)
+        h, w = self.shape
+        for objects, kind in ((boxes, SemanticClass.VEHICLE), (dots, SemanticClass.PEDESTRIAN)):
+            for obj in objects:
+                dx, dy = obj[0] - position[0], obj[1] - position[1]
+                ahead, right = dx * c + dy * s, -dx * s + dy * c
+                if kind == SemanticClass.VEHICLE:
+                    rel, half_l, half_w = obj[2] - heading, obj[3] / 2, obj[4] / 2
+                else:  # at least one pixel wide, so a pedestrian never falls between pixels
+                    rel, half_l = 0.0, max(obj[2], self.m_per_px / 2)
+                    half_w = half_l
+                reach = np.hypot(half_l, half_w) / self.m_per_px + 1
+                rc, cc = self.ego_row - ahead / self.m_per_px, self.ego_col + right / self.m_per_px
+                r0, r1 = max(int(rc - reach), 0), min(int(rc + reach) + 1, h)
+                c0, c1 = max(int(cc - reach), 0), min(int(cc + reach) + 1, w)
+                if r0 >= r1 or c0 >= c1:
+                    continue
+                da = self._ahead2d[r0:r1, c0:c1] - ahead
+                dr = self._right2d[r0:r1, c0:c1] - right
+                cr, sr = np.cos(rel), np.sin(rel)
+                inside = ((np.abs(da * cr + dr * sr) <= half_l)
+                          & (np.abs(dr * cr - da * sr) <= half_w))
+                pixels[r0:r1, c0:c1][inside] = paint[kind]

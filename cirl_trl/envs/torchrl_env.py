@@ -1,0 +1,138 @@
+"""TownBench as a torchrl env: a batch of towns stepped in one process.
+
+``TownBatchEnv`` is a torchrl ``EnvBase`` over ``num_envs`` ``TownEnv`` simulations. It
+writes numpy arrays straight into one tensordict per batched step, with the measurements
+that gymnasium would put in ``info`` as entries (one float32 or bool per env). It replaces
+``GymEnv`` because torchrl's gym wrapper costs about a millisecond per step on its own
+(dict and info conversion, spec checks), more than the simulation; spread over a batch,
+torchrl's per-step cost becomes small next to the towns' own (see BENCHMARKS.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
+
+from cirl_trl.envs.commands import NUM_COMMANDS
+from cirl_trl.envs.town_env import INFO_KEYS, MAX_SPEED_KMH, TownEnv
+
+BOOL_INFO_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static", "success")
+
+
+class TownBatchEnv(EnvBase):
+    """``num_envs`` TownBench episodes with one config, as one torchrl env of batch (num_envs,).
+
+    Observation entries: ``image`` (uint8, H x W x 3), ``speed`` (km/h, (1,)), ``command``
+    (int64), and every key of ``town_env.INFO_KEYS``. The reward is the env's route
+    progress [m]; ``CIRLReward`` replaces it with the paper's.
+    """
+
+    def __init__(self, config: Mapping[str, Any] | None = None, num_envs: int = 1,
+                 device: str | torch.device = "cpu") -> None:
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs={num_envs!r} must be a positive integer")
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        plain = _plain(config or {})
+        self.towns = [TownEnv(plain) for _ in range(num_envs)]
+        self.config = self.towns[0].config
+        h, w = self.towns[0].camera.shape
+        n = num_envs
+        self.observation_spec = Composite(
+            image=Bounded(0, 255, (n, h, w, 3), dtype=torch.uint8, device=device),
+            speed=Bounded(0.0, MAX_SPEED_KMH, (n, 1), dtype=torch.float32, device=device),
+            command=Categorical(NUM_COMMANDS, (n,), dtype=torch.int64, device=device),
+            **{key: Unbounded((n,), device=device,
+                              dtype=torch.bool if key in BOOL_INFO_KEYS else torch.float32)
+               for key in INFO_KEYS},
+            shape=(n,), device=device,
+        )
+        self.action_spec = Bounded(torch.tensor([-1.0, 0.0, 0.0]).expand(n, 3),
+                                   torch.tensor([1.0, 1.0, 1.0]).expand(n, 3), (n, 3),
+                                   device=device)
+        self.reward_spec = Unbounded((n, 1), device=device)
+        self.done_spec = Composite(
+            {key: Categorical(2, (n, 1), dtype=torch.bool, device=device)
+             for key in ("done", "terminated", "truncated")},
+            shape=(n,), device=device,
+        )
+        self._seeds: list[int | None] = [None] * n
+        self._last: list[tuple[dict, dict]] = []
+
+    def _batch(self, results: list[tuple[dict, dict]], extra: dict[str, np.ndarray]
+               ) -> TensorDictBase:
+        obs = {
+            "image": np.stack([o["image"] for o, _ in results]),
+            "speed": np.stack([o["speed"] for o, _ in results]),
+            "command": np.array([o["command"] for o, _ in results], dtype=np.int64),
+        }
+        for key in INFO_KEYS:
+            obs[key] = np.array([i[key] for _, i in results])
+        obs.update(extra)
+        return TensorDict({k: torch.from_numpy(v) for k, v in obs.items()},
+                          batch_size=self.batch_size, device=self.device)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        mask = None
+        if tensordict is not None and "_reset" in tensordict:
+            mask = tensordict.get("_reset").reshape(-1).cpu().numpy()
+        if not self._last:
+            self._last = [None] * len(self.towns)  # type: ignore[list-item]
+        for k, town in enumerate(self.towns):
+            if mask is None or mask[k] or self._last[k] is None:
+                self._last[k] = town.reset(seed=self._seeds[k])
+                self._seeds[k] = None  # seeded once; later episodes follow its generator
+        done = np.zeros((len(self.towns), 1), dtype=bool)
+        return self._batch(self._last, {"done": done, "terminated": done, "truncated": done})
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        actions = tensordict.get("action").detach().cpu().numpy()
+        rewards, terminated, truncated = [], [], []
+        for k, town in enumerate(self.towns):
+            obs, reward, term, trunc, info = town.step(actions[k])
+            self._last[k] = (obs, info)
+            rewards.append(reward)
+            terminated.append(term)
+            truncated.append(trunc)
+        term = np.array(terminated)[:, None]
+        trunc = np.array(truncated)[:, None]
+        return self._batch(self._last, {
+            "reward": np.array(rewards, dtype=np.float32)[:, None],
+            "terminated": term, "truncated": trunc, "done": term | trunc,
+        })
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            return
+        self._seeds = [seed + k for k in range(len(self.towns))]
+        self._last = []
+
+
+def make_town_env(config: Mapping[str, Any] | None = None, num_envs: int = 1,
+                  device: str = "cpu", **config_items: Any) -> TownBatchEnv:
+    """A ``TownBatchEnv``; ``config_items`` are config keys given one by one."""
+    return TownBatchEnv({**_plain(config or {}), **_plain(config_items)}, num_envs, device)
+
+
+def make_env(base_env: EnvBase, transforms: Mapping[str, Transform | None] | None = None
+             ) -> TransformedEnv:
+    """``base_env`` with ``transforms`` applied in order.
+
+    The transforms come as a name -> transform mapping so a Hydra override can address one
+    by name (``env.transforms.reward.scale=10``) or drop it (``~env.transforms.crop``);
+    a ``None`` value is left out.
+    """
+    chosen = [t for t in (transforms or {}).values() if t is not None]
+    return TransformedEnv(base_env, Compose(*chosen))
+
+
+def _plain(value: Any) -> Any:
+    """Hydra hands over OmegaConf containers; the env wants plain dicts."""
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    return value

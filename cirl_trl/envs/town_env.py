@@ -1,0 +1,336 @@
+"""``cirl_trl/Town-v0``: goal-directed urban driving in a TownBench town.
+
+Configured highway-env style::
+
+    gym.make("cirl_trl/Town-v0", config={"town": "town1", "weather": "ClearNoon",
+                                         "task": "navigation", "pose_index": 3})
+
+Observation (a ``Dict``): ``image`` (uint8 RGB, H x W x 3, ego-centred and turned with the
+car), ``speed`` (km/h, shape (1,)) and ``command`` (see ``commands.Command``: 0 Follow,
+1 Straight, 2 TurnLeft, 3 TurnRight). Action ``Box(3)``: steer in [-1, 1] (positive turns
+right), throttle in [0, 1], brake in [0, 1], at 10 policy steps per simulated second.
+
+The env's own reward is the route progress of the step [m]; the paper's reward is the
+``CIRLReward`` transform, computed from the measurements in ``info``.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from highway_env.road.road import Road
+from highway_env.vehicle.kinematics import Vehicle
+
+from cirl_trl.envs.camera import Camera
+from cirl_trl.envs.commands import NUM_COMMANDS, Command
+from cirl_trl.envs.measurements import (
+    Footprint,
+    Measurements,
+    box_circles_overlap,
+    boxes_overlap,
+)
+from cirl_trl.envs.planner import Pose, Route, random_pose
+from cirl_trl.envs.pose_pairs import pose_pair
+from cirl_trl.envs.raster import town_raster
+from cirl_trl.envs.tasks import DYNAMIC_TRAFFIC, get_task
+from cirl_trl.envs.towns import LANE_WIDTH_M, load_town
+from cirl_trl.envs.traffic import Traffic
+from cirl_trl.envs.weathers import Weather
+
+MAX_STEER_RAD = 0.7
+"""Front wheel angle at full lock [rad]."""
+MAX_ACCEL_MS2 = 4.0
+MAX_BRAKE_MS2 = 8.0
+TOP_SPEED_MS = 90 / 3.6
+MAX_SPEED_KMH = 200.0
+"""Upper bound of the ``speed`` observation [km/h]."""
+
+INFO_KEYS = (
+    "speed_kmh", "steer", "throttle", "brake", "offroad_fraction", "opposite_lane_fraction",
+    "collision_vehicle", "collision_pedestrian", "collision_static", "distance_to_goal_m",
+    "time_left_s", "success", "distance_driven_m",
+)
+"""The numeric measurements in ``info`` after every reset and step."""
+
+
+class EgoCar(Vehicle):
+    """highway-env's kinematic bicycle car, that cannot reverse.
+
+    Lane tracking is left to the environment, which knows the route and does it with a
+    local search instead of highway-env's scan over every lane of the network.
+    """
+
+    LENGTH = 4.5
+    WIDTH = 2.0
+    MIN_SPEED = 0.0
+    MAX_SPEED = TOP_SPEED_MS
+
+    def on_state_update(self) -> None:
+        self.speed = max(self.speed, 0.0)
+
+
+def _budget_s(path_m: float) -> float:
+    """CoRL2017's time budget: the route at 10 km/h, plus 10 s."""
+    return path_m / 1000.0 / 10.0 * 3600.0 + 10.0
+
+
+class TownEnv(gym.Env):
+    """A TownBench episode: drive from a start pose to a goal pose within the time budget."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
+        self.config = self.default_config()
+        self.configure(config or {})
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode={render_mode!r}; valid: None, 'rgb_array'")
+        self.render_mode = render_mode
+        cfg = self.config
+        self.town = load_town(cfg["town"])
+        self.task = get_task(cfg["task"])
+        if cfg["pose_index"] is not None:
+            pose_pair(cfg["town"], cfg["task"], cfg["pose_index"])  # validates the index
+        cam = cfg["camera"]
+        self.camera = Camera(cam["height_px"], cam["width_px"], cam["m_per_px"],
+                             cam["ego_row_fraction"], EgoCar.LENGTH, EgoCar.WIDTH)
+        self.weather = Weather.from_name(cfg["weather"], self.camera.shape)
+        freq = cfg["simulation_frequency"], cfg["policy_frequency"]
+        if freq[1] <= 0 or freq[0] % freq[1]:
+            raise ValueError(f"simulation_frequency={freq[0]} must be a positive multiple of "
+                             f"policy_frequency={freq[1]}")
+        self.dt = 1.0 / freq[0]
+        self.substeps = freq[0] // freq[1]
+        self.raster = town_raster(cfg["town"])
+        vehicles, pedestrians = (DYNAMIC_TRAFFIC[cfg["town"]] if self.task.dynamic
+                                 else (0, 0))
+        vehicles = vehicles if cfg["vehicles"] is None else cfg["vehicles"]
+        pedestrians = pedestrians if cfg["pedestrians"] is None else cfg["pedestrians"]
+        self.traffic = Traffic(self.town, vehicles, pedestrians)
+        self.footprint = Footprint(EgoCar.LENGTH, EgoCar.WIDTH)
+        self.road = Road(self.town.network, vehicles=[], np_random=None)
+        h, w = self.camera.shape
+        self.observation_space = spaces.Dict({
+            "image": spaces.Box(0, 255, (h, w, 3), np.uint8),
+            "speed": spaces.Box(0.0, MAX_SPEED_KMH, (1,), np.float32),
+            "command": spaces.Discrete(NUM_COMMANDS),
+        })
+        self.action_space = spaces.Box(np.array([-1.0, 0.0, 0.0], np.float32),
+                                       np.array([1.0, 1.0, 1.0], np.float32))
+        self.ego: EgoCar | None = None
+
+    @classmethod
+    def default_config(cls) -> dict:
+        """The default configuration, highway-env style (units in the comments)."""
+        return {
+            "town": "town1",
+            "weather": "ClearNoon",
+            "task": "navigation",
+            "pose_index": None,  # int in [0, 25): a benchmark pose pair; None: random route
+            "camera": {
+                "height_px": 64,
+                "width_px": 96,
+                "m_per_px": 0.5,  # [m/px]
+                "ego_row_fraction": 0.75,  # the car's row, from the top
+            },
+            "policy_frequency": 10,  # [Hz]
+            "simulation_frequency": 10,  # [Hz]
+            "terminate_on_collision": True,  # the paper's training; CoRL2017 scoring: False
+            "vehicles": None,  # None: the task's traffic (Nav. dynamic: 20 in town1, 15 in town2)
+            "pedestrians": None,  # None: the task's traffic (Nav. dynamic: 50)
+            "command_distance_m": 20.0,  # [m] before an intersection
+            "success_distance_m": 2.0,  # [m] from the goal
+        }
+
+    def configure(self, config: dict) -> None:
+        """Merge ``config`` into the configuration; unknown keys are an error."""
+        unknown = set(config) - set(self.config)
+        if unknown:
+            raise ValueError(f"unknown config keys {sorted(unknown)}; valid keys: "
+                             f"{', '.join(sorted(self.config))}")
+        for key, value in config.items():
+            if isinstance(self.config[key], dict):
+                bad = set(value) - set(self.config[key])
+                if bad:
+                    raise ValueError(f"unknown {key} keys {sorted(bad)}; valid: "
+                                     f"{', '.join(sorted(self.config[key]))}")
+                self.config[key] = {**self.config[key], **copy.deepcopy(dict(value))}
+            else:
+                self.config[key] = value
+
+    # -- episode ----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None
+              ) -> tuple[dict, dict]:
+        super().reset(seed=seed)
+        pose_index = (options or {}).get("pose_index", self.config["pose_index"])
+        if pose_index is None:
+            start, goal = self._random_route()
+        else:
+            start, goal = pose_pair(self.config["town"], self.task.name, pose_index)
+        self.route = Route(self.town, start, goal)
+        position, heading = self.town.pose_on_lane(start.lane, start.s)
+        self.ego = EgoCar(self.road, position.astype(float).copy(), float(heading), 0.0)
+        self.road.vehicles = [self.ego]
+        self.lane, self.route_index = start.lane, 0
+        self.lane_s = start.s
+        self.budget_s = _budget_s(self.route.length_m)
+        self.time_s = 0.0
+        self.frame = 0
+        self.distance_to_goal_m = self.route.length_m
+        self.traffic.reset(self.np_random, keep_clear=position[None, :])
+        self.measurements = Measurements()
+        self._action = np.zeros(3)
+        self._distance_driven = 0.0
+        self._success = False
+        return self._observe(), self._info()
+
+    def _random_route(self) -> tuple[Pose, Pose]:
+        """A random route that satisfies the task (the training mode)."""
+        for _ in range(500):
+            start, goal = random_pose(self.town, self.np_random), random_pose(self.town,
+                                                                              self.np_random)
+            if self.task.accepts(Route(self.town, start, goal)):
+                return start, goal
+        raise RuntimeError(f"no random {self.task.name} route found in {self.town.name}")
+
+    def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
+        if self.ego is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != (3,) or not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be 3 finite numbers (steer, throttle, brake), got "
+                             f"{action!r}")
+        action = np.clip(action, self.action_space.low, self.action_space.high)
+        steer, throttle, brake = action
+        self._action = action
+        ego = self.ego
+        before = ego.position.copy(), ego.heading
+        accel = (throttle * MAX_ACCEL_MS2 * (1.0 - ego.speed / TOP_SPEED_MS)
+                 - brake * MAX_BRAKE_MS2)
+        ego.act({"steering": steer * MAX_STEER_RAD, "acceleration": accel})
+        for _ in range(self.substeps):
+            ego.step(self.dt)
+            self.traffic.step(self.dt, ego.position, ego.heading, ego.speed)
+        self.time_s += self.substeps * self.dt
+        self.frame += 1
+        m = self._measure()
+        if m.collided:
+            # the car is stopped where it was, as a real car stops at what it hits
+            ego.position, ego.heading, ego.speed = before[0], before[1], 0.0
+            offroad, opposite, _ = self.footprint.overlaps(self.raster, ego.position,
+                                                           ego.heading)
+            m.offroad_fraction, m.opposite_lane_fraction = offroad, opposite
+        self.measurements = m
+        self._distance_driven = float(np.linalg.norm(ego.position - before[0]))
+        self._track_route()
+        previous = self.distance_to_goal_m
+        self.distance_to_goal_m = self._route_remaining()
+        self._success = bool(np.linalg.norm(ego.position - self.route.goal_position)
+                             <= self.config["success_distance_m"])
+        terminated = self._success or (m.collided and self.config["terminate_on_collision"])
+        truncated = not terminated and self.time_s >= self.budget_s
+        reward = float(previous - self.distance_to_goal_m)
+        return self._observe(), reward, terminated, truncated, self._info()
+
+    # -- simulation pieces --------------------------------------------------------------------
+    def _measure(self) -> Measurements:
+        ego = self.ego
+        offroad, opposite, in_building = self.footprint.overlaps(self.raster, ego.position,
+                                                                 ego.heading)
+        box = np.array([*ego.position, ego.heading, EgoCar.LENGTH, EgoCar.WIDTH])
+        near = self.raster.props[np.abs(self.raster.props[:, :2] - ego.position).max(1) < 4.0]
+        vehicles = self.traffic.vehicle_boxes()
+        pedestrians = self.traffic.pedestrian_dots()
+        return Measurements(
+            offroad_fraction=offroad,
+            opposite_lane_fraction=opposite,
+            collision_vehicle=bool(boxes_overlap(box, vehicles).any()),
+            collision_pedestrian=bool(box_circles_overlap(box, pedestrians).any()),
+            collision_static=in_building or bool(box_circles_overlap(box, near).any()),
+        )
+
+    def _track_route(self) -> None:
+        """Follow the car from lane to lane, and plan again if it left the route."""
+        town, ego = self.town, self.ego
+        s, lat = town.lanes[self.lane].local_coordinates(ego.position)
+        length = town.lane_length[self.lane]
+        if not (0.0 <= s <= length and abs(lat) <= LANE_WIDTH_M / 2):
+            lane = None
+            if s > length:
+                for nxt in town.successors[self.lane]:
+                    ns, nlat = town.lanes[nxt].local_coordinates(ego.position)
+                    if 0.0 <= ns <= town.lane_length[nxt] and abs(nlat) <= LANE_WIDTH_M / 2:
+                        lane, s = nxt, ns
+                        # on a route, the next route lane wins over a lane beside it
+                        if self._on_route_next(nxt):
+                            break
+            if lane is None:
+                lane, s, _ = town.nearest_lane(ego.position, ego.heading)
+            self.lane = lane
+        self.lane_s = s
+        lanes = self.route.lanes
+        if lanes[self.route_index] == self.lane:
+            return
+        if self._on_route_next(self.lane):
+            self.route_index += 1
+            return
+        goal = self.route.goal
+        self.route = Route(town, Pose(self.lane, self._clipped_lane_s()), goal)
+        self.route_index = 0
+
+    def _on_route_next(self, lane: int) -> bool:
+        k = self.route_index + 1
+        return k < len(self.route.lanes) and self.route.lanes[k] == lane
+
+    def _route_remaining(self) -> float:
+        return self.route.remaining_m(self.route_index, self._clipped_lane_s())
+
+    # -- outputs ------------------------------------------------------------------------------
+    def command(self) -> Command:
+        """The planner's command at the car's current place on the route."""
+        return self.route.command_at(self.route_index, self._clipped_lane_s(),
+                                     self.config["command_distance_m"])
+
+    def _clipped_lane_s(self) -> float:
+        return min(max(self.lane_s, 0.0), float(self.town.lane_length[self.lane]))
+
+    def _observe(self) -> dict:
+        ego = self.ego
+        image = self.camera.render(self.raster, ego.position, ego.heading,
+                                   self.traffic.vehicle_boxes(), self.traffic.pedestrian_dots())
+        return {
+            "image": self.weather.apply(image, self.frame),
+            "speed": np.array([ego.speed * 3.6], dtype=np.float32),
+            "command": int(self.command()),
+        }
+
+    def _info(self) -> dict[str, Any]:
+        m, a = self.measurements, self._action
+        # numpy scalars: torchrl's info reader wants a dtype on every value
+        values = {
+            "speed_kmh": self.ego.speed * 3.6,
+            "steer": a[0],
+            "throttle": a[1],
+            "brake": a[2],
+            "offroad_fraction": m.offroad_fraction,
+            "opposite_lane_fraction": m.opposite_lane_fraction,
+            "collision_vehicle": m.collision_vehicle,
+            "collision_pedestrian": m.collision_pedestrian,
+            "collision_static": m.collision_static,
+            "distance_to_goal_m": self.distance_to_goal_m,
+            "time_left_s": self.budget_s - self.time_s,
+            "success": self._success,
+            "distance_driven_m": self._distance_driven,
+        }
+        return {k: np.bool_(v) if isinstance(v, bool) else np.float32(v)
+                for k, v in values.items()}
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        from cirl_trl.envs.overview import render_frame
+
+        return render_frame(self)

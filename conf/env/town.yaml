@@ -1,0 +1,37 @@
+# TownBench through torchrl: hydra.utils.instantiate(cfg.env) gives a ready TransformedEnv.
+# Every key of base_env.config is a key of TownEnv.default_config(); transforms run in order.
+_target_: cirl_trl.envs.torchrl_env.make_env
+base_env:
+  _target_: cirl_trl.envs.torchrl_env.make_town_env
+  num_envs: 1                       # towns stepped together in this process (batch size)
+  config:
+    town: town1                     # town1 (training) | town2 (new town)
+    weather: ClearNoon              # any CARLA weather name, see cirl_trl.envs.WEATHERS
+    task: navigation                # straight | one_turn | navigation | navigation_dynamic
+    pose_index: null                # 0..24: a benchmark pose pair; null: random routes (training)
+    terminate_on_collision: true    # the paper's training; CoRL2017 scoring sets false
+    vehicles: null                  # null: the task's traffic
+    pedestrians: null
+    camera:
+      height_px: 80
+      width_px: 96
+      m_per_px: 0.5                 # [m/px]: 30 m ahead, 10 m behind, 24 m across
+      ego_row_fraction: 0.75
+transforms:
+  image:                            # uint8 H x W x 3 -> float C x H x W in [0, 1]
+    _target_: torchrl.envs.transforms.ToTensorImage
+    in_keys: [image]
+  crop:                             # keep what lies ahead, as CIL crops CARLA's frames
+    _target_: cirl_trl.transforms.CropResize
+    top: 0
+    left: 0
+    height: 64
+    width: 96
+  command_onehot:
+    _target_: cirl_trl.transforms.CommandOneHot
+  reward:                           # the paper's reward, from the measurements
+    _target_: cirl_trl.transforms.CIRLReward
+    scale: 1.0
+    overlap_threshold: 0.0
+    weights: {steer: 1.0, speed: 1.0, offroad: 1.0, opposite_lane: 1.0, collision: 1.0}
+    enabled: {steer: true, speed: true, offroad: true, opposite_lane: true, collision: true}
