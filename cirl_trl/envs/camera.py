@@ -80,25 +80,30 @@ class Camera:
         Each object only tests the pixel window around it, so the cost grows with the
         number of visible objects, not with their number times the image size.
         """
-        if not len(boxes) and not len(dots):
-            return
         c, s = np.cos(heading), np.sin(heading)
         h, w = self.shape
         for objects, kind in ((boxes, SemanticClass.VEHICLE), (dots, SemanticClass.PEDESTRIAN)):
-            for obj in objects:
-                dx, dy = obj[0] - position[0], obj[1] - position[1]
-                ahead, right = dx * c + dy * s, -dx * s + dy * c
-                if kind == SemanticClass.VEHICLE:
-                    rel, half_l, half_w = obj[2] - heading, obj[3] / 2, obj[4] / 2
-                else:  # at least one pixel wide, so a pedestrian never falls between pixels
-                    rel, half_l = 0.0, max(obj[2], self.m_per_px / 2)
-                    half_w = half_l
-                reach = np.hypot(half_l, half_w) / self.m_per_px + 1
-                rc, cc = self.ego_row - ahead / self.m_per_px, self.ego_col + right / self.m_per_px
-                r0, r1 = max(int(rc - reach), 0), min(int(rc + reach) + 1, h)
-                c0, c1 = max(int(cc - reach), 0), min(int(cc + reach) + 1, w)
-                if r0 >= r1 or c0 >= c1:
-                    continue
+            if not len(objects):
+                continue
+            dx, dy = objects[:, 0] - position[0], objects[:, 1] - position[1]
+            aheads, rights = dx * c + dy * s, -dx * s + dy * c
+            if kind == SemanticClass.VEHICLE:
+                rels = objects[:, 2] - heading
+                half_ls, half_ws = objects[:, 3] / 2, objects[:, 4] / 2
+            else:  # at least one pixel wide, so a pedestrian never falls between pixels
+                half_ls = np.maximum(objects[:, 2], self.m_per_px / 2)
+                rels, half_ws = np.zeros(len(objects)), half_ls
+            reaches = np.hypot(half_ls, half_ws) / self.m_per_px + 1
+            rcs = self.ego_row - aheads / self.m_per_px
+            ccs = self.ego_col + rights / self.m_per_px
+            # only the objects whose pixel window meets the image get a Python iteration
+            visible = ((rcs + reaches >= 0) & (rcs - reaches < h)
+                       & (ccs + reaches >= 0) & (ccs - reaches < w))
+            for k in np.flatnonzero(visible):
+                ahead, right, reach = aheads[k], rights[k], reaches[k]
+                r0, r1 = max(int(rcs[k] - reach), 0), min(int(rcs[k] + reach) + 1, h)
+                c0, c1 = max(int(ccs[k] - reach), 0), min(int(ccs[k] + reach) + 1, w)
+                rel, half_l, half_w = rels[k], half_ls[k], half_ws[k]
                 da = self._ahead2d[r0:r1, c0:c1] - ahead
                 dr = self._right2d[r0:r1, c0:c1] - right
                 cr, sr = np.cos(rel), np.sin(rel)

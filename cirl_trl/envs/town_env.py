@@ -73,6 +73,11 @@ class EgoCar(Vehicle):
         self.speed = max(self.speed, 0.0)
 
 
+def _near(objects: np.ndarray, position: np.ndarray, radius_m: float) -> np.ndarray:
+    """The rows of ``objects`` (x, y, ...) within a square of half-side ``radius_m``."""
+    return objects[np.abs(objects[:, :2] - position).max(axis=1) < radius_m]
+
+
 def _budget_s(path_m: float) -> float:
     """CoRL2017's time budget: the route at 10 km/h, plus 10 s."""
     return path_m / 1000.0 / 10.0 * 3600.0 + 10.0
@@ -131,9 +136,9 @@ class TownEnv(gym.Env):
             "task": "navigation",
             "pose_index": None,  # int in [0, 25): a benchmark pose pair; None: random route
             "camera": {
-                "height_px": 64,
+                "height_px": 80,
                 "width_px": 96,
-                "m_per_px": 0.5,  # [m/px]
+                "m_per_px": 0.5,  # [m/px]: 30 m ahead, 10 m behind, 24 m across
                 "ego_row_fraction": 0.75,  # the car's row, from the top
             },
             "policy_frequency": 10,  # [Hz]
@@ -214,8 +219,8 @@ class TownEnv(gym.Env):
         for _ in range(self.substeps):
             ego.step(self.dt)
             self.traffic.step(self.dt, ego.position, ego.heading, ego.speed)
-        self.time_s += self.substeps * self.dt
         self.frame += 1
+        self.time_s = self.frame / self.config["policy_frequency"]  # no drift from summing
         m = self._measure()
         if m.collided:
             # the car is stopped where it was, as a real car stops at what it hits
@@ -241,15 +246,15 @@ class TownEnv(gym.Env):
         offroad, opposite, in_building = self.footprint.overlaps(self.raster, ego.position,
                                                                  ego.heading)
         box = np.array([*ego.position, ego.heading, EgoCar.LENGTH, EgoCar.WIDTH])
-        near = self.raster.props[np.abs(self.raster.props[:, :2] - ego.position).max(1) < 4.0]
-        vehicles = self.traffic.vehicle_boxes()
-        pedestrians = self.traffic.pedestrian_dots()
+        props = _near(self.raster.props, ego.position, 4.0)
+        vehicles = _near(self.traffic.vehicle_boxes(), ego.position, 6.0)
+        pedestrians = _near(self.traffic.pedestrian_dots(), ego.position, 4.0)
         return Measurements(
             offroad_fraction=offroad,
             opposite_lane_fraction=opposite,
             collision_vehicle=bool(boxes_overlap(box, vehicles).any()),
             collision_pedestrian=bool(box_circles_overlap(box, pedestrians).any()),
-            collision_static=in_building or bool(box_circles_overlap(box, near).any()),
+            collision_static=in_building or bool(box_circles_overlap(box, props).any()),
         )
 
     def _track_route(self) -> None:

@@ -59,6 +59,8 @@ HEADWAY_S = 1.2
 """IDM time headway [s]."""
 TURN_LATERAL_ACCEL_MS2 = 2.5
 """Lateral acceleration the speed in a curved connector is limited to [m/s^2]."""
+IDM_BRAKE_TERM_S2_M = 1.0 / (2.0 * np.sqrt(ACCEL_MS2 * DECEL_MS2))
+"""The factor of speed x closing speed in IDM's desired gap [s^2/m]."""
 SAFETY_GAP_M = 0.5
 """A car never moves closer than this to a detected obstacle, whatever IDM says [m]."""
 CROSSWALK_FROM_NODE_M = NODE_HALF_SIZE_M + 2.0
@@ -98,6 +100,8 @@ one second at the car's speed [m]."""
 CROSSING_CLEAR_TIME_S = 1.0
 PEDESTRIAN_BOX_MARGIN_M = 0.2
 """A pedestrian does not step closer than this to a car box [m]."""
+KERB_RECHECK_S = 0.5
+"""A pedestrian waiting at a kerb looks again after this long [s]."""
 TURN_BACK_AFTER_S = 6.0
 """A pedestrian that could not move for this long turns round [s]."""
 ARC_PIECES = 6
@@ -343,35 +347,26 @@ class Traffic:
         if len(free) < n:
             raise ValueError(f"{self.town.name} has {len(free)} free places for {n} vehicles")
         pick = rng.choice(free, size=n, replace=False)
-        lane = self._slot_lane[pick].astype(int)
-        self._lane = lane
+        self._lane = self._slot_lane[pick].astype(int)
         self._s = self._slot_s[pick] + rng.uniform(-1.0, 1.0, n)
-        v0 = rng.uniform(*DESIRED_SPEED_KMH, n) / 3.6
-        self._v0 = v0
-        self._v = rng.uniform(0.0, 1.0, n) * v0
-        self._next = self._random_successors(rng, lane)
+        self._v0 = rng.uniform(*DESIRED_SPEED_KMH, n) / 3.6
+        self._v = rng.uniform(0.0, 1.0, n) * self._v0
+        self._next = self._random_successors(rng, self._lane)
         self._next2 = self._random_successors(rng, self._next)
         self._prev = np.full(n, self._no_lane)
         self._granted = np.zeros(n, dtype=bool)
         self._grant_time = np.zeros(n)
         self._request_time = np.full(n, np.inf)
+        # IDM columns: the car ahead, the ego, the nearest static obstacle (speed 0)
+        self._gaps = np.empty((n, 3))
+        self._obstacle_speeds = np.zeros((n, 3))
         self._refresh_lane_cache()
+        self._vehicle_events()
         self._update_vehicle_poses()
 
     def _random_successors(self, rng: np.random.Generator, lanes: np.ndarray) -> np.ndarray:
         k = (rng.random(len(lanes)) * self._succ_count[lanes]).astype(int)
         return self._succ[lanes, k]
-
-    def _refresh_lane_cache(self) -> None:
-        """Per-car copies of lane properties, refreshed only when a car changes lanes."""
-        lane, nxt = self._lane, self._next
-        self._len = self._lane_len[lane]
-        self._len_next = self._lane_len[nxt]
-        self._on_road = self._lane_is_road[lane]
-        self._vmax = np.minimum(self._v0, self._lane_vmax[lane])
-        self._vmax_next2 = self._lane_vmax[nxt] ** 2
-        row = self.town.sample_offset[lane]
-        self._row0, self._row_last = row, row + self.town.sample_count[lane] - 1
 
     def _spawn_pedestrians(self, rng: np.random.Generator, clear: np.ndarray,
                            radius: float) -> None:
@@ -394,18 +389,12 @@ class Traffic:
         self._t = np.concatenate(ts)[:m]
         self._walk_speed = rng.uniform(*WALK_SPEED_MS, m)
         self._walk_offset = rng.uniform(-WALK_OFFSET_M, WALK_OFFSET_M, m)
-        self._stalled_s = np.zeros(m)
-        self._refresh_edge_cache()
+        self._wait_since = np.full(m, np.inf)
+        self._recheck_time = np.zeros(m)
+        self._box_blocked = np.empty(0, dtype=int)
+        self._refresh_edges(np.arange(m))
         self._pxy = self._base + self._t[:, None] * self._dir
         self._update_crossing_obstacles()
-
-    def _refresh_edge_cache(self) -> None:
-        """Per-pedestrian copies of edge properties, refreshed on a change of edge."""
-        e = self._edge
-        self._dir = self._edge_dir[e]
-        self._base = self._edge_start[e] + self._walk_offset[:, None] * self._edge_right[e]
-        self._plen = self._edge_len[e]
-        self._pcross = self._edge_is_cross[e]
 
     # -- stepping ---------------------------------------------------------------------
     def step(self, dt: float, ego_position: np.ndarray, ego_heading: float,
@@ -428,80 +417,60 @@ class Traffic:
         if self.n_pedestrians:
             self._step_pedestrians(dt, ego)
 
+    # -- cars -------------------------------------------------------------------------
     def _step_vehicles(self, dt: float, ego: tuple[float, float, float, float, float]) -> None:
-        lane, s, v = self._lane, self._s, self._v
-        rem = self._len - s
-        half = self.VEHICLE_LENGTH_M / 2
-        inf = np.inf
-        # the car ahead along the lane graph: same lane (or a sibling connector), a lane
-        # right after this one, or the lane after the next one of this car's path
-        d = self._path_offset[lane[:, None], lane] + (s - s[:, None])
-        d[d <= 0.0] = inf
-        after_next = rem + self._len_next
-        np.minimum(d, np.where(self._next2[:, None] == lane, after_next[:, None] + s, inf),
-                   out=d)
+        s, v = self._s, self._v
+        gaps, speeds = self._gaps, self._obstacle_speeds
+        # the car ahead along this car's path on the lane graph
+        d = self._path_offsets[:, self._lane] + (s - s[:, None])
+        d[d <= 0.0] = np.inf  # behind, or itself
         lead = d.argmin(axis=1)
-        gaps = np.empty((len(s), 4))
-        speeds = np.zeros((len(s), 4))
-        gaps[:, 0] = d[np.arange(len(s)), lead] - self.VEHICLE_LENGTH_M
+        gaps[:, 0] = d.min(axis=1) - self.VEHICLE_LENGTH_M
         speeds[:, 0] = v[lead]
-        # pedestrians on crosswalks of the path (found by the last pedestrian step)
-        gaps[:, 1] = self._pedestrian_gaps(lane, s, rem, after_next) - half
-        gaps[:, 2], speeds[:, 2] = self._ego_gaps(ego)
-        # the stop line, unless the junction ahead gave this car a slot
-        front = ~(np.isfinite(gaps[:, 0]) & (lane[lead] == lane))
-        self._update_slots(front, rem)
-        gaps[:, 3] = np.where(self._on_road & ~self._granted,
-                              rem - STOP_OBSTACLE_BEFORE_END_M - half, inf)
-        # IDM against the most constraining obstacle
+        gaps[:, 1], speeds[:, 1] = self._ego_gaps(ego)
+        # the stop line unless the junction ahead gave a slot, and crossing pedestrians
+        gaps[:, 2] = self._stop_s - s
+        if self._cross_obstacle_lane.size:
+            dp = self._path_offsets[:, self._cross_obstacle_lane] + (
+                self._cross_obstacle_s - s[:, None])
+            dp[dp <= 0.0] = np.inf
+            # from the front bumper to the pedestrian's edge, which may step aside
+            reach = self.VEHICLE_LENGTH_M / 2 + self.PEDESTRIAN_RADIUS_M + WALK_OFFSET_M
+            np.minimum(gaps[:, 2], dp.min(axis=1) - reach, out=gaps[:, 2])
+        # IDM against every obstacle, the most constraining one wins
         vc = v[:, None]
-        s_star = MIN_GAP_M + np.maximum(
-            vc * HEADWAY_S + vc * (vc - speeds) / (2.0 * np.sqrt(ACCEL_MS2 * DECEL_MS2)), 0.0)
+        s_star = np.maximum(vc * (HEADWAY_S + (vc - speeds) * IDM_BRAKE_TERM_S2_M), 0.0)
+        s_star += MIN_GAP_M
         interaction = np.max((s_star / np.maximum(gaps, 0.1)) ** 2, axis=1)
-        # slow down before a curved connector so as to enter it at its turning speed
-        approach = np.sqrt(self._vmax_next2 + 2.0 * DECEL_MS2 * np.maximum(rem - half, 0.0))
-        v_des = np.minimum(self._vmax, approach)
-        acc = ACCEL_MS2 * (1.0 - (v / v_des) ** 4 - interaction)
+        # the desired speed, lowered before a curved connector so as to enter it at its
+        # turning speed after braking at DECEL_MS2
+        v_des2 = np.minimum(self._vmax2, self._approach2 - (2.0 * DECEL_MS2) * s)
+        acc = ACCEL_MS2 * (1.0 - (v * v / v_des2) ** 2 - interaction)
         np.clip(acc, -MAX_DECEL_MS2, ACCEL_MS2, out=acc)
         v_new = np.maximum(v + acc * dt, 0.0)
-        # never closer than SAFETY_GAP_M to anything detected, even if braking is short
+        # never closer than SAFETY_GAP_M to anything detected, even if braking falls short
         ds = np.minimum((v + v_new) * (0.5 * dt),
                         np.maximum(gaps.min(axis=1) - SAFETY_GAP_M, 0.0))
-        np.minimum(v_new, ds / dt, out=v_new)
+        self._v = np.minimum(v_new, ds / dt)
         s += ds
-        self._v = v_new
-        if (s >= self._len).any():
-            self._change_lanes()
+        if self.time_s >= self._next_timer or (s >= self._event_s).any():
+            self._vehicle_events()
         self._update_vehicle_poses()
-
-    def _pedestrian_gaps(self, lane: np.ndarray, s: np.ndarray, rem: np.ndarray,
-                         after_next: np.ndarray) -> np.ndarray:
-        """Distance [m] from each car centre to the nearest crossing pedestrian ahead."""
-        ol, os = self._cross_obstacle_lane, self._cross_obstacle_s
-        if not ol.size:
-            return np.full(len(s), np.inf)
-        d = np.where(ol == lane[:, None], os - s[:, None],
-                     np.where(ol == self._next[:, None], rem[:, None] + os,
-                              np.where(ol == self._next2[:, None], after_next[:, None] + os,
-                                       np.inf)))
-        d[d <= 0.0] = np.inf
-        # the pedestrian's radius and its step aside along the lane
-        return d.min(axis=1) - self.PEDESTRIAN_RADIUS_M - WALK_OFFSET_M
 
     def _ego_gaps(self, ego: tuple[float, float, float, float, float]
                   ) -> tuple[np.ndarray, np.ndarray]:
         """Gap [m] from each car's front to the ego along the car's path, and the ego's
         speed along the car's heading [m/s] (inf and 0 where the ego is not on the path)."""
         ex, ey, ec, es, ev = ego
-        n = len(self._s)
+        n = self.n_vehicles
         gap, speed = np.full(n, np.inf), np.zeros(n)
         half = self.VEHICLE_LENGTH_M / 2
         reach = half + EGO_LOOKAHEAD_STEP_M * EGO_LOOKAHEAD_SAMPLES + 3.0
-        near = np.flatnonzero((self._xy[:, 0] - ex) ** 2 + (self._xy[:, 1] - ey) ** 2
-                              < reach**2)
+        near = np.flatnonzero(np.abs(self._xy - (ex, ey)).max(axis=1) < reach)
         if not near.size:
             return gap, speed
         town = self.town
+        # points of each near car's path, lane by lane: this one, the next, the one after
         ahead = half + EGO_LOOKAHEAD_STEP_M * np.arange(EGO_LOOKAHEAD_SAMPLES)
         sk = self._s[near, None] + ahead
         length, length_next = self._len[near, None], self._len_next[near, None]
@@ -515,108 +484,173 @@ class Traffic:
         hit = ((np.abs(dx * ec + dy * es) < half + EGO_CLEARANCE_M)
                & (np.abs(dy * ec - dx * es) < self.VEHICLE_WIDTH_M / 2 + EGO_CLEARANCE_M))
         blocked = hit.any(axis=1)
-        # the ego may reach back to the sample before the first hit one
+        # the ego may reach back to the point before the first one it blocks
         first = hit.argmax(axis=1)
         gap[near] = np.where(blocked, np.maximum(first - 1, 0) * EGO_LOOKAHEAD_STEP_M, np.inf)
         h = self._heading[near]
         speed[near] = ev * (np.cos(h) * ec + np.sin(h) * es)
         return gap, speed
 
-    def _update_slots(self, front: np.ndarray, rem: np.ndarray) -> None:
-        """Junction slots: requests, withdrawals of unused slots, first-come grants."""
-        now = self.time_s
-        granted, request = self._granted, self._request_time
-        stop_gap = rem - STOP_OBSTACLE_BEFORE_END_M - self.VEHICLE_LENGTH_M / 2
-        stale = granted & self._on_road & (now - self._grant_time > GRANT_TIMEOUT_S) \
-            & (stop_gap > 1.0)
-        if stale.any():  # e.g. stuck behind the ego: let the others go, ask again
-            granted[stale] = False
-            request[stale] = now
-        waiting = self._on_road & front & (rem < REQUEST_DISTANCE_M) & ~granted
-        if not waiting.any():
-            return
-        request[waiting & np.isinf(request)] = now
-        w = np.flatnonzero(waiting)
-        lane, nxt = self._lane, self._next
-        # connectors in use: the cars on them, cars that just left one (their rear is
-        # still in the node) and cars holding a slot for one
-        just_left = self._on_road & (self._s < self.VEHICLE_LENGTH_M / 2 + 0.5)
-        held = np.where(~self._on_road, lane, np.where(just_left, self._prev,
-                                                       np.where(granted, nxt, self._no_lane)))
-        wanted = nxt[w]
-        blocked = self._conflict[wanted[:, None], held].any(axis=1)
-        rw = request[w]
-        earlier = (rw < rw[:, None]) | ((rw == rw[:, None]) & (w < w[:, None]))
-        blocked |= ((self._conflict[wanted[:, None], wanted] & earlier).any(axis=1)
-                    & (now - rw <= REQUEST_TIMEOUT_S))
-        go = w[~blocked]
-        if len(go) > 1:
-            # only timed-out requests can conflict here: grant in request order
-            taken: list[int] = []
-            for i in go[np.lexsort((go, request[go]))]:
-                if not self._conflict[nxt[i], taken].any():
-                    taken.append(int(nxt[i]))
-                    granted[i] = True
-                    self._grant_time[i] = now
-        elif len(go):
-            granted[go] = True
-            self._grant_time[go] = now
-
-    def _change_lanes(self) -> None:
-        """Move cars past their lane's end onto the next lane of their path (rare)."""
-        rng = self.rng
-        for i in np.flatnonzero(self._s >= self._len):
+    def _vehicle_events(self) -> None:
+        """Everything discrete (rare): lane changes, junction slots, per-lane caches."""
+        half = self.VEHICLE_LENGTH_M / 2
+        over = np.flatnonzero(self._s >= self._lane_len[self._lane])
+        for i in over:
             while self._s[i] >= self._lane_len[self._lane[i]]:
                 self._s[i] -= self._lane_len[self._lane[i]]
                 self._prev[i] = self._lane[i]
                 self._lane[i] = self._next[i]
                 self._next[i] = self._next2[i]
                 after = int(self._next[i])
-                self._next2[i] = self._succ[after, rng.integers(self._succ_count[after])]
-                # a slot is used up on entering the node; a new road asks anew
+                self._next2[i] = self._succ[after, self.rng.integers(self._succ_count[after])]
+                # a slot is used up on entering the node; the next road asks anew
                 self._granted[i] = False
                 self._request_time[i] = np.inf
-        self._refresh_lane_cache()
+        lane, s = self._lane, self._s
+        on_road = self._lane_is_road[lane]
+        # a car that left a connector holds it until its rear is out of the node
+        release_s = half + 0.5
+        self._prev[on_road & (s >= release_s)] = self._no_lane
+        self._prev[~on_road] = self._no_lane
+        if len(over):
+            self._refresh_lane_cache()
+        self._update_slots(on_road)
+        length = self._len
+        request_s = length - REQUEST_DISTANCE_M
+        self._stop_s = np.where(on_road & ~self._granted,
+                                length - STOP_OBSTACLE_BEFORE_END_M - half, np.inf)
+        event = length.copy()
+        holding = self._prev != self._no_lane
+        event[holding] = release_s
+        asking = on_road & np.isinf(self._request_time) & (s < request_s)
+        event[asking] = np.minimum(event[asking], request_s[asking])
+        self._event_s = event
+
+    def _refresh_lane_cache(self) -> None:
+        """Per-car copies of lane properties, refreshed when a car changes lanes."""
+        lane, nxt = self._lane, self._next
+        n = self.n_vehicles
+        self._len = self._lane_len[lane]
+        self._len_next = self._lane_len[nxt]
+        self._vmax2 = np.minimum(self._v0, self._lane_vmax[lane]) ** 2
+        self._approach2 = self._lane_vmax[nxt] ** 2 + 2.0 * DECEL_MS2 * self._len
+        row = self.town.sample_offset[lane]
+        self._row0, self._row_last = row, row + self.town.sample_count[lane] - 1
+        # _path_offsets[i, b]: s on lane b minus this is the distance along car i's path
+        # from its lane's start (lanes it does not reach: inf)
+        offsets = self._path_offset[lane]
+        ar = np.arange(n)
+        offsets[ar, self._next2] = np.minimum(offsets[ar, self._next2],
+                                              self._len + self._len_next)
+        self._path_offsets = offsets
+
+    def _update_slots(self, on_road: np.ndarray) -> None:
+        """Junction slots: requests, withdrawals of unused slots, first-come grants."""
+        now = self.time_s
+        half = self.VEHICLE_LENGTH_M / 2
+        lane, nxt, s = self._lane, self._next, self._s
+        granted, request = self._granted, self._request_time
+        rem = self._len - s
+        can_stop = rem - STOP_OBSTACLE_BEFORE_END_M - half > 1.0
+        stale = granted & on_road & (now - self._grant_time >= GRANT_TIMEOUT_S)
+        # e.g. stuck behind the ego: let the others go and ask again; a car that can
+        # no longer stop keeps its slot for another while
+        granted[stale & can_stop] = False
+        request[stale & can_stop] = now
+        self._grant_time[stale & ~can_stop] = now
+        ahead = ((lane == lane[:, None]) & (s > s[:, None])).any(axis=1)
+        waiting = on_road & ~ahead & (rem < REQUEST_DISTANCE_M) & ~granted
+        request[waiting & np.isinf(request)] = now
+        w = np.flatnonzero(waiting)
+        if len(w):
+            # connectors in use: cars on them, cars whose rear is still in one and cars
+            # holding a slot for one
+            held = np.where(~on_road, lane, np.where(self._prev != self._no_lane, self._prev,
+                                                     np.where(granted, nxt, self._no_lane)))
+            wanted = nxt[w]
+            blocked = self._conflict[wanted[:, None], held].any(axis=1)
+            rw = request[w]
+            earlier = (rw < rw[:, None]) | ((rw == rw[:, None]) & (w < w[:, None]))
+            blocked |= ((self._conflict[wanted[:, None], wanted] & earlier).any(axis=1)
+                        & (now - rw < REQUEST_TIMEOUT_S))
+            taken: list[int] = []
+            # only timed-out requests can conflict among these: grant in request order
+            go = w[~blocked]
+            for i in go[np.lexsort((go, request[go]))]:
+                if not self._conflict[nxt[i], taken].any():
+                    taken.append(int(nxt[i]))
+                    granted[i] = True
+                    self._grant_time[i] = now
+        # when to look again if no car reaches an event point first
+        timers = np.concatenate([self._grant_time[granted & on_road] + GRANT_TIMEOUT_S,
+                                 request[waiting & ~granted] + REQUEST_TIMEOUT_S])
+        timers = timers[timers > now]
+        self._next_timer = float(timers.min()) if timers.size else np.inf
 
     def _update_vehicle_poses(self) -> None:
-        row = np.minimum(self._row0 + np.rint(self._s / SAMPLE_STEP_M).astype(int), self._row_last)
+        row = np.minimum(self._row0 + (self._s * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int),
+                         self._row_last)
         self._xy = self.town.sample_points[row]
         self._heading = self.town.sample_headings[row]
 
+    # -- pedestrians --------------------------------------------------------------------
+    def _refresh_edges(self, idx: np.ndarray) -> None:
+        """Per-pedestrian copies of edge properties for pedestrians ``idx``."""
+        e = self._edge[idx]
+        if idx.size == self.n_pedestrians:  # all of them: allocate
+            self._dir = self._edge_dir[e]
+            self._base = self._edge_start[e] + self._walk_offset[:, None] * self._edge_right[e]
+            self._plen = self._edge_len[e]
+            self._pcross = self._edge_is_cross[e]
+            self._event_t = np.empty(self.n_pedestrians)
+        else:
+            self._dir[idx] = self._edge_dir[e]
+            self._base[idx] = (self._edge_start[e]
+                               + self._walk_offset[idx, None] * self._edge_right[e])
+            self._plen[idx] = self._edge_len[e]
+            self._pcross[idx] = self._edge_is_cross[e]
+        # the next point where something happens: the kerb of a crosswalk, or the end
+        at_kerb = self._pcross[idx] & (self._t[idx] <= KERB_T_M)
+        self._event_t[idx] = np.where(at_kerb, KERB_T_M, self._plen[idx])
+        self._crossing = np.flatnonzero(self._pcross & (self._t > KERB_T_M))
+
     def _step_pedestrians(self, dt: float, ego: tuple[float, float, float, float, float]
                           ) -> None:
-        ex, ey, ec, es, _ev = ego
         t = self._t
         t_new = t + self._walk_speed * dt
-        # wait at the kerb while a car is close to the crossing
-        kerb = np.flatnonzero(self._pcross & (t <= KERB_T_M) & (t_new > KERB_T_M))
-        if kerb.size:
-            busy = self._crossing_busy(self._edge[kerb], ego)
-            t_new[kerb[busy]] = KERB_T_M
-        # never step into a car box: the ego's anywhere, the others' on crosswalks
-        probe = np.minimum(t_new, self._plen)
-        pos = self._base + probe[:, None] * self._dir
-        hit = self._in_box(pos, ex, ey, ec, es)
-        cross = np.flatnonzero(self._pcross)
-        if cross.size:
-            p = pos[cross]
-            cx, cy = self._xy[:, 0], self._xy[:, 1]
-            hc, hs = np.cos(self._heading), np.sin(self._heading)
-            hit[cross] |= self._in_box(p[:, None], cx, cy, hc, hs).any(axis=1)
-        t_new[hit] = t[hit]
-        stalled = t_new <= t + 1e-9
-        self._stalled_s = np.where(stalled, self._stalled_s + dt, 0.0)
+        hit = self._box_hits(t_new, ego)
         self._t = t_new
-        back = self._stalled_s > TURN_BACK_AFTER_S
-        if back.any():
-            self._edge[back] ^= 1  # edges 2k and 2k + 1 are reverses of each other
-            self._t[back] = self._edge_len[self._edge[back]] - self._t[back]
-            self._stalled_s[back] = 0.0
-            self._refresh_edge_cache()
-        if (self._t >= self._plen).any():
-            self._change_edges()
+        if hit.size or self._box_blocked.size:
+            self._wait_since[np.setdiff1d(self._box_blocked, hit)] = np.inf
+            t_new[hit] = t[hit]
+            self._box_blocked = hit
+            self._stall(hit)
+        ev = np.flatnonzero(self._t > self._event_t)
+        if ev.size:
+            self._pedestrian_events(ev, ego)
         self._pxy = self._base + self._t[:, None] * self._dir
         self._update_crossing_obstacles()
+
+    def _box_hits(self, t_new: np.ndarray, ego: tuple[float, float, float, float, float]
+                  ) -> np.ndarray:
+        """Pedestrians whose next position would be in a car box: the ego's anywhere,
+        the other cars' on crosswalks (the only place pedestrians meet them)."""
+        ex, ey, ec, es, _ = ego
+        reach = self.VEHICLE_LENGTH_M / 2 + 1.5
+        idx = np.flatnonzero(np.abs(self._pxy - (ex, ey)).max(axis=1) < reach)
+        hits = [np.empty(0, dtype=int)]
+        if idx.size:
+            pos = self._base[idx] + np.minimum(t_new[idx], self._plen[idx])[:, None] * \
+                self._dir[idx]
+            hits.append(idx[self._in_box(pos, ex, ey, ec, es)])
+        c = self._crossing
+        if c.size and self.n_vehicles:
+            pos = self._base[c] + t_new[c, None] * self._dir[c]
+            h = self._heading
+            inside = self._in_box(pos[:, None], self._xy[:, 0], self._xy[:, 1], np.cos(h),
+                                  np.sin(h))
+            hits.append(c[inside.any(axis=1)])
+        return np.unique(np.concatenate(hits)) if len(hits) > 2 else hits[-1]
 
     def _in_box(self, p: np.ndarray, cx: np.ndarray | float, cy: np.ndarray | float,
                 hc: np.ndarray | float, hs: np.ndarray | float) -> np.ndarray:
@@ -627,37 +661,66 @@ class Traffic:
         return ((np.abs(dx * hc + dy * hs) < self.VEHICLE_LENGTH_M / 2 + pad)
                 & (np.abs(dy * hc - dx * hs) < self.VEHICLE_WIDTH_M / 2 + pad))
 
-    def _crossing_busy(self, edges: np.ndarray, ego: tuple[float, float, float, float, float]
+    def _stall(self, idx: np.ndarray) -> None:
+        """Pedestrians ``idx`` could not move: note since when, turn round if too long."""
+        since = np.minimum(self._wait_since[idx], self.time_s)
+        self._wait_since[idx] = since
+        back = idx[self.time_s - since >= TURN_BACK_AFTER_S]
+        if back.size:
+            self._edge[back] ^= 1  # edges 2k and 2k + 1 are reverses of each other
+            self._t[back] = self._edge_len[self._edge[back]] - self._t[back]
+            self._wait_since[back] = np.inf
+            self._refresh_edges(back)
+
+    def _pedestrian_events(self, ev: np.ndarray,
+                           ego: tuple[float, float, float, float, float]) -> None:
+        """Pedestrians ``ev`` reach a kerb or a segment end this step (rare)."""
+        now = self.time_s
+        t = self._t
+        kerb = ev[self._pcross[ev] & (self._event_t[ev] < self._plen[ev])]
+        if kerb.size:
+            # rechecking a waiting pedestrian's crossing twice a second is enough
+            due = now >= self._recheck_time[kerb]
+            busy = np.zeros(kerb.size, dtype=bool)
+            busy[due] = self._crossing_busy(kerb[due], ego)
+            wait = kerb[~due | busy]
+            t[wait] = KERB_T_M
+            self._recheck_time[kerb[busy]] = now + KERB_RECHECK_S
+            go = kerb[due & ~busy]
+            self._wait_since[go] = np.inf
+            self._event_t[go] = self._plen[go]
+            self._stall(kerb[busy])
+        ends = ev[t[ev] >= self._plen[ev]]
+        for i in ends:
+            while t[i] >= self._edge_len[self._edge[i]]:
+                e = int(self._edge[i])
+                t[i] -= self._edge_len[e]
+                self._edge[i] = self._edge_succ[e, self.rng.integers(self._edge_succ_count[e])]
+        self._refresh_edges(np.union1d(ends, kerb))
+
+    def _crossing_busy(self, idx: np.ndarray, ego: tuple[float, float, float, float, float]
                        ) -> np.ndarray:
-        """For crosswalk edges, whether a car (or the ego) is close to the crossing."""
+        """For pedestrians ``idx`` at a kerb, whether a car (or the ego) is close to the
+        crossing ahead of them."""
         xy = np.vstack([self._xy, [ego[:2]]])
         speed = np.append(self._v, ego[4])
-        mid = self._edge_start[edges] + SIDEWALK_OFFSET_M * self._edge_dir[edges]
-        across = self._edge_dir[edges]  # the crosswalk runs across the road
-        rel = xy[None] - mid[:, None]
+        e = self._edge[idx]
+        across = self._edge_dir[e]  # the crosswalk runs across the road
+        rel = xy[None] - (self._edge_start[e] + SIDEWALK_OFFSET_M * across)[:, None]
         along_road = np.abs(rel[..., 0] * across[:, None, 1] - rel[..., 1] * across[:, None, 0])
         across_road = np.abs(rel[..., 0] * across[:, None, 0] + rel[..., 1] * across[:, None, 1])
         limit = self.VEHICLE_LENGTH_M / 2 + CROSSING_CLEAR_M + CROSSING_CLEAR_TIME_S * speed
         return ((along_road < limit) & (across_road < SIDEWALK_OFFSET_M + 2.0)).any(axis=1)
 
-    def _change_edges(self) -> None:
-        """Move pedestrians past their segment's end onto a random next one (rare)."""
-        rng = self.rng
-        for i in np.flatnonzero(self._t >= self._plen):
-            while self._t[i] >= self._edge_len[self._edge[i]]:
-                e = int(self._edge[i])
-                self._t[i] -= self._edge_len[e]
-                self._edge[i] = self._edge_succ[e, rng.integers(self._edge_succ_count[e])]
-        self._refresh_edge_cache()
-
     def _update_crossing_obstacles(self) -> None:
         """Lanes and s [m] that pedestrians on crosswalks block, for the next car step."""
-        on_road = np.flatnonzero(self._pcross & (self._t > KERB_T_M))
-        if not on_road.size:
-            self._cross_obstacle_lane = self._cross_obstacle_s = np.empty(0)
+        c = self._crossing
+        if not c.size:
+            self._cross_obstacle_lane = np.empty(0, dtype=int)
+            self._cross_obstacle_s = np.empty(0)
             return
-        e = self._edge[on_road]
-        occupied = np.abs(self._t[on_road, None] - self._cross_lane_t) < PEDESTRIAN_CORRIDOR_M
+        e = self._edge[c]
+        occupied = np.abs(self._t[c, None] - self._cross_lane_t) < PEDESTRIAN_CORRIDOR_M
         self._cross_obstacle_lane = self._edge_cross_lanes[e][occupied]
         self._cross_obstacle_s = self._edge_cross_s[e][occupied]
 
@@ -683,5 +746,5 @@ class Traffic:
 
     @property
     def vehicle_lanes(self) -> np.ndarray:
-        """(n,) lane number of every car (a copy)."""
+        """(n,) lane number (``Town`` numbering) of every car, a copy."""
         return self._lane.copy() if self.n_vehicles else np.zeros(0, dtype=int)

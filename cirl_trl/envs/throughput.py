@@ -1,0 +1,109 @@
+"""Throughput of the TownBench world, against highway-env's stock intersection.
+
+Four figures, each in environment steps per second of wall time on one core, with random
+actions and resets counted (episodes restart as they end):
+(a) highway-env's ``intersection-v0`` with continuous actions, 10 Hz policy and
+    simulation, and a grayscale camera of the same size as ours;
+(b) the empty town (no traffic);
+(c) ``navigation_dynamic`` with 20 vehicles and 50 pedestrians;
+(d) (c) through torchrl's ``Collector`` with a random policy, on a ``TownBatchEnv``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torchrl.collectors import Collector
+from torchrl.envs.utils import RandomPolicy
+
+from cirl_trl.envs.torchrl_env import TownBatchEnv
+from cirl_trl.envs.town_env import TownEnv
+
+
+def _steps_per_s(env: gym.Env, steps: int, seed: int) -> float:
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def stock_intersection(height_px: int, width_px: int, steps: int, seed: int) -> float:
+    """(a): highway-env ``intersection-v0``, continuous actions, 10 Hz, grayscale camera."""
+    import highway_env  # noqa: F401  (registers highway-env's envs)
+
+    env = gym.make("intersection-v0", config={
+        "action": {"type": "ContinuousAction"},
+        "observation": {"type": "GrayscaleObservation", "observation_shape": (width_px, height_px),
+                        "stack_size": 1, "weights": [0.2989, 0.5870, 0.1140]},
+        "policy_frequency": 10,
+        "simulation_frequency": 10,
+        "offscreen_rendering": True,
+    })
+    try:
+        return _steps_per_s(env, steps, seed)
+    finally:
+        env.close()
+
+
+def town(config: dict, steps: int, seed: int) -> float:
+    """(b) or (c): ``TownEnv(config)`` stepped directly."""
+    return _steps_per_s(TownEnv(config), steps, seed)
+
+
+def town_collector(config: dict, num_envs: int, frames: int, seed: int) -> float:
+    """(d): ``TownBatchEnv(config, num_envs)`` through torchrl's ``Collector``."""
+    env = TownBatchEnv(config, num_envs=num_envs)
+    env.set_seed(seed)
+    batch = num_envs * 100
+    collector = Collector(env, RandomPolicy(env.action_spec), frames_per_batch=batch,
+                          total_frames=-1)
+    try:
+        batches = iter(collector)
+        next(batches)  # warm-up: the first batch pays for allocations
+        done, start = 0, time.perf_counter()
+        while done < frames:
+            done += next(batches).numel()
+        return done / (time.perf_counter() - start)
+    finally:
+        collector.shutdown()
+
+
+def pin_to_one_core() -> int | None:
+    """Run this process (and torch) on one core; the core number, or None if not possible."""
+    torch.set_num_threads(1)
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    core = min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {core})
+    return core
+
+
+def measure_all(height_px: int, width_px: int, stock_steps: int, town_steps: int,
+                collector_frames: int, num_envs: int, seed: int,
+                progress: Callable[[str], None] = print) -> dict[str, float]:
+    """All four figures, in steps/s, keyed ``stock_intersection``, ``empty_town``,
+    ``navigation_dynamic``, ``navigation_dynamic_collector``."""
+    camera = {"height_px": height_px, "width_px": width_px}
+    empty = {"task": "navigation", "camera": camera, "terminate_on_collision": False}
+    dynamic = {"task": "navigation_dynamic", "camera": camera, "terminate_on_collision": False}
+    results: dict[str, float] = {}
+    for name, run in (
+        ("stock_intersection", lambda: stock_intersection(height_px, width_px, stock_steps,
+                                                          seed)),
+        ("empty_town", lambda: town(empty, town_steps, seed)),
+        ("navigation_dynamic", lambda: town(dynamic, town_steps, seed)),
+        ("navigation_dynamic_collector", lambda: town_collector(dynamic, num_envs,
+                                                                collector_frames, seed)),
+    ):
+        progress(f"measuring {name} ...")
+        results[name] = float(np.round(run(), 1))
+    return results

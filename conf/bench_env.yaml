@@ -1,0 +1,16 @@
+# python recipes/bench_env.py: the world's throughput table (BENCHMARKS.md quotes it).
+camera:                  # the same camera size for every figure
+  height_px: 80
+  width_px: 96
+stock_steps: 600         # (a) highway-env intersection-v0 is slow: fewer steps suffice
+town_steps: 5000         # (b) and (c)
+collector_frames: 8000   # (d)
+num_envs: 8              # towns per TownBatchEnv in (d)
+seed: 0
+output: bench_env.json   # written in the run directory
+
+hydra:
+  run:
+    dir: runs/bench_env/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

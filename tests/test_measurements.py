@@ -1,0 +1,127 @@
+"""Scripted situations the simulator must measure: poles, sidewalks, the opposite lane,
+cars, pedestrians and buildings, on the real town env."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cirl_trl.envs.measurements import box_circles_overlap, boxes_overlap
+from cirl_trl.envs.raster import POLE_RADIUS_M, town_raster
+from cirl_trl.envs.town_env import TownEnv
+
+FORWARD = np.array([0.0, 0.6, 0.0])
+
+
+def _place(env: TownEnv, position: np.ndarray, heading: float, speed_ms: float) -> None:
+    env.ego.position = np.asarray(position, dtype=float).copy()
+    env.ego.heading = float(heading)
+    env.ego.speed = speed_ms
+
+
+def _drive(env: TownEnv, action: np.ndarray, steps: int) -> list[dict]:
+    infos = []
+    for _ in range(steps):
+        _, _, terminated, truncated, info = env.step(action)
+        infos.append(info)
+        if terminated or truncated:
+            break
+    return infos
+
+
+def _first(infos: list[dict], key: str) -> int | None:
+    return next((k for k, i in enumerate(infos) if i[key] > 0), None)
+
+
+def test_driving_into_a_pole_is_a_static_collision_and_stops_the_car():
+    env = TownEnv({"task": "straight", "pose_index": 0, "terminate_on_collision": False})
+    env.reset(seed=0)
+    props = town_raster("town1").props
+    pole = props[props[:, 2] == POLE_RADIUS_M][3]
+    lane, _, _ = env.town.nearest_lane(pole[:2], 0.0)
+    heading = env.town.lanes[lane].heading_at(0.0)
+    direction = np.array([np.cos(heading), np.sin(heading)])
+    _place(env, pole[:2] - 8.0 * direction, heading, 4.0)
+    infos = _drive(env, FORWARD, 30)
+    hit = _first(infos, "collision_static")
+    assert hit is not None
+    assert not any(i["collision_vehicle"] or i["collision_pedestrian"] for i in infos)
+    assert infos[hit]["speed_kmh"] == 0.0 and infos[hit]["offroad_fraction"] > 0
+    # the car never ends inside the pole
+    box = np.array([*env.ego.position, env.ego.heading, env.ego.LENGTH, env.ego.WIDTH])
+    assert not box_circles_overlap(box, pole[None]).any()
+
+
+@pytest.mark.parametrize(("steer", "expected", "other"), [
+    (0.5, "offroad_fraction", "opposite_lane_fraction"),   # right: onto the sidewalk
+    (-0.5, "opposite_lane_fraction", "offroad_fraction"),  # left: into the opposite lane
+])
+def test_leaving_the_lane_is_measured(steer, expected, other):
+    env = TownEnv({"task": "straight", "pose_index": 2, "terminate_on_collision": False})
+    env.reset(seed=0)
+    infos = _drive(env, np.array([0.0, 0.5, 0.0]), 15)  # drive straight first: in lane
+    assert all(i["offroad_fraction"] == 0 and i["opposite_lane_fraction"] == 0 for i in infos)
+    infos = _drive(env, np.array([steer, 0.3, 0.0]), 40)
+    first = _first(infos, expected)
+    assert first is not None
+    later = _first(infos, other)
+    assert later is None or later > first
+
+
+def test_driving_off_the_road_ends_at_a_building_or_prop_and_never_leaves_the_map():
+    env = TownEnv({"task": "straight", "pose_index": 5, "terminate_on_collision": False})
+    env.reset(seed=0)
+    infos = _drive(env, np.array([1.0, 0.8, 0.0]), 300)
+    assert _first(infos, "collision_static") is not None
+    assert np.all(env.ego.position > env.town.bounds_min)
+    assert np.all(env.ego.position < env.town.bounds_max)
+
+
+def test_driving_into_a_car_is_a_vehicle_collision_and_ends_a_training_episode():
+    env = TownEnv({"task": "navigation_dynamic", "vehicles": 1, "pedestrians": 0,
+                   "terminate_on_collision": True})
+    env.reset(seed=3)
+    x, y, heading, _, _ = env.traffic.vehicle_boxes()[0]
+    direction = np.array([np.cos(heading), np.sin(heading)])
+    _place(env, np.array([x, y]) + 12.0 * direction, heading + np.pi, 5.0)
+    infos = _drive(env, np.array([0.0, 1.0, 0.0]), 40)
+    assert infos[-1]["collision_vehicle"]
+    assert not any(i["collision_vehicle"] for i in infos[:-1])  # the episode ended there
+    box = np.array([*env.ego.position, env.ego.heading, env.ego.LENGTH, env.ego.WIDTH])
+    assert not boxes_overlap(box, env.traffic.vehicle_boxes()).any()
+
+
+def test_driving_into_a_pedestrian_is_a_pedestrian_collision():
+    env = TownEnv({"task": "navigation_dynamic", "vehicles": 0, "pedestrians": 1,
+                   "terminate_on_collision": False})
+    env.reset(seed=5)
+    px, py, _ = env.traffic.pedestrian_dots()[0]
+    _place(env, np.array([px - 3.5, py]), 0.0, 4.0)
+    infos = _drive(env, np.array([0.0, 1.0, 0.0]), 10)
+    assert _first(infos, "collision_pedestrian") is not None
+    assert not any(i["collision_vehicle"] for i in infos)
+
+
+def test_success_within_two_metres_of_the_goal():
+    env = TownEnv({"task": "straight", "pose_index": 1})
+    env.reset(seed=0)
+    goal_heading = env.town.lanes[env.route.goal.lane].heading_at(env.route.goal.s)
+    direction = np.array([np.cos(goal_heading), np.sin(goal_heading)])
+    _place(env, env.route.goal_position - 2.5 * direction, goal_heading, 0.0)
+    _, _, terminated, _, info = env.step(np.zeros(3))
+    assert not info["success"] and not terminated
+    _place(env, env.route.goal_position - 1.5 * direction, goal_heading, 0.0)
+    _, _, terminated, _, info = env.step(np.zeros(3))
+    assert info["success"] and terminated
+
+
+def test_time_budget_runs_out():
+    env = TownEnv({"task": "straight", "pose_index": 0})
+    env.reset(seed=0)
+    steps = int(np.ceil(env.budget_s * 10))
+    for k in range(steps):
+        _, _, terminated, truncated, info = env.step(np.array([0.0, 0.0, 1.0]))
+        assert not terminated
+        if truncated:
+            break
+    assert truncated and k == steps - 1 and info["time_left_s"] <= 0

@@ -1,0 +1,117 @@
+"""The town env as gymnasium and torchrl see it: spaces and specs, bad input, determinism."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+from torchrl.envs.utils import check_env_specs
+
+from cirl_trl.envs import ENV_ID, register_envs
+from cirl_trl.envs.tasks import TASK_NAMES
+from cirl_trl.envs.town_env import INFO_KEYS, TownEnv
+from cirl_trl.envs.towns import TOWN_NAMES
+from cirl_trl.envs.weathers import WEATHERS
+
+ENV_CONF = "conf/env/town.yaml"
+
+
+@pytest.mark.parametrize("town", TOWN_NAMES)
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_gymnasium_check_env(town, task):
+    env = gym.make(ENV_ID, config={"town": town, "task": task}).unwrapped
+    check_env(env, skip_render_check=True)
+
+
+@pytest.mark.parametrize("town", TOWN_NAMES)
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_torchrl_check_env_specs_through_the_hydra_config(town, task):
+    cfg = OmegaConf.load(ENV_CONF)
+    cfg.base_env.config.town, cfg.base_env.config.task = town, task
+    cfg.base_env.num_envs = 2
+    env = instantiate(cfg)
+    env.set_seed(0)
+    check_env_specs(env)
+    rollout = env.rollout(5, break_when_any_done=False)
+    assert rollout.batch_size == (2, 5)
+    assert rollout["next", "image"].shape[-3:] == (3, 64, 96)  # cropped, channel first
+    assert rollout["next", "command_onehot"].sum(-1).eq(1).all()
+    for term in ("steer", "speed", "offroad", "opposite_lane", "collision"):
+        assert ("next", "reward_terms", term) in rollout.keys(True)
+
+
+def test_registration_is_idempotent():
+    register_envs()
+    register_envs()
+    assert ENV_ID in gym.registry
+
+
+def test_observation_and_info():
+    env = TownEnv({"task": "one_turn", "pose_index": 4})
+    obs, info = env.reset(seed=1)
+    assert obs["image"].dtype == np.uint8 and obs["image"].shape == (80, 96, 3)
+    assert obs["speed"].shape == (1,) and obs["speed"][0] == 0.0
+    assert obs["command"] in range(4)
+    assert set(info) == set(INFO_KEYS)
+    assert info["time_left_s"] == pytest.approx(env.budget_s)
+    # CoRL2017's budget: the route at 10 km/h plus 10 s
+    assert env.budget_s == pytest.approx(env.route.length_m / 1000 / 10 * 3600 + 10)
+    assert info["distance_to_goal_m"] == pytest.approx(env.route.length_m)
+    _, reward, _, _, info = env.step(np.array([0.0, 1.0, 0.0]))
+    assert info["speed_kmh"] > 0 and info["time_left_s"] < env.budget_s
+    assert reward == pytest.approx(env.route.length_m - info["distance_to_goal_m"], abs=1e-4)
+
+
+def test_same_seed_same_trajectory():
+    def run(seed):
+        env = TownEnv({"task": "navigation_dynamic", "terminate_on_collision": False})
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(0)
+        images, infos = [obs["image"]], []
+        for _ in range(60):
+            obs, _, _, _, info = env.step(rng.uniform([-1, 0, 0], [1, 1, 1]))
+            images.append(obs["image"])
+            infos.append(info)
+        return np.stack(images), infos, env.ego.position.copy()
+
+    a, b, c = run(7), run(7), run(8)
+    assert np.array_equal(a[0], b[0]) and a[1] == b[1] and np.array_equal(a[2], b[2])
+    assert not np.array_equal(a[0], c[0])
+
+
+@pytest.mark.parametrize(("config", "bad"), [
+    ({"town": "Town01"}, "Town01"),
+    ({"weather": "Foggy"}, "Foggy"),
+    ({"task": "parking"}, "parking"),
+    ({"pose_index": 25}, "25"),
+    ({"pose_index": -1}, "-1"),
+    ({"camera": {"height_px": 4}}, "height_px=4"),
+    ({"camera": {"width_px": 2000}}, "width_px=2000"),
+    ({"camera": {"height_px": 64.5}}, "height_px=64.5"),
+    ({"camera": {"lens": 3}}, "lens"),
+    ({"colour": "red"}, "colour"),
+    ({"simulation_frequency": 15}, "simulation_frequency=15"),
+])
+def test_bad_config_raises_before_simulating(config, bad):
+    with pytest.raises(ValueError, match=bad.replace(".", r"\.")) as err:
+        TownEnv(config)
+    assert "valid" in str(err.value) or "must" in str(err.value) or "cannot" in str(err.value)
+
+
+def test_unknown_names_list_the_valid_ones():
+    with pytest.raises(ValueError, match="town1, town2"):
+        TownEnv({"town": "town9"})
+    with pytest.raises(ValueError, match=", ".join(list(WEATHERS.values())[:3])):
+        TownEnv({"weather": "Snow"})
+
+
+def test_bad_action_is_refused():
+    env = TownEnv({"task": "straight", "pose_index": 0})
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="3 finite numbers"):
+        env.step(np.array([0.0, np.nan, 0.0]))
+    with pytest.raises(ValueError, match="3 finite numbers"):
+        env.step(np.array([0.0, 1.0]))
