@@ -118,10 +118,9 @@ def test_success_within_two_metres_of_the_goal():
 def test_time_budget_runs_out():
     env = TownEnv({"task": "straight", "pose_index": 0})
     env.reset(seed=0)
-    steps = int(np.ceil(env.budget_s * 10))
-    for k in range(steps):
+    steps, truncated = 0, False
+    while not truncated:
         _, _, terminated, truncated, info = env.step(np.array([0.0, 0.0, 1.0]))
+        steps += 1
         assert not terminated
-        if truncated:
-            break
-    assert truncated and k == steps - 1 and info["time_left_s"] <= 0
+    assert steps == int(np.ceil(env.budget_s * 10)) and info["time_left_s"] <= 0
