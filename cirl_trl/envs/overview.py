@@ -97,3 +97,53 @@ def write_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float) -> Pat
                    duration=int(1000 / fps), loop=0)
     tmp.replace(path)
     return path
+
+
+def _labelled(image: np.ndarray, label: str, scale: int) -> Image.Image:
+    tile = Image.fromarray(image).resize((image.shape[1] * scale, image.shape[0] * scale),
+                                         Image.NEAREST)
+    sheet = Image.new("RGB", (tile.width, tile.height + 14), (20, 20, 24))
+    sheet.paste(tile, (0, 14))
+    ImageDraw.Draw(sheet).text((3, 1), label, fill=(235, 235, 235))
+    return sheet
+
+
+def _grid(tiles: Sequence[Image.Image], columns: int) -> np.ndarray:
+    w, h = tiles[0].size
+    rows = (len(tiles) + columns - 1) // columns
+    sheet = Image.new("RGB", (columns * (w + 4), rows * (h + 4)), (20, 20, 24))
+    for k, tile in enumerate(tiles):
+        sheet.paste(tile, ((k % columns) * (w + 4), (k // columns) * (h + 4)))
+    return np.asarray(sheet)
+
+
+def weather_sheet(config: dict, seed: int, warmup_steps: int, columns: int = 7,
+                  scale: int = 2) -> np.ndarray:
+    """The same camera view under every weather, labelled with the weather's name."""
+    from cirl_trl.envs.town_env import TownEnv
+    from cirl_trl.envs.weathers import WEATHERS, Weather
+
+    env = TownEnv(config)
+    env.reset(seed=seed)
+    for _ in range(warmup_steps):  # drive a little, so the view shows a junction or traffic
+        env.step(np.array([0.0, 0.4, 0.0]))
+    clear = env.camera.render(env.raster, env.ego.position, env.ego.heading,
+                              env.traffic.vehicle_boxes(), env.traffic.pedestrian_dots())
+    tiles = [_labelled(Weather.from_name(name, env.camera.shape).apply(clear, env.frame),
+                       f"{wid} {name}", scale) for wid, name in WEATHERS.items()]
+    return _grid(tiles, columns)
+
+
+def town_sheet(names: Sequence[str]) -> np.ndarray:
+    """The overview of every town, labelled, at 1 m per pixel."""
+    from cirl_trl.envs.raster import town_raster
+
+    step = int(PX_PER_M * OVERVIEW_M_PER_PX)
+    tiles = [_labelled(town_raster(name).colours[::step, ::step], name, 1) for name in names]
+    height = max(t.height for t in tiles)
+    sheet = Image.new("RGB", (sum(t.width + 6 for t in tiles), height), (20, 20, 24))
+    x = 0
+    for tile in tiles:
+        sheet.paste(tile, (x, 0))
+        x += tile.width + 6
+    return np.asarray(sheet)

@@ -60,6 +60,12 @@ CLASS_COLOURS = np.array(
     ],
     dtype=np.uint8,
 )
+class TownLaneGraphics(LaneGraphics):
+    """highway-env's lane markings, 0.5 m wide so a 0.5 m/px camera never misses them."""
+
+    STRIPE_WIDTH = 0.5
+
+
 POLE_RADIUS_M = 0.25
 TREE_RADIUS_M = 1.0
 
@@ -158,7 +164,7 @@ def _draw_lane_markings(town: Town, colours: np.ndarray, origin: np.ndarray) -> 
     pygame.surfarray.blit_array(surface, colours.transpose(1, 0, 2))
     for lane, connector in zip(town.lanes, town.is_connector, strict=True):
         if not connector:
-            LaneGraphics.display(lane, surface)
+            TownLaneGraphics.display(lane, surface)
     return pygame.surfarray.array3d(surface).transpose(1, 0, 2).copy()
 
 

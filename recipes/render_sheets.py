@@ -1,0 +1,31 @@
+"""Render the documentation sheets: the camera under every weather, and every town.
+
+    python recipes/render_sheets.py            # writes docs/weathers.png and docs/towns.png
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+from PIL import Image
+
+from cirl_trl.envs.overview import town_sheet, weather_sheet
+from cirl_trl.envs.towns import TOWN_NAMES
+
+
+@hydra.main(config_path="../conf", config_name="render_sheets", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    out = Path(hydra.utils.to_absolute_path(cfg.out_dir))
+    out.mkdir(parents=True, exist_ok=True)
+    view = OmegaConf.to_container(cfg.weather_view, resolve=True)
+    sheets = {"weathers.png": weather_sheet(view, cfg.seed, cfg.warmup_steps),
+              "towns.png": town_sheet(TOWN_NAMES)}
+    for name, sheet in sheets.items():
+        Image.fromarray(sheet).save(out / name, optimize=True)
+        print(f"written {out / name} ({sheet.shape[1]} x {sheet.shape[0]})")
+
+
+if __name__ == "__main__":
+    main()
