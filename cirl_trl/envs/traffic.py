@@ -1,32 +1,36 @@
 """Traffic of the ``navigation_dynamic`` task: lane-following cars and walking pedestrians.
 
-Everything lives in flat numpy arrays and is updated in a handful of vectorised
-operations per step; Python loops only run for rare events (a car reaching the end of its
-lane, a pedestrian reaching the end of a sidewalk segment, a junction handing out a
-crossing slot).
+Everything lives in flat numpy arrays and a step is a few dozen vectorised operations;
+Python loops only run for rare, per-agent events (a car reaching the end of its lane or
+the point where it asks for a junction, a pedestrian reaching a kerb or the end of a
+sidewalk segment). Positions are complex numbers ``x + iy`` internally, so turning a
+point into a car's frame is one multiplication.
 
 Cars
     Each car has a lane, a position ``s`` along it [m] and a speed [m/s], and has already
     drawn the next two lanes of its path at random among the successors, so it turns at
     intersections. Its acceleration is IDM's towards a desired speed of 25-30 km/h
-    (lower in turns) behind the nearest of four obstacles: the car ahead along the lane
-    graph, a pedestrian on a crosswalk of its path, the ego on its path and, while it
-    holds no slot for the junction ahead, the stop line. A junction grants slots first
-    come first served to the first car of each incoming lane: a slot for a connector is
-    free while no car is on (or holds a slot for) a connector whose centre line comes
-    within ``CONFLICT_DISTANCE_M`` of it. Cars coming from the same lane never conflict
-    (they follow each other), so a junction serves one platoon after another, and
-    crossing moves that do not touch (opposite right turns, opposite straights) share it.
-    Time-outs keep a stuck car from holding a slot forever and a stuck request from
-    blocking later ones forever. The ego obeys none of this, so cars check their path
-    against its box instead.
+    (lower in curves) behind the most constraining of: the car ahead along the lane
+    graph, the ego anywhere on the next ~28 m of its path, a pedestrian on a crosswalk of
+    its path and, while it holds no slot for the junction ahead, the stop line.
+
+    Junction slots go first come first served to the first car of each incoming lane,
+    30 m before the lane end: the slot for a connector is free while no car is on (or
+    holds a slot for) a conflicting connector, one whose centre line comes within
+    ``CONFLICT_DISTANCE_M`` of it (crossings and merges). Cars coming from the same lane
+    never conflict (they follow each other), so a junction serves one platoon after the
+    other, while moves that do not touch (opposite right turns, opposite straights)
+    share it. A slot left unused for ``GRANT_TIMEOUT_S`` (the car is stuck) goes back,
+    and a request older than ``REQUEST_TIMEOUT_S`` stops yielding to older conflicting
+    requests, so no stuck car blocks a junction for ever. The ego obeys none of this,
+    which is why cars check their path against its box.
 
 Pedestrians
-    Walk at 1.0-1.6 m/s on a graph of sidewalk centre lines (along both sides of every
-    road, joined around the node corners) and crosswalks across every road end, just
-    outside the node square; at the end of a segment they take a random next one. They
-    wait at the kerb while a car is close to the crossing, never step into a car's box
-    and turn back after waiting too long, so no one waits forever.
+    Walk at 1.0-1.6 m/s on a graph of sidewalk centre lines (both sides of every road,
+    joined around the node corners) and crosswalks across every road end just outside
+    the node square, taking a random next segment at each end. They wait at the kerb
+    while a car is close to the crossing, never step into a car box, and turn round
+    after ``TURN_BACK_AFTER_S`` of waiting.
 """
 
 from __future__ import annotations
@@ -46,21 +50,21 @@ from cirl_trl.envs.towns import (
 
 # -- cars -------------------------------------------------------------------------------
 DESIRED_SPEED_KMH = (25.0, 30.0)
-"""Range of the per-car desired speed on straight roads [km/h]."""
+"""Range of the per-car desired speed on straight lanes [km/h]."""
 ACCEL_MS2 = 1.5
 """IDM maximum (comfortable) acceleration [m/s^2]."""
 DECEL_MS2 = 2.0
-"""IDM comfortable deceleration [m/s^2], also used to slow down before a turn."""
+"""IDM comfortable deceleration [m/s^2], also the braking before a curve."""
 MAX_DECEL_MS2 = 9.0
 """Emergency braking limit [m/s^2]."""
 MIN_GAP_M = 2.5
 """IDM bumper-to-bumper gap at standstill [m]."""
 HEADWAY_S = 1.2
 """IDM time headway [s]."""
-TURN_LATERAL_ACCEL_MS2 = 2.5
-"""Lateral acceleration the speed in a curved connector is limited to [m/s^2]."""
 IDM_BRAKE_TERM_S2_M = 1.0 / (2.0 * np.sqrt(ACCEL_MS2 * DECEL_MS2))
 """The factor of speed x closing speed in IDM's desired gap [s^2/m]."""
+TURN_LATERAL_ACCEL_MS2 = 2.5
+"""Lateral acceleration the speed in a curved connector is limited to [m/s^2]."""
 SAFETY_GAP_M = 0.5
 """A car never moves closer than this to a detected obstacle, whatever IDM says [m]."""
 CROSSWALK_FROM_NODE_M = NODE_HALF_SIZE_M + 2.0
@@ -70,13 +74,16 @@ STOP_OBSTACLE_BEFORE_END_M = CROSSWALK_FROM_NODE_M - NODE_HALF_SIZE_M
 stopped car, so with ``MIN_GAP_M`` it stops before the crosswalk [m]."""
 REQUEST_DISTANCE_M = 30.0
 """The first car of a lane asks for a junction slot this far before the lane end [m]."""
+RELEASE_AFTER_M = 4.5 / 2 + 0.5
+"""A car keeps the slot of a connector until this far into the next lane (its rear has
+left the node) [m]."""
 CONFLICT_DISTANCE_M = 3.0
 """Connectors of a node whose centre lines come closer than this conflict [m]
 (crossings and merges are at 0 m, opposite left turns at 2.6 m, opposite lanes at 4 m)."""
 GRANT_TIMEOUT_S = 8.0
-"""A slot not used (the car still before the stop line) for this long is withdrawn [s]."""
+"""A slot not used (its car still before the stop line) for this long goes back [s]."""
 REQUEST_TIMEOUT_S = 20.0
-"""A request waiting this long no longer yields to earlier conflicting requests [s]."""
+"""A request waiting this long no longer yields to older conflicting requests [s]."""
 EGO_LOOKAHEAD_STEP_M = 1.5
 EGO_LOOKAHEAD_SAMPLES = 18
 """A car checks the ego box at this many points of its path, from its front bumper on."""
@@ -90,22 +97,25 @@ WALK_SPEED_MS = (1.0, 1.6)
 SIDEWALK_OFFSET_M = LANE_WIDTH_M + SIDEWALK_WIDTH_M / 2
 """Lateral distance of a sidewalk centre line from its road's centre line [m]."""
 WALK_OFFSET_M = 0.3
-"""Pedestrians keep up to this far to either side of the sidewalk centre line [m]."""
+"""Pedestrians walk up to this far to either side of the sidewalk centre line [m]."""
 KERB_T_M = 1.0
-"""Where a pedestrian waits on a crosswalk segment, from its kerb end (still on the
-sidewalk, 0.5 m from the road edge) [m]."""
+"""Where a pedestrian waits on a crosswalk segment, from its kerb end: still on the
+sidewalk, 0.5 m from the road [m]."""
 CROSSING_CLEAR_M = 8.0
-"""A pedestrian waits at the kerb while a car is closer than this to the crossing, plus
-one second at the car's speed [m]."""
+"""A pedestrian waits at the kerb while a car's nearer end is closer than this (plus
+``CROSSING_CLEAR_TIME_S`` at the car's speed) to the crossing, along the road [m]."""
 CROSSING_CLEAR_TIME_S = 1.0
-PEDESTRIAN_BOX_MARGIN_M = 0.2
-"""A pedestrian does not step closer than this to a car box [m]."""
 KERB_RECHECK_S = 0.5
 """A pedestrian waiting at a kerb looks again after this long [s]."""
+PEDESTRIAN_BOX_MARGIN_M = 0.2
+"""A pedestrian does not step closer than this to a car box [m]."""
 TURN_BACK_AFTER_S = 6.0
-"""A pedestrian that could not move for this long turns round [s]."""
+"""A pedestrian that could not move on for this long turns round [s]."""
 ARC_PIECES = 6
 """Straight pieces of a sidewalk arc around the outside of a corner node."""
+
+Ego = tuple[complex, complex, float]
+"""The ego as the step sees it: centre x + iy [m], exp(-i heading), speed [m/s]."""
 
 
 def _right_of(direction: np.ndarray) -> np.ndarray:
@@ -123,8 +133,9 @@ class Traffic:
 
     Attributes:
         crosswalk_segments: (k, 2, 2) end points [m] of every crosswalk centre line, kerb
-            to kerb (each crosswalk is about ``SIDEWALK_WIDTH_M`` wide).
+            to kerb (a crosswalk is about ``SIDEWALK_WIDTH_M`` wide).
         rng: the generator given to the last ``reset``, drawn from for the random turns.
+        time_s: simulated time since the last ``reset`` [s].
     """
 
     VEHICLE_LENGTH_M: float = 4.5
@@ -141,6 +152,10 @@ class Traffic:
         self.n_pedestrians = int(n_pedestrians)
         self.rng: np.random.Generator | None = None
         self.time_s = 0.0
+        self._sample_z = town.sample_points[:, 0] + 1j * town.sample_points[:, 1]
+        self._sample_u = np.exp(1j * town.sample_headings)
+        self._lookahead = (self.VEHICLE_LENGTH_M / 2
+                           + EGO_LOOKAHEAD_STEP_M * np.arange(EGO_LOOKAHEAD_SAMPLES))
         self._build_lane_tables()
         self._build_sidewalks()
 
@@ -161,31 +176,25 @@ class Traffic:
                 enumerate(zip(town.predecessors, town.is_connector, strict=True))]
         same_start = np.array([[pa == pb for pb in pred] for pa in pred])
         # _path_offset[a, b]: s on lane b minus this is the distance along the lane graph
-        # from s = 0 of lane a (inf where b does not start with or right after a)
+        # from s = 0 of lane a (inf where b neither starts with a nor right after it)
         offset = np.full((n, n), np.inf)
         offset[same_start] = 0.0
         for a, succ in enumerate(town.successors):
             offset[a, succ] = self._lane_len[a]
         self._path_offset = offset
         turn = np.abs(np.array(town.lane_turn))
-        curved = turn > 0.1
-        radius = np.where(curved, self._lane_len / np.maximum(turn, 1e-9), np.inf)
+        radius = np.where(turn > 0.1, self._lane_len / np.maximum(turn, 1e-9), np.inf)
         self._lane_vmax = np.sqrt(TURN_LATERAL_ACCEL_MS2 * radius)
+        self._no_lane = n
         # one extra row and column (index n, "no lane") that conflicts with nothing
         conflict = np.zeros((n + 1, n + 1), dtype=bool)
-        step = town.sample_offset, town.sample_count
         for node in town.layout.nodes:
             lanes = [i for i, ln in enumerate(town.lane_node) if ln == node]
-            pts = [town.sample_points[step[0][i]:step[0][i] + step[1][i]] for i in lanes]
-            for ia, a in enumerate(lanes):
-                for ib in range(ia + 1, len(lanes)):
-                    b = lanes[ib]
-                    if same_start[a, b]:
-                        continue
-                    d2 = np.sum((pts[ia][:, None] - pts[ib][None]) ** 2, axis=-1).min()
-                    conflict[a, b] = conflict[b, a] = d2 < CONFLICT_DISTANCE_M**2
+            for a, b in itertools.combinations(lanes, 2):
+                if not same_start[a, b]:
+                    d = np.abs(self._lane_points(a)[:, None] - self._lane_points(b)).min()
+                    conflict[a, b] = conflict[b, a] = d < CONFLICT_DISTANCE_M
         self._conflict = conflict
-        self._no_lane = n
         # spawn slots every 12 m on road lanes, clear of the lane ends
         lanes, s = [], []
         for lane in np.flatnonzero(self._lane_is_road):
@@ -196,13 +205,18 @@ class Traffic:
         self._slot_s = np.concatenate(s)
         self._slot_xy = town.pose_on_lane(self._slot_lane, self._slot_s)[0]
 
+    def _lane_points(self, lane: int) -> np.ndarray:
+        start = self.town.sample_offset[lane]
+        return self._sample_z[start:start + self.town.sample_count[lane]]
+
     def _build_sidewalks(self) -> None:
-        """The pedestrian graph: directed straight segments between merged vertices."""
+        """The pedestrian graph: directed straight segments between shared vertices."""
         town = self.town
         nodes = town.node_positions
         vertices: dict[tuple[float, float], int] = {}
-        segments: list[tuple[int, int, tuple[int, int, float, float] | None]] = []
         points: list[np.ndarray] = []
+        # (from vertex, to vertex, crosswalk lanes and s or None)
+        segments: list[tuple[int, int, tuple[int, int, float, float] | None]] = []
 
         def vertex(p: np.ndarray) -> int:
             key = (round(float(p[0]), 2), round(float(p[1]), 2))
@@ -251,29 +265,24 @@ class Traffic:
                     la, lb, sa, sb = cw
                     cross_lanes.append((la, lb) if fwd else (lb, la))
                     cross_s.append((sa, sb) if fwd else (sb, sa))
-        start_a, end_a = np.array(start), np.array(end)
-        length = np.linalg.norm(end_a - start_a, axis=1)
-        direction = (end_a - start_a) / length[:, None]
-        self._edge_start = start_a
-        self._edge_dir = direction
-        self._edge_right = np.stack([-direction[:, 1], direction[:, 0]], axis=1)
-        self._edge_len = length
+        start_z = np.array(start) @ np.array([1.0, 1j])
+        delta = np.array(end) @ np.array([1.0, 1j]) - start_z
+        self._edge_start = start_z
+        self._edge_len = np.abs(delta)
+        self._edge_dir = delta / self._edge_len
         self._edge_cross_lanes = np.array(cross_lanes)
         self._edge_cross_s = np.array(cross_s)
         self._edge_is_cross = self._edge_cross_lanes[:, 0] != self._no_lane
         # where along a crosswalk edge the two lane centre lines are
         self._cross_lane_t = np.array([w - LANE_WIDTH_M / 2, w + LANE_WIDTH_M / 2])
-        # successors: edges leaving the end vertex, except walking straight back
-        seg_v = [(v0, v1) for v0, v1, _ in segments]
-        ends = [v for v0, v1 in seg_v for v in (v1, v0)]
-        starts = [v for v0, v1 in seg_v for v in (v0, v1)]
+        # successors: the edges leaving the end vertex, except walking straight back
         leaving: dict[int, list[int]] = {}
-        for e, v in enumerate(starts):
-            leaving.setdefault(v, []).append(e)
-        succ = []
-        for e, v in enumerate(ends):
-            options = [f for f in leaving.get(v, []) if f != e ^ 1]
-            succ.append(options or [e ^ 1])
+        ends = []
+        for k, (v0, v1, _) in enumerate(segments):
+            leaving.setdefault(v0, []).append(2 * k)
+            leaving.setdefault(v1, []).append(2 * k + 1)
+            ends += [v1, v0]
+        succ = [[f for f in leaving[v] if f != e ^ 1] or [e ^ 1] for e, v in enumerate(ends)]
         width = max(len(s) for s in succ)
         self._edge_succ = np.array([s + s[:1] * (width - len(s)) for s in succ])
         self._edge_succ_count = np.array([len(s) for s in succ])
@@ -297,15 +306,14 @@ class Traffic:
             kerb_a, kerb_b = p + c * ua + w * na, p + c * ub - w * nb
             if abs(gap - np.pi / 2) < 1e-3:  # inner corner: the two side lines meet
                 polyline([kerb_a, p + w * ua + w * na, kerb_b])
-            elif abs(gap - np.pi) < 1e-3:  # straight on past a T or through node
+            elif abs(gap - np.pi) < 1e-3:  # straight on past a T or a through node
                 polyline([kerb_a, kerb_b])
             elif abs(gap - 3 * np.pi / 2) < 1e-3:
-                # outside of a corner: around the paved left-turn arc, centred on the
-                # inner corner of the node square
+                # outside of a corner node: around its paved left-turn connector, an arc
+                # centred on the inner corner of the node square
                 centre = p + h * (ua + ub)
-                radius = h + w
                 phase = np.arctan2(-ub[1], -ub[0]) + np.linspace(0, np.pi / 2, ARC_PIECES + 1)
-                arc = centre + radius * np.stack([np.cos(phase), np.sin(phase)], axis=1)
+                arc = centre + (h + w) * np.stack([np.cos(phase), np.sin(phase)], axis=1)
                 polyline([kerb_a, *arc, kerb_b])
             else:
                 raise ValueError(f"node {node} of {town.name}: sidewalks need right-angle "
@@ -318,11 +326,11 @@ class Traffic:
 
         Cars go on random road lanes (not in nodes), at least 10 m apart along a lane;
         pedestrians on random sidewalk spots. Nothing spawns within ``clear_radius_m``
-        [m] of a point of ``keep_clear`` ((k, 2) [m], e.g. the ego start).
+        [m] of a point of ``keep_clear``.
 
         Args:
-            rng: the generator of this episode, kept for the random turns.
-            keep_clear: (k, 2) positions [m] to keep clear.
+            rng: the generator of this episode, kept as ``self.rng`` for the random turns.
+            keep_clear: (k, 2) positions [m] to keep clear, e.g. the ego start.
             clear_radius_m: clearance around them [m].
 
         Raises:
@@ -330,20 +338,20 @@ class Traffic:
         """
         self.rng = rng
         self.time_s = 0.0
-        clear = np.asarray(keep_clear, dtype=float).reshape(-1, 2)
+        clear = np.asarray(keep_clear, dtype=float).reshape(-1, 2) @ np.array([1.0, 1j])
         self._spawn_vehicles(rng, clear, clear_radius_m)
         self._spawn_pedestrians(rng, clear, clear_radius_m)
 
     @staticmethod
     def _far_from(points: np.ndarray, clear: np.ndarray, radius: float) -> np.ndarray:
-        d2 = np.sum((points[:, None] - clear[None]) ** 2, axis=-1)
-        return np.all(d2 >= radius**2, axis=1)
+        return np.all(np.abs(points[:, None] - clear) >= radius, axis=1)
 
     def _spawn_vehicles(self, rng: np.random.Generator, clear: np.ndarray,
                         radius: float) -> None:
         n = self.n_vehicles
         # slots are 12 m apart and jitter by 1 m either way: >= 10 m between cars
-        free = np.flatnonzero(self._far_from(self._slot_xy, clear, radius + 1.0))
+        slots = self._slot_xy @ np.array([1.0, 1j])
+        free = np.flatnonzero(self._far_from(slots, clear, radius + 1.0))
         if len(free) < n:
             raise ValueError(f"{self.town.name} has {len(free)} free places for {n} vehicles")
         pick = rng.choice(free, size=n, replace=False)
@@ -351,22 +359,34 @@ class Traffic:
         self._s = self._slot_s[pick] + rng.uniform(-1.0, 1.0, n)
         self._v0 = rng.uniform(*DESIRED_SPEED_KMH, n) / 3.6
         self._v = rng.uniform(0.0, 1.0, n) * self._v0
-        self._next = self._random_successors(rng, self._lane)
-        self._next2 = self._random_successors(rng, self._next)
-        self._prev = np.full(n, self._no_lane)
+        k = (rng.random(n) * self._succ_count[self._lane]).astype(int)
+        self._next = self._succ[self._lane, k]
+        k = (rng.random(n) * self._succ_count[self._next]).astype(int)
+        self._next2 = self._succ[self._next, k]
+        # junction slots: the connector a car holds (on it, just out of it, or granted)
+        self._held = np.full(n, self._no_lane)
         self._granted = np.zeros(n, dtype=bool)
         self._grant_time = np.zeros(n)
         self._request_time = np.full(n, np.inf)
-        # IDM columns: the car ahead, the ego, the nearest static obstacle (speed 0)
-        self._gaps = np.empty((n, 3))
-        self._obstacle_speeds = np.zeros((n, 3))
-        self._refresh_lane_cache()
-        self._vehicle_events()
+        self._waiting: list[int] = []
+        self._next_timer = np.inf
+        # per-car copies of lane properties, refreshed on a change of lane
+        self._len, self._len_next = np.empty(n), np.empty(n)
+        self._vmax2, self._approach2 = np.empty(n), np.empty(n)
+        self._row0, self._row_last = np.empty(n, dtype=int), np.empty(n, dtype=int)
+        self._path_offsets_t = np.empty((self._no_lane, n))
+        self._stop_s, self._event_s = np.empty(n), np.empty(n)
+        for i in range(n):
+            self._refresh_car(i)
+        # IDM rows: the car ahead, the ego, the nearest static obstacle (speed 0)
+        self._gaps = np.empty((3, n))
+        self._obstacle_speeds = np.zeros((3, n))
+        for lane in np.unique(self._lane):
+            self._ask_if_first(int(lane))
+        self._grant_slots()
+        for i in range(n):
+            self._refresh_car_slot(i)
         self._update_vehicle_poses()
-
-    def _random_successors(self, rng: np.random.Generator, lanes: np.ndarray) -> np.ndarray:
-        k = (rng.random(len(lanes)) * self._succ_count[lanes]).astype(int)
-        return self._succ[lanes, k]
 
     def _spawn_pedestrians(self, rng: np.random.Generator, clear: np.ndarray,
                            radius: float) -> None:
@@ -377,8 +397,8 @@ class Traffic:
         for _ in range(100):
             e = rng.choice(walk, size=2 * m + 8, p=weight)
             t = rng.uniform(0.0, 1.0, len(e)) * self._edge_len[e]
-            pos = self._edge_start[e] + t[:, None] * self._edge_dir[e]
-            ok = self._far_from(pos, clear, radius + WALK_OFFSET_M)
+            ok = self._far_from(self._edge_start[e] + t * self._edge_dir[e], clear,
+                                radius + WALK_OFFSET_M)
             edges.append(e[ok])
             ts.append(t[ok])
             if sum(len(x) for x in edges) >= m:
@@ -389,17 +409,26 @@ class Traffic:
         self._t = np.concatenate(ts)[:m]
         self._walk_speed = rng.uniform(*WALK_SPEED_MS, m)
         self._walk_offset = rng.uniform(-WALK_OFFSET_M, WALK_OFFSET_M, m)
+        self._speed_now = self._walk_speed.copy()  # 0 while waiting at a kerb
         self._wait_since = np.full(m, np.inf)
-        self._recheck_time = np.zeros(m)
-        self._box_blocked = np.empty(0, dtype=int)
-        self._refresh_edges(np.arange(m))
-        self._pxy = self._base + self._t[:, None] * self._dir
+        self._kerb_waiting: list[int] = []
+        self._next_recheck = np.inf
+        self._box_blocked: set[int] = set()
+        self._is_crossing = np.zeros(m, dtype=bool)
+        # per-pedestrian copies of edge properties, refreshed on a change of edge
+        self._base = np.empty(m, dtype=complex)
+        self._dir = np.empty(m, dtype=complex)
+        self._plen, self._event_t = np.empty(m), np.empty(m)
+        for i in range(m):
+            self._refresh_pedestrian(i)
+        self._refresh_crossing()
+        self._pz = self._base + self._t * self._dir
         self._update_crossing_obstacles()
 
     # -- stepping ---------------------------------------------------------------------
     def step(self, dt: float, ego_position: np.ndarray, ego_heading: float,
              ego_speed_ms: float) -> None:
-        """Advance everything by ``dt`` [s] around the ego at ``ego_position`` [m].
+        """Advance everything by ``dt`` [s] around the ego.
 
         Args:
             dt: time step [s].
@@ -410,319 +439,363 @@ class Traffic:
         if self.rng is None:
             raise RuntimeError("Traffic.step() before reset()")
         self.time_s += dt
-        ego = (float(ego_position[0]), float(ego_position[1]), float(np.cos(ego_heading)),
-               float(np.sin(ego_heading)), float(ego_speed_ms))
+        ego = (complex(ego_position[0], ego_position[1]),
+               complex(np.cos(ego_heading), -np.sin(ego_heading)), float(ego_speed_ms))
         if self.n_vehicles:
             self._step_vehicles(dt, ego)
         if self.n_pedestrians:
             self._step_pedestrians(dt, ego)
 
     # -- cars -------------------------------------------------------------------------
-    def _step_vehicles(self, dt: float, ego: tuple[float, float, float, float, float]) -> None:
+    def _step_vehicles(self, dt: float, ego: Ego) -> None:
         s, v = self._s, self._v
         gaps, speeds = self._gaps, self._obstacle_speeds
-        # the car ahead along this car's path on the lane graph
-        d = self._path_offsets[:, self._lane] + (s - s[:, None])
+        # the car ahead along each car's path on the lane graph: d[j, i] is how far car
+        # j is ahead of car i along i's path
+        d = self._path_offsets_t[self._lane] + (s[:, None] - s)
         d[d <= 0.0] = np.inf  # behind, or itself
-        lead = d.argmin(axis=1)
-        gaps[:, 0] = d.min(axis=1) - self.VEHICLE_LENGTH_M
-        speeds[:, 0] = v[lead]
-        gaps[:, 1], speeds[:, 1] = self._ego_gaps(ego)
+        gaps[0] = d.min(axis=0) - self.VEHICLE_LENGTH_M
+        speeds[0] = v[d.argmin(axis=0)]
+        self._ego_gaps(ego)
         # the stop line unless the junction ahead gave a slot, and crossing pedestrians
-        gaps[:, 2] = self._stop_s - s
+        np.subtract(self._stop_s, s, out=gaps[2])
         if self._cross_obstacle_lane.size:
-            dp = self._path_offsets[:, self._cross_obstacle_lane] + (
-                self._cross_obstacle_s - s[:, None])
+            dp = self._path_offsets_t[self._cross_obstacle_lane] + (
+                self._cross_obstacle_s[:, None] - s)
             dp[dp <= 0.0] = np.inf
             # from the front bumper to the pedestrian's edge, which may step aside
             reach = self.VEHICLE_LENGTH_M / 2 + self.PEDESTRIAN_RADIUS_M + WALK_OFFSET_M
-            np.minimum(gaps[:, 2], dp.min(axis=1) - reach, out=gaps[:, 2])
+            np.minimum(gaps[2], dp.min(axis=0) - reach, out=gaps[2])
         # IDM against every obstacle, the most constraining one wins
-        vc = v[:, None]
-        s_star = np.maximum(vc * (HEADWAY_S + (vc - speeds) * IDM_BRAKE_TERM_S2_M), 0.0)
+        s_star = (v - speeds) * IDM_BRAKE_TERM_S2_M
+        s_star += HEADWAY_S
+        s_star *= v
+        np.maximum(s_star, 0.0, out=s_star)
         s_star += MIN_GAP_M
-        interaction = np.max((s_star / np.maximum(gaps, 0.1)) ** 2, axis=1)
-        # the desired speed, lowered before a curved connector so as to enter it at its
-        # turning speed after braking at DECEL_MS2
+        s_star /= np.maximum(gaps, 0.1)
+        interaction = (s_star * s_star).max(axis=0)
+        # the desired speed, lowered before a curved connector so as to reach it at its
+        # turning speed braking at DECEL_MS2
         v_des2 = np.minimum(self._vmax2, self._approach2 - (2.0 * DECEL_MS2) * s)
-        acc = ACCEL_MS2 * (1.0 - (v * v / v_des2) ** 2 - interaction)
-        np.clip(acc, -MAX_DECEL_MS2, ACCEL_MS2, out=acc)
-        v_new = np.maximum(v + acc * dt, 0.0)
+        free = v * v / v_des2
+        acc = ACCEL_MS2 - ACCEL_MS2 * (free * free + interaction)  # <= ACCEL_MS2
+        v_new = v + np.maximum(acc, -MAX_DECEL_MS2) * dt
+        np.maximum(v_new, 0.0, out=v_new)
         # never closer than SAFETY_GAP_M to anything detected, even if braking falls short
         ds = np.minimum((v + v_new) * (0.5 * dt),
-                        np.maximum(gaps.min(axis=1) - SAFETY_GAP_M, 0.0))
-        self._v = np.minimum(v_new, ds / dt)
+                        np.maximum(gaps.min(axis=0) - SAFETY_GAP_M, 0.0))
+        self._v = np.minimum(v_new, ds * (1.0 / dt))
         s += ds
-        if self.time_s >= self._next_timer or (s >= self._event_s).any():
+        if (s >= self._event_s).any() or self.time_s >= self._next_timer:
             self._vehicle_events()
         self._update_vehicle_poses()
 
-    def _ego_gaps(self, ego: tuple[float, float, float, float, float]
-                  ) -> tuple[np.ndarray, np.ndarray]:
-        """Gap [m] from each car's front to the ego along the car's path, and the ego's
-        speed along the car's heading [m/s] (inf and 0 where the ego is not on the path)."""
-        ex, ey, ec, es, ev = ego
-        n = self.n_vehicles
-        gap, speed = np.full(n, np.inf), np.zeros(n)
+    def _ego_gaps(self, ego: Ego) -> None:
+        """IDM's ego row: the gap [m] from each car's front to the ego along the car's
+        path and the ego's speed along the car's heading [m/s] (inf and 0 off the path)."""
+        ez, erot, ev = ego
+        gaps, speeds = self._gaps[1], self._obstacle_speeds[1]
+        gaps[:] = np.inf
+        speeds[:] = 0.0
         half = self.VEHICLE_LENGTH_M / 2
         reach = half + EGO_LOOKAHEAD_STEP_M * EGO_LOOKAHEAD_SAMPLES + 3.0
-        near = np.flatnonzero(np.abs(self._xy - (ex, ey)).max(axis=1) < reach)
+        near = np.flatnonzero(np.abs(self._z - ez) < reach)
         if not near.size:
-            return gap, speed
+            return
         town = self.town
         # points of each near car's path, lane by lane: this one, the next, the one after
-        ahead = half + EGO_LOOKAHEAD_STEP_M * np.arange(EGO_LOOKAHEAD_SAMPLES)
-        sk = self._s[near, None] + ahead
+        sk = self._s[near, None] + self._lookahead
         length, length_next = self._len[near, None], self._len_next[near, None]
         on_lane, on_next = sk < length, sk < length + length_next
         lanes = np.where(on_lane, self._lane[near, None],
                          np.where(on_next, self._next[near, None], self._next2[near, None]))
         sk = np.where(on_lane, sk, np.where(on_next, sk - length, sk - length - length_next))
         k = np.minimum(np.rint(sk / SAMPLE_STEP_M).astype(int), town.sample_count[lanes] - 1)
-        pts = town.sample_points[town.sample_offset[lanes] + k]
-        dx, dy = pts[..., 0] - ex, pts[..., 1] - ey
-        hit = ((np.abs(dx * ec + dy * es) < half + EGO_CLEARANCE_M)
-               & (np.abs(dy * ec - dx * es) < self.VEHICLE_WIDTH_M / 2 + EGO_CLEARANCE_M))
+        local = (self._sample_z[town.sample_offset[lanes] + k] - ez) * erot
+        hit = ((np.abs(local.real) < half + EGO_CLEARANCE_M)
+               & (np.abs(local.imag) < self.VEHICLE_WIDTH_M / 2 + EGO_CLEARANCE_M))
         blocked = hit.any(axis=1)
         # the ego may reach back to the point before the first one it blocks
         first = hit.argmax(axis=1)
-        gap[near] = np.where(blocked, np.maximum(first - 1, 0) * EGO_LOOKAHEAD_STEP_M, np.inf)
-        h = self._heading[near]
-        speed[near] = ev * (np.cos(h) * ec + np.sin(h) * es)
-        return gap, speed
-
-    def _vehicle_events(self) -> None:
-        """Everything discrete (rare): lane changes, junction slots, per-lane caches."""
-        half = self.VEHICLE_LENGTH_M / 2
-        over = np.flatnonzero(self._s >= self._lane_len[self._lane])
-        for i in over:
-            while self._s[i] >= self._lane_len[self._lane[i]]:
-                self._s[i] -= self._lane_len[self._lane[i]]
-                self._prev[i] = self._lane[i]
-                self._lane[i] = self._next[i]
-                self._next[i] = self._next2[i]
-                after = int(self._next[i])
-                self._next2[i] = self._succ[after, self.rng.integers(self._succ_count[after])]
-                # a slot is used up on entering the node; the next road asks anew
-                self._granted[i] = False
-                self._request_time[i] = np.inf
-        lane, s = self._lane, self._s
-        on_road = self._lane_is_road[lane]
-        # a car that left a connector holds it until its rear is out of the node
-        release_s = half + 0.5
-        self._prev[on_road & (s >= release_s)] = self._no_lane
-        self._prev[~on_road] = self._no_lane
-        if len(over):
-            self._refresh_lane_cache()
-        self._update_slots(on_road)
-        length = self._len
-        request_s = length - REQUEST_DISTANCE_M
-        self._stop_s = np.where(on_road & ~self._granted,
-                                length - STOP_OBSTACLE_BEFORE_END_M - half, np.inf)
-        event = length.copy()
-        holding = self._prev != self._no_lane
-        event[holding] = release_s
-        asking = on_road & np.isinf(self._request_time) & (s < request_s)
-        event[asking] = np.minimum(event[asking], request_s[asking])
-        self._event_s = event
-
-    def _refresh_lane_cache(self) -> None:
-        """Per-car copies of lane properties, refreshed when a car changes lanes."""
-        lane, nxt = self._lane, self._next
-        n = self.n_vehicles
-        self._len = self._lane_len[lane]
-        self._len_next = self._lane_len[nxt]
-        self._vmax2 = np.minimum(self._v0, self._lane_vmax[lane]) ** 2
-        self._approach2 = self._lane_vmax[nxt] ** 2 + 2.0 * DECEL_MS2 * self._len
-        row = self.town.sample_offset[lane]
-        self._row0, self._row_last = row, row + self.town.sample_count[lane] - 1
-        # _path_offsets[i, b]: s on lane b minus this is the distance along car i's path
-        # from its lane's start (lanes it does not reach: inf)
-        offsets = self._path_offset[lane]
-        ar = np.arange(n)
-        offsets[ar, self._next2] = np.minimum(offsets[ar, self._next2],
-                                              self._len + self._len_next)
-        self._path_offsets = offsets
-
-    def _update_slots(self, on_road: np.ndarray) -> None:
-        """Junction slots: requests, withdrawals of unused slots, first-come grants."""
-        now = self.time_s
-        half = self.VEHICLE_LENGTH_M / 2
-        lane, nxt, s = self._lane, self._next, self._s
-        granted, request = self._granted, self._request_time
-        rem = self._len - s
-        can_stop = rem - STOP_OBSTACLE_BEFORE_END_M - half > 1.0
-        stale = granted & on_road & (now - self._grant_time >= GRANT_TIMEOUT_S)
-        # e.g. stuck behind the ego: let the others go and ask again; a car that can
-        # no longer stop keeps its slot for another while
-        granted[stale & can_stop] = False
-        request[stale & can_stop] = now
-        self._grant_time[stale & ~can_stop] = now
-        ahead = ((lane == lane[:, None]) & (s > s[:, None])).any(axis=1)
-        waiting = on_road & ~ahead & (rem < REQUEST_DISTANCE_M) & ~granted
-        request[waiting & np.isinf(request)] = now
-        w = np.flatnonzero(waiting)
-        if len(w):
-            # connectors in use: cars on them, cars whose rear is still in one and cars
-            # holding a slot for one
-            held = np.where(~on_road, lane, np.where(self._prev != self._no_lane, self._prev,
-                                                     np.where(granted, nxt, self._no_lane)))
-            wanted = nxt[w]
-            blocked = self._conflict[wanted[:, None], held].any(axis=1)
-            rw = request[w]
-            earlier = (rw < rw[:, None]) | ((rw == rw[:, None]) & (w < w[:, None]))
-            blocked |= ((self._conflict[wanted[:, None], wanted] & earlier).any(axis=1)
-                        & (now - rw < REQUEST_TIMEOUT_S))
-            taken: list[int] = []
-            # only timed-out requests can conflict among these: grant in request order
-            go = w[~blocked]
-            for i in go[np.lexsort((go, request[go]))]:
-                if not self._conflict[nxt[i], taken].any():
-                    taken.append(int(nxt[i]))
-                    granted[i] = True
-                    self._grant_time[i] = now
-        # when to look again if no car reaches an event point first
-        timers = np.concatenate([self._grant_time[granted & on_road] + GRANT_TIMEOUT_S,
-                                 request[waiting & ~granted] + REQUEST_TIMEOUT_S])
-        timers = timers[timers > now]
-        self._next_timer = float(timers.min()) if timers.size else np.inf
+        gaps[near] = np.where(blocked, np.maximum(first - 1, 0) * EGO_LOOKAHEAD_STEP_M, np.inf)
+        # cos of the heading difference: Re(u_car * exp(-i ego heading))
+        speeds[near] = ev * (self._u[near] * erot).real
 
     def _update_vehicle_poses(self) -> None:
         row = np.minimum(self._row0 + (self._s * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int),
                          self._row_last)
-        self._xy = self.town.sample_points[row]
-        self._heading = self.town.sample_headings[row]
+        self._row = row
+        self._z = self._sample_z[row]
+        self._u = self._sample_u[row]
+
+    # -- car events (rare) --------------------------------------------------------------
+    def _vehicle_events(self) -> None:
+        """Cars that passed an event point: lane ends, slot releases, slot requests; and
+        slot time-outs. Then the junctions hand out what slots they can."""
+        for i in np.flatnonzero(self._s >= self._event_s):
+            while self._s[i] >= self._event_s[i]:
+                self._car_event(int(i))
+        if self.time_s >= self._next_timer:
+            self._withdraw_unused_slots()
+        self._grant_slots()
+
+    def _car_event(self, i: int) -> None:
+        lane = int(self._lane[i])
+        if self._s[i] >= self._len[i]:  # onto the next lane of its path
+            self._s[i] -= self._len[i]
+            self._lane[i] = self._next[i]
+            self._next[i] = self._next2[i]
+            after = int(self._next[i])
+            self._next2[i] = self._succ[after, self.rng.integers(self._succ_count[after])]
+            if self._lane_is_road[lane]:  # entered the node: the slot is used up
+                self._granted[i] = False
+                self._ask_if_first(lane)  # the car behind may be first now
+            else:  # entered a road: it will ask for the junction at its end
+                self._request_time[i] = np.inf
+        elif self._lane_is_road[lane] and self._held[i] != self._no_lane \
+                and not self._granted[i]:  # the rear has left the node
+            self._held[i] = self._no_lane
+        elif self._ask_if_first(lane) != i:
+            # past the request point behind another car: it asks once first
+            self._request_time[i] = -np.inf
+        self._refresh_car(i)
+
+    def _ask_if_first(self, lane: int) -> int:
+        """Let the first car of a road lane ask for a slot if it is close enough to the
+        end; returns it (-1 if there is none)."""
+        on = np.flatnonzero(self._lane == lane)
+        if not on.size or not self._lane_is_road[lane]:
+            return -1
+        i = int(on[np.argmax(self._s[on])])
+        if (self._len[i] - self._s[i] <= REQUEST_DISTANCE_M and not self._granted[i]
+                and i not in self._waiting):
+            self._request_time[i] = self.time_s
+            self._waiting.append(i)
+        return i
+
+    def _refresh_car(self, i: int) -> None:
+        """Per-car copies of lane properties and the car's next event point."""
+        lane, nxt = self._lane[i], self._next[i]
+        length = self._lane_len[lane]
+        self._len[i] = length
+        self._len_next[i] = self._lane_len[nxt]
+        self._vmax2[i] = min(self._v0[i], self._lane_vmax[lane]) ** 2
+        self._approach2[i] = self._lane_vmax[nxt] ** 2 + 2.0 * DECEL_MS2 * length
+        row = self.town.sample_offset[lane]
+        self._row0[i], self._row_last[i] = row, row + self.town.sample_count[lane] - 1
+        # _path_offsets_t[b, i]: s on lane b minus this is the distance along car i's
+        # path from its lane's start (inf for lanes it does not reach)
+        offsets = self._path_offsets_t[:, i]
+        offsets[:] = self._path_offset[lane]
+        nxt2 = self._next2[i]
+        offsets[nxt2] = min(offsets[nxt2], length + self._len_next[i])
+        self._refresh_car_slot(i)
+
+    def _refresh_car_slot(self, i: int) -> None:
+        """The stop line and next event point of car ``i`` after a lane or slot change."""
+        length, s = self._len[i], self._s[i]
+        if not self._lane_is_road[self._lane[i]]:
+            self._stop_s[i] = np.inf
+            self._event_s[i] = length
+            return
+        self._stop_s[i] = np.inf if self._granted[i] else \
+            length - STOP_OBSTACLE_BEFORE_END_M - self.VEHICLE_LENGTH_M / 2
+        event = length
+        if self._held[i] != self._no_lane and not self._granted[i]:
+            event = RELEASE_AFTER_M
+        elif np.isposinf(self._request_time[i]) and not self._granted[i]:
+            event = max(length - REQUEST_DISTANCE_M, s)  # ask there (or now)
+        self._event_s[i] = event
+
+    def _withdraw_unused_slots(self) -> None:
+        """Slots not used for GRANT_TIMEOUT_S go back (the car asks again) unless the car
+        can no longer stop before the node."""
+        now = self.time_s
+        half = self.VEHICLE_LENGTH_M / 2
+        for i in np.flatnonzero(self._granted & (now - self._grant_time >= GRANT_TIMEOUT_S)):
+            stop_gap = self._len[i] - STOP_OBSTACLE_BEFORE_END_M - half - self._s[i]
+            if stop_gap > 1.0:
+                self._granted[i] = False
+                self._held[i] = self._no_lane
+                self._request_time[i] = now
+                self._waiting.append(int(i))
+                self._refresh_car_slot(i)
+            else:
+                self._grant_time[i] = now
+
+    def _grant_slots(self) -> None:
+        """Hand out slots to waiting cars, first come first served."""
+        now = self.time_s
+        if self._waiting:
+            held = [int(c) for c in self._held if c != self._no_lane]
+            refused: list[int] = []
+            for i in list(self._waiting):
+                c = int(self._next[i])
+                row = self._conflict[c]
+                patient = now - self._request_time[i] < REQUEST_TIMEOUT_S
+                if row[held].any() or (patient and row[refused].any()):
+                    refused.append(c)
+                    continue
+                self._waiting.remove(i)
+                self._granted[i] = True
+                self._grant_time[i] = now
+                self._held[i] = c
+                held.append(c)
+                self._refresh_car_slot(i)
+        # when to look at the slots again if no car reaches an event point first
+        timers = [self._grant_time[i] + GRANT_TIMEOUT_S for i in np.flatnonzero(self._granted)]
+        timers += [self._request_time[i] + REQUEST_TIMEOUT_S for i in self._waiting]
+        self._next_timer = min((t for t in timers if t > now), default=np.inf)
 
     # -- pedestrians --------------------------------------------------------------------
-    def _refresh_edges(self, idx: np.ndarray) -> None:
-        """Per-pedestrian copies of edge properties for pedestrians ``idx``."""
-        e = self._edge[idx]
-        if idx.size == self.n_pedestrians:  # all of them: allocate
-            self._dir = self._edge_dir[e]
-            self._base = self._edge_start[e] + self._walk_offset[:, None] * self._edge_right[e]
-            self._plen = self._edge_len[e]
-            self._pcross = self._edge_is_cross[e]
-            self._event_t = np.empty(self.n_pedestrians)
-        else:
-            self._dir[idx] = self._edge_dir[e]
-            self._base[idx] = (self._edge_start[e]
-                               + self._walk_offset[idx, None] * self._edge_right[e])
-            self._plen[idx] = self._edge_len[e]
-            self._pcross[idx] = self._edge_is_cross[e]
-        # the next point where something happens: the kerb of a crosswalk, or the end
-        at_kerb = self._pcross[idx] & (self._t[idx] <= KERB_T_M)
-        self._event_t[idx] = np.where(at_kerb, KERB_T_M, self._plen[idx])
-        self._crossing = np.flatnonzero(self._pcross & (self._t > KERB_T_M))
-
-    def _step_pedestrians(self, dt: float, ego: tuple[float, float, float, float, float]
-                          ) -> None:
+    def _step_pedestrians(self, dt: float, ego: Ego) -> None:
         t = self._t
-        t_new = t + self._walk_speed * dt
+        t_new = t + self._speed_now * dt
         hit = self._box_hits(t_new, ego)
         self._t = t_new
-        if hit.size or self._box_blocked.size:
-            self._wait_since[np.setdiff1d(self._box_blocked, hit)] = np.inf
-            t_new[hit] = t[hit]
+        if hit or self._box_blocked:
+            for i in self._box_blocked - hit:
+                self._wait_since[i] = np.inf
+            idx = np.fromiter(hit, dtype=int, count=len(hit))
+            t_new[idx] = t[idx]
             self._box_blocked = hit
-            self._stall(hit)
-        ev = np.flatnonzero(self._t > self._event_t)
+            self._stall(idx)
+        if self.time_s >= self._next_recheck:
+            self._recheck_kerbs(ego)
+        ev = np.flatnonzero(t_new > self._event_t)
         if ev.size:
             self._pedestrian_events(ev, ego)
-        self._pxy = self._base + self._t[:, None] * self._dir
+        self._pz = self._base + self._t * self._dir
         self._update_crossing_obstacles()
 
-    def _box_hits(self, t_new: np.ndarray, ego: tuple[float, float, float, float, float]
-                  ) -> np.ndarray:
+    def _box_hits(self, t_new: np.ndarray, ego: Ego) -> set[int]:
         """Pedestrians whose next position would be in a car box: the ego's anywhere,
         the other cars' on crosswalks (the only place pedestrians meet them)."""
-        ex, ey, ec, es, _ = ego
-        reach = self.VEHICLE_LENGTH_M / 2 + 1.5
-        idx = np.flatnonzero(np.abs(self._pxy - (ex, ey)).max(axis=1) < reach)
-        hits = [np.empty(0, dtype=int)]
-        if idx.size:
-            pos = self._base[idx] + np.minimum(t_new[idx], self._plen[idx])[:, None] * \
-                self._dir[idx]
-            hits.append(idx[self._in_box(pos, ex, ey, ec, es)])
+        ez, erot, _ = ego
+        pad = self.PEDESTRIAN_RADIUS_M + PEDESTRIAN_BOX_MARGIN_M
+        half_l, half_w = self.VEHICLE_LENGTH_M / 2 + pad, self.VEHICLE_WIDTH_M / 2 + pad
+        hits: set[int] = set()
+        near = np.flatnonzero(np.abs(self._pz - ez) < half_l + 1.0)
+        if near.size:
+            local = (self._base[near] + t_new[near] * self._dir[near] - ez) * erot
+            inside = (np.abs(local.real) < half_l) & (np.abs(local.imag) < half_w)
+            hits.update(near[inside].tolist())
         c = self._crossing
         if c.size and self.n_vehicles:
-            pos = self._base[c] + t_new[c, None] * self._dir[c]
-            h = self._heading
-            inside = self._in_box(pos[:, None], self._xy[:, 0], self._xy[:, 1], np.cos(h),
-                                  np.sin(h))
-            hits.append(c[inside.any(axis=1)])
-        return np.unique(np.concatenate(hits)) if len(hits) > 2 else hits[-1]
-
-    def _in_box(self, p: np.ndarray, cx: np.ndarray | float, cy: np.ndarray | float,
-                hc: np.ndarray | float, hs: np.ndarray | float) -> np.ndarray:
-        """Whether points ``p`` (..., 2) are within a pedestrian radius and margin of car
-        boxes centred at (cx, cy) [m] with heading cosine/sine (hc, hs), broadcast."""
-        dx, dy = p[..., 0] - cx, p[..., 1] - cy
-        pad = self.PEDESTRIAN_RADIUS_M + PEDESTRIAN_BOX_MARGIN_M
-        return ((np.abs(dx * hc + dy * hs) < self.VEHICLE_LENGTH_M / 2 + pad)
-                & (np.abs(dy * hc - dx * hs) < self.VEHICLE_WIDTH_M / 2 + pad))
+            close = np.abs(self._pz[c, None] - self._z) < half_l + 1.0
+            if close.any():
+                p, q = np.nonzero(close)
+                i = c[p]
+                local = (self._base[i] + t_new[i] * self._dir[i] - self._z[q]) * \
+                    self._u[q].conj()
+                inside = (np.abs(local.real) < half_l) & (np.abs(local.imag) < half_w)
+                hits.update(i[inside].tolist())
+        return hits
 
     def _stall(self, idx: np.ndarray) -> None:
-        """Pedestrians ``idx`` could not move: note since when, turn round if too long."""
-        since = np.minimum(self._wait_since[idx], self.time_s)
-        self._wait_since[idx] = since
-        back = idx[self.time_s - since >= TURN_BACK_AFTER_S]
-        if back.size:
-            self._edge[back] ^= 1  # edges 2k and 2k + 1 are reverses of each other
-            self._t[back] = self._edge_len[self._edge[back]] - self._t[back]
-            self._wait_since[back] = np.inf
-            self._refresh_edges(back)
-
-    def _pedestrian_events(self, ev: np.ndarray,
-                           ego: tuple[float, float, float, float, float]) -> None:
-        """Pedestrians ``ev`` reach a kerb or a segment end this step (rare)."""
+        """Pedestrians ``idx`` could not move on: note since when, turn round if too long."""
         now = self.time_s
+        since = np.minimum(self._wait_since[idx], now)
+        self._wait_since[idx] = since
+        turned = False
+        for i in idx[now - since >= TURN_BACK_AFTER_S]:
+            self._edge[i] ^= 1  # edges 2k and 2k + 1 are reverses of each other
+            self._t[i] = self._edge_len[self._edge[i]] - self._t[i]
+            self._wait_since[i] = np.inf
+            self._speed_now[i] = self._walk_speed[i]
+            if i in self._kerb_waiting:
+                self._kerb_waiting.remove(i)
+            # having turned on a crosswalk, it walks off it without stopping
+            self._refresh_pedestrian(i, decided=True)
+            self._box_blocked.discard(int(i))
+            turned = True
+        if turned:
+            self._refresh_crossing()
+
+    def _pedestrian_events(self, ev: np.ndarray, ego: Ego) -> None:
+        """Pedestrians ``ev`` reach a kerb or a segment end this step."""
         t = self._t
-        kerb = ev[self._pcross[ev] & (self._event_t[ev] < self._plen[ev])]
-        if kerb.size:
-            # rechecking a waiting pedestrian's crossing twice a second is enough
-            due = now >= self._recheck_time[kerb]
-            busy = np.zeros(kerb.size, dtype=bool)
-            busy[due] = self._crossing_busy(kerb[due], ego)
-            wait = kerb[~due | busy]
-            t[wait] = KERB_T_M
-            self._recheck_time[kerb[busy]] = now + KERB_RECHECK_S
-            go = kerb[due & ~busy]
-            self._wait_since[go] = np.inf
-            self._event_t[go] = self._plen[go]
-            self._stall(kerb[busy])
-        ends = ev[t[ev] >= self._plen[ev]]
+        at_end = t[ev] >= self._plen[ev]
+        ends, kerb = ev[at_end], ev[~at_end]
         for i in ends:
             while t[i] >= self._edge_len[self._edge[i]]:
                 e = int(self._edge[i])
                 t[i] -= self._edge_len[e]
                 self._edge[i] = self._edge_succ[e, self.rng.integers(self._edge_succ_count[e])]
-        self._refresh_edges(np.union1d(ends, kerb))
+            self._refresh_pedestrian(i)
+        if kerb.size:
+            busy = self._crossing_busy(kerb, ego)
+            self._wait_at_kerb(kerb[busy])
+            for i in kerb[~busy]:
+                self._refresh_pedestrian(i, decided=True)
+        self._refresh_crossing()
 
-    def _crossing_busy(self, idx: np.ndarray, ego: tuple[float, float, float, float, float]
-                       ) -> np.ndarray:
+    def _wait_at_kerb(self, idx: np.ndarray) -> None:
+        self._t[idx] = KERB_T_M
+        self._speed_now[idx] = 0.0
+        self._event_t[idx] = np.inf
+        for i in idx.tolist():
+            if i not in self._kerb_waiting:
+                self._kerb_waiting.append(i)
+        if idx.size:
+            self._next_recheck = min(self._next_recheck, self.time_s + KERB_RECHECK_S)
+            self._stall(idx)
+
+    def _recheck_kerbs(self, ego: Ego) -> None:
+        """Pedestrians waiting at kerbs look again: go if the crossing is clear."""
+        idx = np.array(self._kerb_waiting, dtype=int)
+        self._kerb_waiting = []
+        self._next_recheck = np.inf
+        if not idx.size:
+            return
+        busy = self._crossing_busy(idx, ego)
+        for i in idx[~busy]:
+            self._speed_now[i] = self._walk_speed[i]
+            self._wait_since[i] = np.inf
+            self._refresh_pedestrian(i, decided=True)
+        self._refresh_crossing()
+        self._wait_at_kerb(idx[busy])
+
+    def _crossing_busy(self, idx: np.ndarray, ego: Ego) -> np.ndarray:
         """For pedestrians ``idx`` at a kerb, whether a car (or the ego) is close to the
         crossing ahead of them."""
-        xy = np.vstack([self._xy, [ego[:2]]])
-        speed = np.append(self._v, ego[4])
-        e = self._edge[idx]
-        across = self._edge_dir[e]  # the crosswalk runs across the road
-        rel = xy[None] - (self._edge_start[e] + SIDEWALK_OFFSET_M * across)[:, None]
-        along_road = np.abs(rel[..., 0] * across[:, None, 1] - rel[..., 1] * across[:, None, 0])
-        across_road = np.abs(rel[..., 0] * across[:, None, 0] + rel[..., 1] * across[:, None, 1])
+        z = np.append(self._z, ego[0]) if self.n_vehicles else np.array([ego[0]])
+        speed = np.append(self._v, ego[2]) if self.n_vehicles else np.array([ego[2]])
+        across = self._edge_dir[self._edge[idx]]  # the crosswalk runs across the road
+        mid = self._edge_start[self._edge[idx]] + SIDEWALK_OFFSET_M * across
+        local = (z - mid[:, None]) * across.conj()[:, None]  # real: across the road
         limit = self.VEHICLE_LENGTH_M / 2 + CROSSING_CLEAR_M + CROSSING_CLEAR_TIME_S * speed
-        return ((along_road < limit) & (across_road < SIDEWALK_OFFSET_M + 2.0)).any(axis=1)
+        close = (np.abs(local.imag) < limit) & (np.abs(local.real) < SIDEWALK_OFFSET_M + 2.0)
+        return close.any(axis=1)
+
+    def _refresh_pedestrian(self, i: int, decided: bool = False) -> None:
+        """Per-pedestrian copies of edge properties and its next event point (the kerb
+        of a crosswalk it has not yet decided to cross, else the segment end)."""
+        e = self._edge[i]
+        self._dir[i] = self._edge_dir[e]
+        self._base[i] = self._edge_start[e] + self._walk_offset[i] * 1j * self._edge_dir[e]
+        self._plen[i] = self._edge_len[e]
+        cross = self._edge_is_cross[e]
+        self._is_crossing[i] = cross and decided
+        self._event_t[i] = KERB_T_M if cross and not decided else self._plen[i]
+
+    def _refresh_crossing(self) -> None:
+        """The pedestrians allowed onto a crosswalk and the lanes it crosses."""
+        c = np.flatnonzero(self._is_crossing)
+        self._crossing = c
+        self._crossing_lanes = self._edge_cross_lanes[self._edge[c]].ravel()
+        self._crossing_s = self._edge_cross_s[self._edge[c]]
 
     def _update_crossing_obstacles(self) -> None:
-        """Lanes and s [m] that pedestrians on crosswalks block, for the next car step."""
+        """Lanes and s [m] that crossing pedestrians block, for the next car step."""
         c = self._crossing
         if not c.size:
-            self._cross_obstacle_lane = np.empty(0, dtype=int)
-            self._cross_obstacle_s = np.empty(0)
+            self._cross_obstacle_lane = self._cross_obstacle_s = np.empty(0)
             return
-        e = self._edge[c]
         occupied = np.abs(self._t[c, None] - self._cross_lane_t) < PEDESTRIAN_CORRIDOR_M
-        self._cross_obstacle_lane = self._edge_cross_lanes[e][occupied]
-        self._cross_obstacle_s = self._edge_cross_s[e][occupied]
+        # a lane not occupied gets a point far behind every car, which cars ignore
+        self._cross_obstacle_lane = self._crossing_lanes
+        self._cross_obstacle_s = np.where(occupied, self._crossing_s, -1e9).ravel()
 
     # -- outputs ----------------------------------------------------------------------
     def vehicle_boxes(self) -> np.ndarray:
@@ -730,7 +803,9 @@ class Traffic:
         n = self.n_vehicles
         if not n:
             return np.zeros((0, 5))
-        return np.column_stack([self._xy, self._heading, np.full(n, self.VEHICLE_LENGTH_M),
+        return np.column_stack([self._z.real, self._z.imag,
+                                self.town.sample_headings[self._row],
+                                np.full(n, self.VEHICLE_LENGTH_M),
                                 np.full(n, self.VEHICLE_WIDTH_M)])
 
     def pedestrian_dots(self) -> np.ndarray:
@@ -738,7 +813,8 @@ class Traffic:
         m = self.n_pedestrians
         if not m:
             return np.zeros((0, 3))
-        return np.column_stack([self._pxy, np.full(m, self.PEDESTRIAN_RADIUS_M)])
+        return np.column_stack([self._pz.real, self._pz.imag,
+                                np.full(m, self.PEDESTRIAN_RADIUS_M)])
 
     def vehicle_speeds_ms(self) -> np.ndarray:
         """(n,) speed [m/s] of every car."""

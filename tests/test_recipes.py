@@ -1,0 +1,58 @@
+"""Every recipe runs for real, tiny, in a subprocess, and leaves its files on disk."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow
+
+
+def _run(recipe: str, *overrides: str) -> str:
+    result = subprocess.run([sys.executable, f"recipes/{recipe}", *overrides], cwd=ROOT,
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result.stdout
+
+
+def test_drive_writes_a_video(tmp_path):
+    out = _run("drive.py", "max_steps=40", "frame_every=4", f"hydra.run.dir={tmp_path}")
+    assert "success" in out
+    gif = Image.open(tmp_path / "episode.gif")
+    assert gif.n_frames == 11  # the reset frame and every 4th of 40 steps
+    assert gif.size[0] > gif.size[1]  # camera view beside the overview
+
+
+def test_drive_random_in_the_new_town(tmp_path):
+    _run("drive.py", "driver=random", "max_steps=20", "env.base_env.config.town=town2",
+         "env.base_env.config.weather=SoftRainSunset", f"hydra.run.dir={tmp_path}")
+    assert (tmp_path / "episode.gif").stat().st_size > 0
+
+
+def test_drive_rejects_an_unknown_driver(tmp_path):
+    result = subprocess.run([sys.executable, "recipes/drive.py", "driver=human",
+                             f"hydra.run.dir={tmp_path}"], cwd=ROOT, capture_output=True,
+                            text=True, timeout=300)
+    assert result.returncode != 0 and "unknown driver 'human'" in result.stderr
+
+
+def test_bench_env_prints_the_table_and_writes_json(tmp_path):
+    out = _run("bench_env.py", "stock_steps=20", "town_steps=100", "collector_frames=400",
+               "num_envs=2", f"hydra.run.dir={tmp_path}")
+    assert "(c) / (a) =" in out
+    figures = json.loads((tmp_path / "bench_env.json").read_text())["steps_per_s"]
+    assert set(figures) == {"stock_intersection", "empty_town", "navigation_dynamic",
+                            "navigation_dynamic_collector"}
+    assert all(v > 0 for v in figures.values())
+
+
+def test_render_sheets_writes_the_pngs(tmp_path):
+    _run("render_sheets.py", f"out_dir={tmp_path}", f"hydra.run.dir={tmp_path / 'run'}")
+    weathers = Image.open(tmp_path / "weathers.png")
+    assert weathers.size[0] > weathers.size[1] and (tmp_path / "towns.png").exists()
