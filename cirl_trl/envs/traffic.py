@@ -36,6 +36,7 @@ Pedestrians
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -74,9 +75,8 @@ STOP_OBSTACLE_BEFORE_END_M = CROSSWALK_FROM_NODE_M - NODE_HALF_SIZE_M
 stopped car, so with ``MIN_GAP_M`` it stops before the crosswalk [m]."""
 REQUEST_DISTANCE_M = 30.0
 """The first car of a lane asks for a junction slot this far before the lane end [m]."""
-RELEASE_AFTER_M = 4.5 / 2 + 0.5
-"""A car keeps the slot of a connector until this far into the next lane (its rear has
-left the node) [m]."""
+RELEASE_MARGIN_M = 0.5
+"""A car keeps the slot of a connector until its rear is this far out of the node [m]."""
 CONFLICT_DISTANCE_M = 3.0
 """Connectors of a node whose centre lines come closer than this conflict [m]
 (crossings and merges are at 0 m, opposite left turns at 2.6 m, opposite lanes at 4 m)."""
@@ -85,6 +85,7 @@ GRANT_TIMEOUT_S = 8.0
 REQUEST_TIMEOUT_S = 20.0
 """A request waiting this long no longer yields to older conflicting requests [s]."""
 EGO_LOOKAHEAD_STEP_M = 1.5
+"""Spacing of the points of its path where a car looks for the ego [m]."""
 EGO_LOOKAHEAD_SAMPLES = 18
 """A car checks the ego box at this many points of its path, from its front bumper on."""
 EGO_CLEARANCE_M = 1.4
@@ -94,6 +95,7 @@ PEDESTRIAN_CORRIDOR_M = 1.8
 
 # -- pedestrians ------------------------------------------------------------------------
 WALK_SPEED_MS = (1.0, 1.6)
+"""Range of the per-pedestrian walking speed [m/s]."""
 SIDEWALK_OFFSET_M = LANE_WIDTH_M + SIDEWALK_WIDTH_M / 2
 """Lateral distance of a sidewalk centre line from its road's centre line [m]."""
 WALK_OFFSET_M = 0.3
@@ -105,6 +107,7 @@ CROSSING_CLEAR_M = 8.0
 """A pedestrian waits at the kerb while a car's nearer end is closer than this (plus
 ``CROSSING_CLEAR_TIME_S`` at the car's speed) to the crossing, along the road [m]."""
 CROSSING_CLEAR_TIME_S = 1.0
+"""See ``CROSSING_CLEAR_M`` [s]."""
 KERB_RECHECK_S = 0.5
 """A pedestrian waiting at a kerb looks again after this long [s]."""
 PEDESTRIAN_BOX_MARGIN_M = 0.2
@@ -154,13 +157,24 @@ class Traffic:
         self.time_s = 0.0
         self._sample_z = town.sample_points[:, 0] + 1j * town.sample_points[:, 1]
         self._sample_u = np.exp(1j * town.sample_headings)
-        self._lookahead = (self.VEHICLE_LENGTH_M / 2
-                           + EGO_LOOKAHEAD_STEP_M * np.arange(EGO_LOOKAHEAD_SAMPLES))
+        # a car's path is its lane, next and next-but-one lanes back to back, as rows of
+        # the sample table (a lane's last sample is the next one's first)
+        self._lane_rows = [np.arange(o, o + k - 1)
+                           for o, k in zip(town.sample_offset, town.sample_count, strict=True)]
+        self._longest_path = max(
+            len(self._lane_rows[a]) + len(self._lane_rows[b]) + len(self._lane_rows[c])
+            for a in range(len(town.lanes)) for b in town.successors[a]
+            for c in town.successors[b])
+        # sample steps from a car's centre to the points where it looks for the ego
+        self._lookahead_k = np.rint((self.VEHICLE_LENGTH_M / 2 + EGO_LOOKAHEAD_STEP_M
+                                     * np.arange(EGO_LOOKAHEAD_SAMPLES)) / SAMPLE_STEP_M
+                                    ).astype(int)
         self._build_lane_tables()
         self._build_sidewalks()
 
     # -- static tables ----------------------------------------------------------------
     def _build_lane_tables(self) -> None:
+        """Lane graph tables for the cars: successors, path offsets, speeds, conflicts."""
         town = self.town
         n = len(town.lanes)
         if any(not succ for succ in town.successors):
@@ -206,6 +220,7 @@ class Traffic:
         self._slot_xy = town.pose_on_lane(self._slot_lane, self._slot_s)[0]
 
     def _lane_points(self, lane: int) -> np.ndarray:
+        """The samples of a lane's centre line, x + iy [m]."""
         start = self.town.sample_offset[lane]
         return self._sample_z[start:start + self.town.sample_count[lane]]
 
@@ -344,6 +359,7 @@ class Traffic:
 
     @staticmethod
     def _far_from(points: np.ndarray, clear: np.ndarray, radius: float) -> np.ndarray:
+        """Whether points (x + iy [m]) are at least ``radius`` [m] from all of ``clear``."""
         return np.all(np.abs(points[:, None] - clear) >= radius, axis=1)
 
     def _spawn_vehicles(self, rng: np.random.Generator, clear: np.ndarray,
@@ -375,16 +391,18 @@ class Traffic:
         self._vmax2, self._approach2 = np.empty(n), np.empty(n)
         self._row0, self._row_last = np.empty(n, dtype=int), np.empty(n, dtype=int)
         self._path_offsets_t = np.empty((self._no_lane, n))
+        self._path_rows = np.empty((n, self._longest_path), dtype=int)
         self._stop_s, self._event_s = np.empty(n), np.empty(n)
         for i in range(n):
             self._refresh_car(i)
-        # IDM rows: the car ahead, the ego, the nearest static obstacle (speed 0)
-        self._gaps = np.empty((3, n))
+        # IDM rows: what is ahead on the lanes, the ego, the stop line
+        self._gaps = np.full((3, n), np.inf)
         self._obstacle_speeds = np.zeros((3, n))
+        self._ego_seen = False
         for lane in np.unique(self._lane):
             self._ask_if_first(int(lane))
         self._grant_slots()
-        for i in range(n):
+        for i in range(n):  # the cars that asked need no request point any more
             self._refresh_car_slot(i)
         self._update_vehicle_poses()
 
@@ -440,7 +458,7 @@ class Traffic:
             raise RuntimeError("Traffic.step() before reset()")
         self.time_s += dt
         ego = (complex(ego_position[0], ego_position[1]),
-               complex(np.cos(ego_heading), -np.sin(ego_heading)), float(ego_speed_ms))
+               complex(math.cos(ego_heading), -math.sin(ego_heading)), float(ego_speed_ms))
         if self.n_vehicles:
             self._step_vehicles(dt, ego)
         if self.n_pedestrians:
@@ -448,24 +466,23 @@ class Traffic:
 
     # -- cars -------------------------------------------------------------------------
     def _step_vehicles(self, dt: float, ego: Ego) -> None:
+        """IDM along the lanes, then the events of the cars that passed an event point."""
         s, v = self._s, self._v
         gaps, speeds = self._gaps, self._obstacle_speeds
-        # the car ahead along each car's path on the lane graph: d[j, i] is how far car
-        # j is ahead of car i along i's path
-        d = self._path_offsets_t[self._lane] + (s[:, None] - s)
+        # what is ahead along each car's path on the lane graph: the other cars and the
+        # pedestrians on crosswalks; d[j, i] is how far obstacle j is ahead of car i
+        lanes, at, obstacle_v = self._lane, s, v
+        if self._cross_obstacle_lane.size:
+            lanes = np.concatenate((lanes, self._cross_obstacle_lane))
+            at = np.concatenate((s, self._cross_obstacle_s))
+            obstacle_v = np.concatenate((v, np.zeros(self._cross_obstacle_lane.size)))
+        d = self._path_offsets_t[lanes] + (at[:, None] - s)
         d[d <= 0.0] = np.inf  # behind, or itself
         gaps[0] = d.min(axis=0) - self.VEHICLE_LENGTH_M
-        speeds[0] = v[d.argmin(axis=0)]
+        speeds[0] = obstacle_v[d.argmin(axis=0)]
         self._ego_gaps(ego)
-        # the stop line unless the junction ahead gave a slot, and crossing pedestrians
+        # the stop line unless the junction ahead gave a slot
         np.subtract(self._stop_s, s, out=gaps[2])
-        if self._cross_obstacle_lane.size:
-            dp = self._path_offsets_t[self._cross_obstacle_lane] + (
-                self._cross_obstacle_s[:, None] - s)
-            dp[dp <= 0.0] = np.inf
-            # from the front bumper to the pedestrian's edge, which may step aside
-            reach = self.VEHICLE_LENGTH_M / 2 + self.PEDESTRIAN_RADIUS_M + WALK_OFFSET_M
-            np.minimum(gaps[2], dp.min(axis=0) - reach, out=gaps[2])
         # IDM against every obstacle, the most constraining one wins
         s_star = (v - speeds) * IDM_BRAKE_TERM_S2_M
         s_star += HEADWAY_S
@@ -480,12 +497,13 @@ class Traffic:
         free = v * v / v_des2
         acc = ACCEL_MS2 - ACCEL_MS2 * (free * free + interaction)  # <= ACCEL_MS2
         v_new = v + np.maximum(acc, -MAX_DECEL_MS2) * dt
+        # never closer than SAFETY_GAP_M to anything detected, even if braking falls
+        # short (semi-implicit Euler: the step is taken at the new speed)
+        room = gaps.min(axis=0) - SAFETY_GAP_M
+        np.minimum(v_new, room * (1.0 / dt), out=v_new)
         np.maximum(v_new, 0.0, out=v_new)
-        # never closer than SAFETY_GAP_M to anything detected, even if braking falls short
-        ds = np.minimum((v + v_new) * (0.5 * dt),
-                        np.maximum(gaps.min(axis=0) - SAFETY_GAP_M, 0.0))
-        self._v = np.minimum(v_new, ds * (1.0 / dt))
-        s += ds
+        self._v = v_new
+        s += v_new * dt
         if (s >= self._event_s).any() or self.time_s >= self._next_timer:
             self._vehicle_events()
         self._update_vehicle_poses()
@@ -495,33 +513,33 @@ class Traffic:
         path and the ego's speed along the car's heading [m/s] (inf and 0 off the path)."""
         ez, erot, ev = ego
         gaps, speeds = self._gaps[1], self._obstacle_speeds[1]
-        gaps[:] = np.inf
-        speeds[:] = 0.0
+        if self._ego_seen:
+            gaps[:] = np.inf
+            speeds[:] = 0.0
+            self._ego_seen = False
         half = self.VEHICLE_LENGTH_M / 2
         reach = half + EGO_LOOKAHEAD_STEP_M * EGO_LOOKAHEAD_SAMPLES + 3.0
         near = np.flatnonzero(np.abs(self._z - ez) < reach)
         if not near.size:
             return
-        town = self.town
-        # points of each near car's path, lane by lane: this one, the next, the one after
-        sk = self._s[near, None] + self._lookahead
-        length, length_next = self._len[near, None], self._len_next[near, None]
-        on_lane, on_next = sk < length, sk < length + length_next
-        lanes = np.where(on_lane, self._lane[near, None],
-                         np.where(on_next, self._next[near, None], self._next2[near, None]))
-        sk = np.where(on_lane, sk, np.where(on_next, sk - length, sk - length - length_next))
-        k = np.minimum(np.rint(sk / SAMPLE_STEP_M).astype(int), town.sample_count[lanes] - 1)
-        local = (self._sample_z[town.sample_offset[lanes] + k] - ez) * erot
+        # the path points from each near car's front bumper on
+        k0 = (self._s[near] * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int)
+        rows = self._path_rows[near[:, None], k0[:, None] + self._lookahead_k]
+        local = (self._sample_z[rows] - ez) * erot
         hit = ((np.abs(local.real) < half + EGO_CLEARANCE_M)
                & (np.abs(local.imag) < self.VEHICLE_WIDTH_M / 2 + EGO_CLEARANCE_M))
         blocked = hit.any(axis=1)
-        # the ego may reach back to the point before the first one it blocks
-        first = hit.argmax(axis=1)
-        gaps[near] = np.where(blocked, np.maximum(first - 1, 0) * EGO_LOOKAHEAD_STEP_M, np.inf)
-        # cos of the heading difference: Re(u_car * exp(-i ego heading))
-        speeds[near] = ev * (self._u[near] * erot).real
+        if blocked.any():
+            self._ego_seen = True
+            on = near[blocked]
+            # the ego may reach back to the point before the first one it blocks
+            first = hit[blocked].argmax(axis=1)
+            gaps[on] = np.maximum(first - 1, 0) * EGO_LOOKAHEAD_STEP_M
+            # cos of the heading difference: Re(u_car * exp(-i ego heading))
+            speeds[on] = ev * (self._u[on] * erot).real
 
     def _update_vehicle_poses(self) -> None:
+        """Centres and heading unit vectors of the cars from their lane positions."""
         row = np.minimum(self._row0 + (self._s * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int),
                          self._row_last)
         self._row = row
@@ -540,6 +558,7 @@ class Traffic:
         self._grant_slots()
 
     def _car_event(self, i: int) -> None:
+        """Car ``i`` reached its event point: a lane end, a slot release or a request."""
         lane = int(self._lane[i])
         if self._s[i] >= self._len[i]:  # onto the next lane of its path
             self._s[i] -= self._len[i]
@@ -552,13 +571,15 @@ class Traffic:
                 self._ask_if_first(lane)  # the car behind may be first now
             else:  # entered a road: it will ask for the junction at its end
                 self._request_time[i] = np.inf
-        elif self._lane_is_road[lane] and self._held[i] != self._no_lane \
+            self._refresh_car(i)
+            return
+        if self._lane_is_road[lane] and self._held[i] != self._no_lane \
                 and not self._granted[i]:  # the rear has left the node
             self._held[i] = self._no_lane
         elif self._ask_if_first(lane) != i:
             # past the request point behind another car: it asks once first
             self._request_time[i] = -np.inf
-        self._refresh_car(i)
+        self._refresh_car_slot(i)
 
     def _ask_if_first(self, lane: int) -> int:
         """Let the first car of a road lane ask for a slot if it is close enough to the
@@ -589,6 +610,9 @@ class Traffic:
         offsets[:] = self._path_offset[lane]
         nxt2 = self._next2[i]
         offsets[nxt2] = min(offsets[nxt2], length + self._len_next[i])
+        rows = np.concatenate([self._lane_rows[ln] for ln in (lane, nxt, nxt2)])
+        self._path_rows[i, :len(rows)] = rows
+        self._path_rows[i, len(rows):] = rows[-1]
         self._refresh_car_slot(i)
 
     def _refresh_car_slot(self, i: int) -> None:
@@ -602,7 +626,7 @@ class Traffic:
             length - STOP_OBSTACLE_BEFORE_END_M - self.VEHICLE_LENGTH_M / 2
         event = length
         if self._held[i] != self._no_lane and not self._granted[i]:
-            event = RELEASE_AFTER_M
+            event = self.VEHICLE_LENGTH_M / 2 + RELEASE_MARGIN_M
         elif np.isposinf(self._request_time[i]) and not self._granted[i]:
             event = max(length - REQUEST_DISTANCE_M, s)  # ask there (or now)
         self._event_s[i] = event
@@ -626,29 +650,34 @@ class Traffic:
     def _grant_slots(self) -> None:
         """Hand out slots to waiting cars, first come first served."""
         now = self.time_s
-        if self._waiting:
-            held = [int(c) for c in self._held if c != self._no_lane]
-            refused: list[int] = []
-            for i in list(self._waiting):
-                c = int(self._next[i])
-                row = self._conflict[c]
-                patient = now - self._request_time[i] < REQUEST_TIMEOUT_S
-                if row[held].any() or (patient and row[refused].any()):
-                    refused.append(c)
-                    continue
-                self._waiting.remove(i)
-                self._granted[i] = True
-                self._grant_time[i] = now
-                self._held[i] = c
-                held.append(c)
-                self._refresh_car_slot(i)
-        # when to look at the slots again if no car reaches an event point first
-        timers = [self._grant_time[i] + GRANT_TIMEOUT_S for i in np.flatnonzero(self._granted)]
-        timers += [self._request_time[i] + REQUEST_TIMEOUT_S for i in self._waiting]
-        self._next_timer = min((t for t in timers if t > now), default=np.inf)
+        if not self._waiting:  # nothing to do, nor any reason to withdraw a slot
+            self._next_timer = np.inf
+            return
+        held = self._held[self._held != self._no_lane].tolist()
+        refused: list[int] = []
+        for i in list(self._waiting):
+            c = int(self._next[i])
+            row = self._conflict[c]
+            patient = now - self._request_time[i] < REQUEST_TIMEOUT_S
+            if row[held].any() or (patient and row[refused].any()):
+                refused.append(c)
+                continue
+            self._waiting.remove(i)
+            self._granted[i] = True
+            self._grant_time[i] = now
+            self._held[i] = c
+            held.append(c)
+            self._refresh_car_slot(i)
+        # look at the slots again when a slot has gone unused or a request waited too
+        # long, unless a car reaches an event point first
+        timers = (self._grant_time[self._granted] + GRANT_TIMEOUT_S).tolist()
+        timers += [t for t in (self._request_time[self._waiting] + REQUEST_TIMEOUT_S).tolist()
+                   if t > now]
+        self._next_timer = min(timers, default=np.inf)
 
     # -- pedestrians --------------------------------------------------------------------
     def _step_pedestrians(self, dt: float, ego: Ego) -> None:
+        """Walk on, except into a car box or onto a busy crossing; then the events."""
         t = self._t
         t_new = t + self._speed_now * dt
         hit = self._box_hits(t_new, ego)
@@ -731,6 +760,7 @@ class Traffic:
         self._refresh_crossing()
 
     def _wait_at_kerb(self, idx: np.ndarray) -> None:
+        """Pedestrians ``idx`` stand at their kerb until the next recheck."""
         self._t[idx] = KERB_T_M
         self._speed_now[idx] = 0.0
         self._event_t[idx] = np.inf
@@ -759,8 +789,7 @@ class Traffic:
     def _crossing_busy(self, idx: np.ndarray, ego: Ego) -> np.ndarray:
         """For pedestrians ``idx`` at a kerb, whether a car (or the ego) is close to the
         crossing ahead of them."""
-        z = np.append(self._z, ego[0]) if self.n_vehicles else np.array([ego[0]])
-        speed = np.append(self._v, ego[2]) if self.n_vehicles else np.array([ego[2]])
+        z, speed = np.append(self._z, ego[0]), np.append(self._v, ego[2])
         across = self._edge_dir[self._edge[idx]]  # the crosswalk runs across the road
         mid = self._edge_start[self._edge[idx]] + SIDEWALK_OFFSET_M * across
         local = (z - mid[:, None]) * across.conj()[:, None]  # real: across the road
@@ -784,10 +813,13 @@ class Traffic:
         c = np.flatnonzero(self._is_crossing)
         self._crossing = c
         self._crossing_lanes = self._edge_cross_lanes[self._edge[c]].ravel()
-        self._crossing_s = self._edge_cross_s[self._edge[c]]
+        # placed so that a car stops as if behind a car there, with room for the
+        # pedestrian's radius and its step aside
+        shift = self.VEHICLE_LENGTH_M / 2 - self.PEDESTRIAN_RADIUS_M - WALK_OFFSET_M
+        self._crossing_s = self._edge_cross_s[self._edge[c]] + shift
 
     def _update_crossing_obstacles(self) -> None:
-        """Lanes and s [m] that crossing pedestrians block, for the next car step."""
+        """Lanes and s [m] where crossing pedestrians block cars, for the next car step."""
         c = self._crossing
         if not c.size:
             self._cross_obstacle_lane = self._cross_obstacle_s = np.empty(0)
