@@ -39,8 +39,8 @@ class Camera:
         self._ahead2d = (self.ego_row - rows) * m_per_px
         self._right2d = (cols - self.ego_col) * m_per_px
         self._ahead, self._right = self._ahead2d.ravel(), self._right2d.ravel()
-        self._ego_mask = (np.abs(self._ahead) <= car_length_m / 2) & (
-            np.abs(self._right) <= car_width_m / 2)
+        self._ego_mask = (np.abs(self._ahead2d) <= car_length_m / 2) & (
+            np.abs(self._right2d) <= car_width_m / 2)
         self.view_radius_m = float(np.hypot(max(self.ego_row, height_px - self.ego_row),
                                             width_px / 2) * m_per_px)
 
@@ -61,24 +61,22 @@ class Camera:
         x, y = self.world_points(position, heading)
         index = raster.flat_index(x, y)
         if semantic:
-            pixels = raster.classes.ravel().take(index, mode="clip")
-            pixels[self._ego_mask] = SemanticClass.EGO
-            pixels = pixels.reshape(self.shape)
-            paint = {k: k for k in (SemanticClass.VEHICLE, SemanticClass.PEDESTRIAN)}
+            pixels = raster.classes.ravel().take(index, mode="clip").reshape(self.shape)
+            paint = {k: k for k in SemanticClass}
         else:
             packed = raster.packed_colours.take(index, mode="clip")
             pixels = packed.view(np.uint8).reshape((*self.shape, 4))[..., :3]
-            pixels[self._ego_mask.reshape(self.shape)] = CLASS_COLOURS[SemanticClass.EGO]
-            paint = {k: CLASS_COLOURS[k] for k in (SemanticClass.VEHICLE, SemanticClass.PEDESTRIAN)}
+            paint = {k: CLASS_COLOURS[k] for k in SemanticClass}
         self._stamp(pixels, position, heading, boxes, dots, paint)
+        pixels[self._ego_mask] = paint[SemanticClass.EGO]  # the car always sees itself
         return pixels
 
     def _stamp(self, pixels: np.ndarray, position: np.ndarray, heading: float,
                boxes: np.ndarray, dots: np.ndarray, paint: dict) -> None:
         """Paint vehicles and pedestrians over the pixels whose centres they cover.
 
-        Each object only tests the pixel window around it, so the cost grows with the
-        number of visible objects, not with their number times the image size.
+        Each object tests only the pixel window around it, all objects of a kind at once,
+        so the cost grows with the number of visible objects, not with the image size.
         """
         c, s = np.cos(heading), np.sin(heading)
         h, w = self.shape
@@ -86,27 +84,30 @@ class Camera:
             if not len(objects):
                 continue
             dx, dy = objects[:, 0] - position[0], objects[:, 1] - position[1]
-            aheads, rights = dx * c + dy * s, -dx * s + dy * c
+            ahead, right = dx * c + dy * s, -dx * s + dy * c
             if kind == SemanticClass.VEHICLE:
-                rels = objects[:, 2] - heading
-                half_ls, half_ws = objects[:, 3] / 2, objects[:, 4] / 2
+                rel = objects[:, 2] - heading
+                half_l, half_w = objects[:, 3] / 2, objects[:, 4] / 2
             else:  # at least one pixel wide, so a pedestrian never falls between pixels
-                half_ls = np.maximum(objects[:, 2], self.m_per_px / 2)
-                rels, half_ws = np.zeros(len(objects)), half_ls
-            reaches = np.hypot(half_ls, half_ws) / self.m_per_px + 1
-            rcs = self.ego_row - aheads / self.m_per_px
-            ccs = self.ego_col + rights / self.m_per_px
-            # only the objects whose pixel window meets the image get a Python iteration
-            visible = ((rcs + reaches >= 0) & (rcs - reaches < h)
-                       & (ccs + reaches >= 0) & (ccs - reaches < w))
-            for k in np.flatnonzero(visible):
-                ahead, right, reach = aheads[k], rights[k], reaches[k]
-                r0, r1 = max(int(rcs[k] - reach), 0), min(int(rcs[k] + reach) + 1, h)
-                c0, c1 = max(int(ccs[k] - reach), 0), min(int(ccs[k] + reach) + 1, w)
-                rel, half_l, half_w = rels[k], half_ls[k], half_ws[k]
-                da = self._ahead2d[r0:r1, c0:c1] - ahead
-                dr = self._right2d[r0:r1, c0:c1] - right
-                cr, sr = np.cos(rel), np.sin(rel)
-                inside = ((np.abs(da * cr + dr * sr) <= half_l)
-                          & (np.abs(dr * cr - da * sr) <= half_w))
-                pixels[r0:r1, c0:c1][inside] = paint[kind]
+                half_l = np.maximum(objects[:, 2], self.m_per_px / 2)
+                rel, half_w = np.zeros(len(objects)), half_l
+            reach = int(np.ceil(np.hypot(half_l, half_w).max() / self.m_per_px)) + 1
+            centre_row = self.ego_row - ahead / self.m_per_px  # in pixels, fractional
+            centre_col = self.ego_col + right / self.m_per_px
+            row0, col0 = np.floor(centre_row).astype(int), np.floor(centre_col).astype(int)
+            v = np.flatnonzero((row0 + reach >= 0) & (row0 - reach < h)
+                               & (col0 + reach >= 0) & (col0 - reach < w))
+            if not len(v):
+                continue
+            offsets = np.arange(-reach, reach + 1)
+            rows, cols = row0[v, None] + offsets, col0[v, None] + offsets  # (objects, window)
+            # from each object's centre to the pixel centres of its window [m], car frame
+            da = ((centre_row[v, None] - rows - 0.5) * self.m_per_px)[:, :, None]
+            dr = ((cols + 0.5 - centre_col[v, None]) * self.m_per_px)[:, None, :]
+            cr, sr = np.cos(rel[v])[:, None, None], np.sin(rel[v])[:, None, None]
+            inside = ((np.abs(da * cr + dr * sr) <= half_l[v, None, None])
+                      & (np.abs(dr * cr - da * sr) <= half_w[v, None, None])
+                      & ((rows >= 0) & (rows < h))[:, :, None]
+                      & ((cols >= 0) & (cols < w))[:, None, :])
+            k, i, j = np.nonzero(inside)
+            pixels[rows[k, i], cols[k, j]] = paint[kind]

@@ -186,6 +186,7 @@ class TownEnv(gym.Env):
         self.frame = 0
         self.distance_to_goal_m = self.route.length_m
         self.traffic.reset(self.np_random, keep_clear=position[None, :])
+        self._agents = self.traffic.vehicle_boxes(), self.traffic.pedestrian_dots()
         self.measurements = Measurements()
         self._action = np.zeros(3)
         self._distance_driven = 0.0
@@ -221,6 +222,7 @@ class TownEnv(gym.Env):
             self.traffic.step(self.dt, ego.position, ego.heading, ego.speed)
         self.frame += 1
         self.time_s = self.frame / self.config["policy_frequency"]  # no drift from summing
+        self._agents = self.traffic.vehicle_boxes(), self.traffic.pedestrian_dots()
         m = self._measure()
         if m.collided:
             # the car is stopped where it was, as a real car stops at what it hits
@@ -247,8 +249,8 @@ class TownEnv(gym.Env):
                                                                  ego.heading)
         box = np.array([*ego.position, ego.heading, EgoCar.LENGTH, EgoCar.WIDTH])
         props = _near(self.raster.props, ego.position, 4.0)
-        vehicles = _near(self.traffic.vehicle_boxes(), ego.position, 6.0)
-        pedestrians = _near(self.traffic.pedestrian_dots(), ego.position, 4.0)
+        vehicles = _near(self._agents[0], ego.position, 6.0)
+        pedestrians = _near(self._agents[1], ego.position, 4.0)
         return Measurements(
             offroad_fraction=offroad,
             opposite_lane_fraction=opposite,
@@ -304,8 +306,7 @@ class TownEnv(gym.Env):
 
     def _observe(self) -> dict:
         ego = self.ego
-        image = self.camera.render(self.raster, ego.position, ego.heading,
-                                   self.traffic.vehicle_boxes(), self.traffic.pedestrian_dots())
+        image = self.camera.render(self.raster, ego.position, ego.heading, *self._agents)
         return {
             "image": self.weather.apply(image, self.frame),
             "speed": np.array([ego.speed * 3.6], dtype=np.float32),
