@@ -10,7 +10,7 @@ torchrl's per-step cost becomes small next to the towns' own (see BENCHMARKS.md)
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -20,29 +20,47 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
 
 from cirl_trl.envs.commands import NUM_COMMANDS
+from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.town_env import INFO_KEYS, MAX_SPEED_KMH, TownEnv
+from cirl_trl.envs.towns import TOWN_NAMES
 
 BOOL_INFO_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static", "success")
 
 
 class TownBatchEnv(EnvBase):
-    """``num_envs`` TownBench episodes with one config, as one torchrl env of batch (num_envs,).
+    """``num_envs`` TownBench episodes as one torchrl env of batch (num_envs,).
+
+    Env ``k`` runs ``{**config, **variations[k % len(variations)]}``, so one batch can mix
+    weathers or tasks (the demonstrations cover every training weather).
 
     Observation entries: ``image`` (uint8, H x W x 3), ``speed`` (km/h, (1,)), ``command``
-    (int64), and every key of ``town_env.INFO_KEYS``. The reward is the env's route
-    progress [m]; ``CIRLReward`` replaces it with the paper's.
+    (int64), every key of ``town_env.INFO_KEYS``, and the condition of each env:
+    ``town_id`` (index in ``TOWN_NAMES``), ``weather_id`` (CARLA's id) and ``task_id``
+    (index in ``TASK_NAMES``). The reward is the env's route progress [m]; ``CIRLReward``
+    replaces it with the paper's.
     """
 
     def __init__(self, config: Mapping[str, Any] | None = None, num_envs: int = 1,
-                 device: str | torch.device = "cpu") -> None:
+                 device: str | torch.device = "cpu",
+                 variations: Sequence[Mapping[str, Any]] | None = None) -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r} must be a positive integer")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        plain = _plain(config or {})
-        self.towns = [TownEnv(plain) for _ in range(num_envs)]
+        base = _plain(config or {})
+        variations = [_plain(v) for v in (variations or [{}])]
+        self.towns = [TownEnv({**base, **variations[k % len(variations)]})
+                      for k in range(num_envs)]
         self.config = self.towns[0].config
+        shapes = {town.camera.shape for town in self.towns}
+        if len(shapes) > 1:
+            raise ValueError(f"variations must not change the camera size, got {sorted(shapes)}")
         h, w = self.towns[0].camera.shape
         n = num_envs
+        self._conditions = {
+            "town_id": np.array([TOWN_NAMES.index(t.config["town"]) for t in self.towns]),
+            "weather_id": np.array([t.weather.id for t in self.towns]),
+            "task_id": np.array([TASK_NAMES.index(t.task.name) for t in self.towns]),
+        }
         self.observation_spec = Composite(
             image=Bounded(0, 255, (n, h, w, 3), dtype=torch.uint8, device=device),
             speed=Bounded(0.0, MAX_SPEED_KMH, (n, 1), dtype=torch.float32, device=device),
@@ -50,6 +68,8 @@ class TownBatchEnv(EnvBase):
             **{key: Unbounded((n,), device=device,
                               dtype=torch.bool if key in BOOL_INFO_KEYS else torch.float32)
                for key in INFO_KEYS},
+            **{key: Unbounded((n,), dtype=torch.int64, device=device)
+               for key in self._conditions},
             shape=(n,), device=device,
         )
         self.action_spec = Bounded(torch.tensor([-1.0, 0.0, 0.0]).expand(n, 3),
@@ -64,12 +84,21 @@ class TownBatchEnv(EnvBase):
         self._seeds: list[int | None] = [None] * n
         self._last: list[tuple[dict, dict]] = []
 
+    def extra_observations(self) -> dict[str, np.ndarray]:
+        """More observation entries, computed after every reset and step; none here.
+
+        A subclass that adds entries (the expert's action, say) also adds their specs.
+        """
+        return {}
+
     def _batch(self, results: list[tuple[dict, dict]], extra: dict[str, np.ndarray]
                ) -> TensorDictBase:
         obs = {
             "image": np.stack([o["image"] for o, _ in results]),
             "speed": np.stack([o["speed"] for o, _ in results]),
             "command": np.array([o["command"] for o, _ in results], dtype=np.int64),
+            **self._conditions,
+            **self.extra_observations(),
         }
         for key in INFO_KEYS:
             obs[key] = np.array([i[key] for _, i in results])
@@ -114,9 +143,11 @@ class TownBatchEnv(EnvBase):
 
 
 def make_town_env(config: Mapping[str, Any] | None = None, num_envs: int = 1,
-                  device: str = "cpu", **config_items: Any) -> TownBatchEnv:
+                  device: str = "cpu", variations: Sequence[Mapping[str, Any]] | None = None,
+                  **config_items: Any) -> TownBatchEnv:
     """A ``TownBatchEnv``; ``config_items`` are config keys given one by one."""
-    return TownBatchEnv({**_plain(config or {}), **_plain(config_items)}, num_envs, device)
+    return TownBatchEnv({**_plain(config or {}), **_plain(config_items)}, num_envs, device,
+                        variations)
 
 
 def make_env(base_env: EnvBase, transforms: Mapping[str, Transform | None] | None = None
@@ -132,7 +163,9 @@ def make_env(base_env: EnvBase, transforms: Mapping[str, Transform | None] | Non
 
 
 def _plain(value: Any) -> Any:
-    """Hydra hands over OmegaConf containers; the env wants plain dicts."""
+    """Hydra hands over OmegaConf containers; the env wants plain dicts and lists."""
     if isinstance(value, Mapping):
         return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, Sequence) and not isinstance(value, str):
+        return [_plain(v) for v in value]
     return value

@@ -1,0 +1,44 @@
+"""The town env with the privileged autopilot riding along: its action is observed.
+
+Collection needs the expert's action for the state the car is actually in, also while a
+perturbation pushes the car off its line (the recorded action is then the expert's
+correction). Computing it inside the env, beside the simulation, keeps the privileged
+state out of the policy and lets torchrl's multi-process collectors drive the towns.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torchrl.data import Bounded
+
+from cirl_trl.envs.torchrl_env import TownBatchEnv, _plain
+from cirl_trl.expert.autopilot import Autopilot
+
+
+class ExpertTownEnv(TownBatchEnv):
+    """``TownBatchEnv`` with an ``expert_action`` entry (steer, throttle, brake).
+
+    It also observes ``expert_draws``: three uniform [0, 1) numbers per env and step from
+    the env's own seeded generator, which the noise injection uses, so collection is
+    reproducible from the env seeds even when the policy runs in several processes.
+    """
+
+    def __init__(self, config: Mapping[str, Any] | None = None, num_envs: int = 1,
+                 device: str | torch.device = "cpu",
+                 variations: Sequence[Mapping[str, Any]] | None = None,
+                 autopilot: Mapping[str, Any] | None = None) -> None:
+        super().__init__(config, num_envs, device, variations)
+        self.autopilots = [Autopilot(town, **_plain(autopilot or {})) for town in self.towns]
+        self.observation_spec["expert_action"] = self.action_spec.clone()
+        self.observation_spec["expert_draws"] = Bounded(0.0, 1.0, (num_envs, 3), device=device)
+
+    def extra_observations(self) -> dict[str, np.ndarray]:
+        return {
+            "expert_action": np.stack([a.act() for a in self.autopilots]),
+            "expert_draws": np.stack([t.np_random.random(3) for t in self.towns]).astype(
+                np.float32),
+        }
