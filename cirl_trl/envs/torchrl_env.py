@@ -97,7 +97,8 @@ class TownBatchEnv(EnvBase):
             "image": np.stack([o["image"] for o, _ in results]),
             "speed": np.stack([o["speed"] for o, _ in results]),
             "command": np.array([o["command"] for o, _ in results], dtype=np.int64),
-            **self._conditions,
+            # copies: torchrl may write into the tensors of a tensordict in place
+            **{k: v.copy() for k, v in self._conditions.items()},
             **self.extra_observations(),
         }
         for key in INFO_KEYS:

@@ -1,0 +1,97 @@
+"""Collect demonstrations: the privileged autopilot drives random routes of the training
+town under the training weathers, with noise injection, on every core.
+
+torchrl's ``MultiSyncCollector`` runs one process per worker, each stepping a batch of
+``ExpertTownEnv`` towns; the collection policy is ``SteeringPerturbation`` over the
+expert's action. Batches are appended to a ``DemoWriter`` as they come, so a collection
+can be stopped at any time and resumed or extended by running it again.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.envs import Compose, InitTracker, StepCounter, TransformedEnv
+from tqdm import tqdm
+
+from cirl_trl.data.demos import POLICY_HZ, DemoWriter
+from cirl_trl.expert.env import ExpertTownEnv
+from cirl_trl.expert.noise import SteeringPerturbation
+from cirl_trl.transforms import CIRLReward
+
+NOT_STORED = (("next", "image"), "expert_draws", ("next", "expert_draws"),
+              ("next", "expert_action"), "collector")
+"""Entries left out of the data set: the next image is the next frame's, the rest is
+collection machinery."""
+
+
+def frames_for(frames: int | None, hours: float | None) -> int:
+    """The data set size in frames, given as frames or as hours of driving at 10 fps."""
+    if (frames is None) == (hours is None):
+        raise ValueError(f"give the size as frames or as hours, not both or neither "
+                         f"(frames={frames!r}, hours={hours!r})")
+    total = frames if frames is not None else round(hours * 3600 * POLICY_HZ)
+    if not isinstance(total, int) or total < 1:
+        raise ValueError(f"data set size must be at least one frame, got {total!r}")
+    return total
+
+
+def make_collection_env(config: Mapping[str, Any], num_envs: int,
+                        variations: Sequence[Mapping[str, Any]], offset: int = 0
+                        ) -> TransformedEnv:
+    """A batch of expert-driven towns; env ``k`` takes ``variations[(offset + k) % n]``."""
+    rotated = [variations[(offset + k) % len(variations)] for k in range(num_envs)]
+    base = ExpertTownEnv(config, num_envs=num_envs, variations=rotated)
+    return TransformedEnv(base, Compose(InitTracker(), StepCounter(), CIRLReward()))
+
+
+def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
+                  variations: Sequence[Mapping[str, Any]], perturbation: Mapping[str, Any],
+                  workers: int = 2, envs_per_worker: int = 4, steps_per_batch: int = 50,
+                  seed: int = 0, progress: bool = True) -> dict[str, Any]:
+    """Drive until the data set at ``path`` holds ``frames`` frames; its manifest."""
+    if workers < 1 or envs_per_worker < 1 or steps_per_batch < 1:
+        raise ValueError(f"workers={workers}, envs_per_worker={envs_per_worker} and "
+                         f"steps_per_batch={steps_per_batch} must all be >= 1")
+    writer = DemoWriter(path, frames)
+    remaining = writer.capacity - writer.frames
+    if remaining <= 0:
+        return writer.manifest
+    policy = SteeringPerturbation(**perturbation)
+    make_env = [functools.partial(make_collection_env, dict(config), envs_per_worker,
+                                  list(variations), w * envs_per_worker)
+                for w in range(workers)]
+    batch_frames = workers * envs_per_worker * steps_per_batch
+    kwargs = {"frames_per_batch": batch_frames,
+              "total_frames": -(-remaining // batch_frames) * batch_frames}
+    collector = (Collector(make_env[0], policy, **kwargs) if workers == 1
+                 else MultiSyncCollector(make_env, policy, **kwargs))
+    # a resumed collection drives new episodes, not the ones already on disk
+    collector.set_seed(seed + writer.frames)
+    first_episode = writer.next_episode_id()
+    bar = tqdm(total=writer.capacity, initial=writer.frames, unit="frame",
+               desc="collecting demonstrations", disable=not progress)
+    try:
+        for batch in collector:
+            written = writer.append(_frames(batch, first_episode))
+            bar.update(written)
+            if writer.frames >= writer.capacity:
+                break
+    finally:
+        bar.close()
+        collector.shutdown()
+    return writer.manifest
+
+
+def _frames(batch: TensorDictBase, first_episode: int) -> TensorDictBase:
+    """The stored form of a collector batch: flat frames with an ``episode`` id."""
+    episode = batch.get(("collector", "traj_ids")) + first_episode
+    frames = batch.exclude(*NOT_STORED)
+    frames.set("episode", episode.to(torch.int64))
+    return frames.reshape(-1)

@@ -1,0 +1,231 @@
+"""The demonstration data set: expert transitions in a memory-mapped TensorDict on disk.
+
+Layout of a data set directory::
+
+    manifest.json    format version, frames written, capacity, counts, key layout
+    frames/          a memory-mapped TensorDict of ``capacity`` frames (tensordict's memmap)
+
+Frames are torchrl transitions, flattened over envs and time: the observation (``image``
+uint8 H x W x 3, ``speed``, ``command``, the condition ids), the executed ``action``, the
+expert's ``expert_action`` (the label), ``perturbed``, ``episode`` and ``step_count``, and
+``next`` with the reward, its terms, the done flags and the measurements. The next image
+is not stored (it would double the size): it is the image of the frame of the same
+``episode`` with ``step_count + 1``.
+
+Only the first ``manifest["frames"]`` frames are data. The manifest is rewritten
+atomically after every append, so a collection killed at any moment leaves a readable data
+set of the frames appended so far, and a rerun resumes after them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from cirl_trl.envs.commands import COMMAND_NAMES
+from cirl_trl.envs.tasks import TASK_NAMES
+from cirl_trl.envs.towns import TOWN_NAMES
+from cirl_trl.envs.weathers import WEATHERS
+
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+FRAMES = "frames"
+POLICY_HZ = 10
+
+
+class DatasetError(ValueError):
+    """A data set path that cannot be used, with the file and what is wrong."""
+
+
+def _write_json(path: Path, data: Mapping[str, Any]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+def _counts(frames: TensorDictBase) -> dict[str, dict[str, int]]:
+    def by(key: str, names: list[str] | tuple[str, ...], ids: list[int] | None = None
+           ) -> dict[str, int]:
+        values = frames.get(key).reshape(-1).long()
+        ids = list(range(len(names))) if ids is None else ids
+        return {name: int((values == i).sum()) for name, i in zip(names, ids, strict=True)}
+
+    return {
+        "command": by("command", COMMAND_NAMES),
+        "weather": by("weather_id", list(WEATHERS.values()), list(WEATHERS)),
+        "task": by("task_id", TASK_NAMES),
+        "town": by("town_id", TOWN_NAMES),
+    }
+
+
+def _add_counts(total: dict, more: dict) -> dict:
+    return {group: {k: total.get(group, {}).get(k, 0) + v for k, v in values.items()}
+            for group, values in more.items()}
+
+
+class DemoWriter:
+    """Appends frames to a data set at ``path``, creating, resuming or growing it.
+
+    Args:
+        path: the data set directory.
+        capacity: frames the data set should hold; an existing smaller one is grown
+            (copied into a larger memmap, then swapped in), never shrunk.
+    """
+
+    def __init__(self, path: str | Path, capacity: int) -> None:
+        if not isinstance(capacity, int) or capacity < 1:
+            raise ValueError(f"capacity={capacity!r} must be a positive number of frames")
+        self.path = Path(path)
+        self.capacity = capacity
+        self.frames_td: TensorDictBase | None = None
+        self.manifest: dict[str, Any] = {}
+        if (self.path / MANIFEST).exists():
+            self.manifest = read_manifest(self.path)
+            self.frames_td = _open_frames(self.path, self.manifest)
+            if capacity > self.manifest["capacity"]:
+                self._grow(capacity)
+            self.capacity = self.manifest["capacity"]
+        elif self.path.exists() and any(self.path.iterdir()):
+            raise DatasetError(f"{self.path} exists, is not empty and has no {MANIFEST}: "
+                               "not a data set; nothing was written there")
+        shutil.rmtree(self.path / (FRAMES + ".new"), ignore_errors=True)  # a killed growth
+
+    @property
+    def frames(self) -> int:
+        return int(self.manifest.get("frames", 0))
+
+    @property
+    def episodes(self) -> int:
+        return int(self.manifest.get("episodes", 0))
+
+    def _create(self, example: TensorDictBase) -> None:
+        self.path.mkdir(parents=True, exist_ok=True)
+        layout = example[0].expand(self.capacity)
+        self.frames_td = layout.memmap_like(prefix=self.path / FRAMES)
+        self.manifest = {
+            "format_version": FORMAT_VERSION, "frames": 0, "capacity": self.capacity,
+            "episodes": 0, "perturbed_frames": 0,
+            "image_shape": list(example.get("image").shape[-3:]),
+            "keys": sorted(str(k) for k in example.keys(True, True)),
+            "counts": {}, "hours": 0.0,
+        }
+        _write_json(self.path / MANIFEST, self.manifest)
+
+    def _grow(self, capacity: int) -> None:
+        """Copy the frames into a larger memmap, then swap it in atomically."""
+        new_dir = self.path / (FRAMES + ".new")
+        shutil.rmtree(new_dir, ignore_errors=True)
+        bigger = self.frames_td[0].expand(capacity).memmap_like(prefix=new_dir)
+        chunk = 4096
+        for start in range(0, self.frames, chunk):
+            stop = min(start + chunk, self.frames)
+            bigger[start:stop] = self.frames_td[start:stop]
+        old_dir = self.path / (FRAMES + ".old")
+        os.replace(self.path / FRAMES, old_dir)
+        os.replace(new_dir, self.path / FRAMES)
+        self.manifest = {**self.manifest, "capacity": capacity}
+        _write_json(self.path / MANIFEST, self.manifest)
+        shutil.rmtree(old_dir, ignore_errors=True)
+        self.frames_td = _open_frames(self.path, self.manifest)
+
+    def append(self, batch: TensorDictBase) -> int:
+        """Write ``batch`` (any batch shape) after the frames already there; the number
+        written, fewer than given once the data set is full."""
+        batch = batch.reshape(-1)
+        if self.frames_td is None:
+            self._create(batch)
+        n = min(batch.shape[0], self.capacity - self.frames)
+        if n <= 0:
+            return 0
+        batch = batch[:n]
+        start = self.frames
+        self.frames_td[start:start + n] = batch.select(*self.frames_td.keys(True, True))
+        finished = int(batch.get(("next", "done")).sum())
+        self.manifest = {
+            **self.manifest,
+            "frames": start + n,
+            "episodes": self.episodes + finished,
+            "perturbed_frames": self.manifest["perturbed_frames"] + int(
+                batch.get("perturbed").sum()),
+            "counts": _add_counts(self.manifest["counts"], _counts(batch)),
+            "hours": round((start + n) / POLICY_HZ / 3600, 4),
+        }
+        _write_json(self.path / MANIFEST, self.manifest)
+        return n
+
+    def next_episode_id(self) -> int:
+        """An episode id above every id written so far, for a resumed collection."""
+        if not self.frames:
+            return 0
+        return int(self.frames_td.get("episode")[: self.frames].max()) + 1
+
+
+def read_manifest(path: str | Path) -> dict[str, Any]:
+    """The manifest of the data set at ``path``, checked."""
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"data set {path} does not exist")
+    file = path / MANIFEST
+    if not file.exists():
+        raise DatasetError(f"{path} is not a data set: {MANIFEST} is missing")
+    try:
+        manifest = json.loads(file.read_text())
+    except json.JSONDecodeError as err:
+        raise DatasetError(f"{file} is not valid JSON ({err})") from err
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(f"{file}: format_version {manifest.get('format_version')!r}, "
+                           f"this code reads {FORMAT_VERSION}")
+    return manifest
+
+
+def _open_frames(path: Path, manifest: Mapping[str, Any]) -> TensorDictBase:
+    frames_dir = path / FRAMES
+    if not frames_dir.exists():
+        raise DatasetError(f"{frames_dir} is missing")
+    try:
+        frames = TensorDict.load_memmap(frames_dir)
+    except (OSError, RuntimeError, ValueError, KeyError) as err:
+        raise DatasetError(f"{frames_dir} cannot be read: {err}") from err
+    if frames.shape[0] != manifest["capacity"]:
+        raise DatasetError(f"{frames_dir} holds {frames.shape[0]} frames, the manifest says "
+                           f"{manifest['capacity']}")
+    for key, value in frames.items(True, True):
+        expected = value.numel() * value.element_size()
+        file = Path(value.filename) if getattr(value, "filename", None) else None
+        if file is not None and file.stat().st_size < expected:
+            raise DatasetError(f"{file} is truncated: {file.stat().st_size} bytes, "
+                               f"{expected} expected for {key}")
+    return frames
+
+
+def load_demos(path: str | Path) -> tuple[TensorDictBase, dict[str, Any]]:
+    """The frames (memory-mapped, only those written) and the manifest of a data set."""
+    manifest = read_manifest(path)
+    if manifest["frames"] == 0:
+        raise DatasetError(f"data set {path} is empty: no frame was written")
+    frames = _open_frames(Path(path), manifest)
+    return frames[: manifest["frames"]], manifest
+
+
+def episode_split(frames: TensorDictBase, validation_fraction: float, seed: int = 0
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Frame indices of a training and a validation split, by whole episodes."""
+    if not 0.0 <= validation_fraction < 1.0:
+        raise ValueError(f"validation_fraction={validation_fraction} must be in [0, 1)")
+    episodes = frames.get("episode").reshape(-1)
+    ids = torch.unique(episodes)
+    rng = np.random.default_rng(seed)
+    n_val = int(round(len(ids) * validation_fraction))
+    if validation_fraction > 0 and n_val == 0 and len(ids) > 1:
+        n_val = 1
+    val_ids = torch.as_tensor(rng.choice(ids.numpy(), n_val, replace=False))
+    is_val = torch.isin(episodes, val_ids)
+    return torch.nonzero(~is_val).squeeze(-1), torch.nonzero(is_val).squeeze(-1)

@@ -1,0 +1,176 @@
+"""Stage 1 of CIRL, controllable imitation: the branched actor learns the expert's actions.
+
+The loss is CIL's weighted L2 over steer, throttle and brake of the command's branch,
+plus the speed head's, on frames of the demonstration data set preprocessed with the same
+torchrl transforms as the env's camera (``ToTensorImage``, then the crop). Photometric
+augmentation makes the actor robust to weathers it never saw. Training follows whole
+episodes' split into training and validation, keeps the best checkpoint by validation
+loss, and picks up from its last checkpoint when rerun in the same run directory.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import Compose, Transform
+from torchrl.record.loggers.csv import CSVLogger
+from tqdm import tqdm
+
+from cirl_trl.data.demos import DatasetError, episode_split, load_demos
+from cirl_trl.envs.commands import COMMAND_NAMES, NUM_COMMANDS
+from cirl_trl.imitation.augment import photometric_augment
+from cirl_trl.imitation.checkpoint import load_actor, save_checkpoint
+from cirl_trl.models import BranchedActorNet, build_actor
+
+ACTIONS = ("steer", "throttle", "brake")
+
+
+def imitation_loss(net: BranchedActorNet, batch: TensorDictBase, weights: Mapping[str, float]
+                   ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """CIL's weighted L2 loss of a preprocessed batch, and its parts (per action, speed,
+    per-sample total for the per-branch figures)."""
+    action, speed_pred = net(batch.get("image"), batch.get("speed"), batch.get("command"))
+    target = batch.get("expert_action")
+    squared = (action - target) ** 2
+    per_action = {name: squared[:, k] for k, name in enumerate(ACTIONS)}
+    speed_error = ((speed_pred - batch.get("speed")) / net.speed_scale_kmh).squeeze(-1) ** 2
+    per_sample = sum(weights[name] * per_action[name] for name in ACTIONS)
+    per_sample = per_sample + weights["speed"] * speed_error
+    parts = {"per_sample": per_sample.detach(), "speed": speed_error.detach(),
+             **{f"abs_{n}": (action - target)[:, k].abs().detach()
+                for k, n in enumerate(ACTIONS)}}
+    return per_sample.mean(), parts
+
+
+def _preprocess(frames: TensorDictBase, index: torch.Tensor, transforms: Transform
+                ) -> TensorDictBase:
+    batch = frames[index].select("image", "speed", "command", "expert_action").clone()
+    return transforms(batch)
+
+
+def _validate(net: BranchedActorNet, frames: TensorDictBase, index: torch.Tensor,
+              transforms: Transform, weights: Mapping[str, float], batch_size: int
+              ) -> dict[str, float]:
+    net.eval()
+    sums: dict[str, float] = {}
+    per_branch = torch.zeros(NUM_COMMANDS)
+    per_branch_n = torch.zeros(NUM_COMMANDS)
+    with torch.no_grad():
+        for start in range(0, len(index), batch_size):
+            batch = _preprocess(frames, index[start:start + batch_size], transforms)
+            _, parts = imitation_loss(net, batch, weights)
+            for key in ("per_sample", "speed", *(f"abs_{n}" for n in ACTIONS)):
+                sums[key] = sums.get(key, 0.0) + float(parts[key].sum())
+            command = batch.get("command").reshape(-1)
+            per_branch.index_add_(0, command, parts["per_sample"])
+            per_branch_n.index_add_(0, command, torch.ones_like(parts["per_sample"]))
+    net.train()
+    n = max(len(index), 1)
+    metrics = {"val/loss": sums["per_sample"] / n, "val/speed_loss": sums["speed"] / n}
+    metrics.update({f"val/mae_{a}": sums[f"abs_{a}"] / n for a in ACTIONS})
+    for c, name in enumerate(COMMAND_NAMES):
+        if per_branch_n[c] > 0:
+            metrics[f"val/branch_{name.lower()}_loss"] = float(per_branch[c] / per_branch_n[c])
+    return metrics
+
+
+def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mapping[str, Any],
+                    transforms: Mapping[str, Transform], il: Mapping[str, Any],
+                    progress: bool = True) -> dict[str, Any]:
+    """Train the branched actor on the data set at ``data_path``; a summary of the run.
+
+    ``transforms`` are the env's image transforms (name -> torchrl transform), applied to
+    each batch; ``il`` holds the stage's settings (``conf/il/default.yaml``).
+    """
+    run_dir = Path(run_dir)
+    frames, manifest = load_demos(data_path)
+    preprocess = Compose(*[t for t in transforms.values() if t is not None])
+    torch.manual_seed(il["seed"])
+    last = run_dir / "checkpoints" / "last.pt"
+    # resume: a rerun in the same run directory continues from its last checkpoint
+    net, resumed = load_actor(last, model_cfg) if last.exists() else (build_actor(model_cfg),
+                                                                      None)
+    net.train()
+    sample = _preprocess(frames, torch.arange(1), preprocess)
+    if tuple(sample.get("image").shape[-3:]) != net.image_shape:
+        raise DatasetError(
+            f"{data_path}: its images ({manifest['image_shape']}) become "
+            f"{tuple(sample.get('image').shape[-3:])} after the env's transforms, the model "
+            f"takes {net.image_shape}; change the crop (env.transforms.crop) or the model")
+    train_index, val_index = episode_split(frames, il["validation_fraction"], il["seed"])
+    if il["exclude_perturbed"]:
+        keep = ~frames.get("perturbed")[train_index]
+        train_index = train_index[keep]
+    if not len(train_index):
+        raise DatasetError(f"{data_path}: no training frame left after the split")
+    val_index = val_index[: il["max_validation_frames"]]
+    optimizer = torch.optim.Adam(net.parameters(), lr=il["lr"], weight_decay=il["weight_decay"])
+    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, il["lr_decay_steps"],
+                                                il["lr_decay_factor"])
+    step, best = 0, float("inf")
+    if resumed is not None:
+        optimizer.load_state_dict(resumed["optimizer"])
+        scheduler.load_state_dict(resumed["scheduler"])
+        step, best = resumed["step"], resumed["best_val_loss"]
+        torch.set_rng_state(resumed["torch_rng"])
+    logger = CSVLogger(exp_name="imitation", log_dir=str(run_dir / "logs"))
+    weights = dict(il["loss_weights"])
+    rng = np.random.default_rng(il["seed"] + step)
+    generator = torch.Generator().manual_seed(il["seed"] + step)
+    total = il["steps"]
+    bar = tqdm(total=total, initial=step, desc="imitation", unit="step", disable=not progress)
+    start_time, trained = time.perf_counter(), 0
+    net.train()
+    while step < total:
+        index = torch.as_tensor(rng.choice(len(train_index), il["batch_size"]))
+        batch = _preprocess(frames, train_index[index], preprocess)
+        if il["augment"]["enabled"]:
+            batch.set("image", photometric_augment(batch.get("image"), il["augment"],
+                                                   generator))
+        loss, _ = imitation_loss(net, batch, weights)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        scheduler.step()
+        step += 1
+        trained += il["batch_size"]
+        bar.update(1)
+        if step % il["log_every_steps"] == 0:
+            logger.log_scalar("train/loss", loss.item(), step=step)
+            bar.set_postfix(loss=f"{loss.item():.4f}")
+        if step % il["eval_every_steps"] == 0 or step == total:
+            metrics = _validate(net, frames, val_index, preprocess, weights,
+                                il["batch_size"]) if len(val_index) else {}
+            for key, value in metrics.items():
+                logger.log_scalar(key, value, step=step)
+            val_loss = metrics.get("val/loss", loss.item())
+            payload = {"model_config": net.config, "state_dict": net.state_dict(),
+                       "preprocess": {k: _describe(t) for k, t in transforms.items()},
+                       "step": step, "val_loss": val_loss, "data": str(data_path)}
+            if val_loss < best:
+                best = val_loss
+                save_checkpoint(run_dir / "checkpoints" / "best.pt", payload)
+            save_checkpoint(last, {**payload, "best_val_loss": best,
+                                   "optimizer": optimizer.state_dict(),
+                                   "scheduler": scheduler.state_dict(),
+                                   "torch_rng": torch.get_rng_state()})
+    bar.close()
+    seconds = time.perf_counter() - start_time
+    return {"steps": step, "best_val_loss": best, "train_frames": len(train_index),
+            "val_frames": len(val_index), "samples_per_s": trained / seconds if trained else 0.0,
+            "best_checkpoint": str(run_dir / "checkpoints" / "best.pt")}
+
+
+def _describe(transform: Transform | None) -> dict[str, Any] | None:
+    """A transform's settings as plain values, recorded in the checkpoint."""
+    if transform is None:
+        return None
+    keep = ("top", "left", "height", "width", "out_size")
+    return {"class": type(transform).__name__,
+            **{k: getattr(transform, k) for k in keep if hasattr(transform, k)}}
