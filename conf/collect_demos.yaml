@@ -6,7 +6,7 @@ defaults:
 
 data:
   path: data/demos          # the data set directory, relative to where you run it
-  frames: 30000             # size in frames at 10 fps (the paper: 14 h = 504,000)...
+  frames: 100000            # size in frames at 10 fps (2.8 h; the paper: 14 h = 504,000)...
   hours: null               # ...or in hours of driving (then set frames: null)
 
 collection:

@@ -1,6 +1,6 @@
 """Collect the expert's demonstrations into a memory-mapped data set (resumable).
 
-    python recipes/collect_demos.py                          # 30,000 frames to data/demos
+    python recipes/collect_demos.py                          # 100,000 frames to data/demos
     python recipes/collect_demos.py data.frames=null data.hours=14   # the paper's size
 """
 

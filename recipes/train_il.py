@@ -24,7 +24,7 @@ def main(cfg: DictConfig) -> None:
     run_dir = hydra.core.hydra_config.HydraConfig.get().runtime.output_dir
     transforms = {name: instantiate(cfg.env.transforms[name]) for name in ("image", "crop")
                   if cfg.env.transforms.get(name) is not None}
-    summary = train_imitation(hydra.utils.to_absolute_path(cfg.data_path), run_dir,
+    summary, _ = train_imitation(hydra.utils.to_absolute_path(cfg.data_path), run_dir,
                               OmegaConf.to_container(cfg.model, resolve=True), transforms,
                               OmegaConf.to_container(cfg.il, resolve=True))
     print(json.dumps(summary, indent=2))

@@ -74,6 +74,7 @@ def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
                  else MultiSyncCollector(make_env, policy, **kwargs))
     # a resumed collection drives new episodes, not the ones already on disk
     collector.set_seed(seed + writer.frames)
+    collector.reset()  # the seeds take effect at a reset
     first_episode = writer.next_episode_id()
     bar = tqdm(total=writer.capacity, initial=writer.frames, unit="frame",
                desc="collecting demonstrations", disable=not progress)

@@ -30,6 +30,9 @@ BOOL_INFO_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static
 class TownBatchEnv(EnvBase):
     """``num_envs`` TownBench episodes as one torchrl env of batch (num_envs,).
 
+    An env whose episode ended is frozen (same observation, zero reward, still done) until
+    it is reset, as torchrl's collectors and rollouts do at once.
+
     Env ``k`` runs ``{**config, **variations[k % len(variations)]}``, so one batch can mix
     weathers or tasks (the demonstrations cover every training weather).
 
@@ -83,6 +86,8 @@ class TownBatchEnv(EnvBase):
         )
         self._seeds: list[int | None] = [None] * n
         self._last: list[tuple[dict, dict]] = []
+        self._ended = [(False, False)] * n
+        """(terminated, truncated) of each env's episode since its last reset."""
 
     def extra_observations(self) -> dict[str, np.ndarray]:
         """More observation entries, computed after every reset and step; none here.
@@ -109,7 +114,7 @@ class TownBatchEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         mask = None
-        if tensordict is not None and "_reset" in tensordict:
+        if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(-1).cpu().numpy()
         if not self._last:
             self._last = [None] * len(self.towns)  # type: ignore[list-item]
@@ -117,30 +122,30 @@ class TownBatchEnv(EnvBase):
             if mask is None or mask[k] or self._last[k] is None:
                 self._last[k] = town.reset(seed=self._seeds[k])
                 self._seeds[k] = None  # seeded once; later episodes follow its generator
+                self._ended[k] = (False, False)
         done = np.zeros((len(self.towns), 1), dtype=bool)
         return self._batch(self._last, {"done": done, "terminated": done, "truncated": done})
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get("action").detach().cpu().numpy()
-        rewards, terminated, truncated = [], [], []
+        rewards = np.zeros((len(self.towns), 1), dtype=np.float32)
         for k, town in enumerate(self.towns):
-            obs, reward, term, trunc, info = town.step(actions[k])
-            self._last[k] = (obs, info)
-            rewards.append(reward)
-            terminated.append(term)
-            truncated.append(trunc)
-        term = np.array(terminated)[:, None]
-        trunc = np.array(truncated)[:, None]
-        return self._batch(self._last, {
-            "reward": np.array(rewards, dtype=np.float32)[:, None],
-            "terminated": term, "truncated": trunc, "done": term | trunc,
-        })
+            # an ended episode is frozen until its env is reset: a batch of episodes of
+            # different lengths costs only the steps that are driven
+            if not any(self._ended[k]):
+                obs, rewards[k, 0], term, trunc, info = town.step(actions[k])
+                self._last[k] = (obs, info)
+                self._ended[k] = (term, trunc)
+        term = np.array([[t] for t, _ in self._ended])
+        trunc = np.array([[t] for _, t in self._ended])
+        return self._batch(self._last, {"reward": rewards, "terminated": term,
+                                        "truncated": trunc, "done": term | trunc})
 
     def _set_seed(self, seed: int | None) -> None:
+        """Seed env ``k`` with ``seed + k``; it takes effect at each env's next reset."""
         if seed is None:
             return
         self._seeds = [seed + k for k in range(len(self.towns))]
-        self._last = []
 
 
 def make_town_env(config: Mapping[str, Any] | None = None, num_envs: int = 1,

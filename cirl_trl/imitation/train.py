@@ -82,8 +82,9 @@ def _validate(net: BranchedActorNet, frames: TensorDictBase, index: torch.Tensor
 
 def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mapping[str, Any],
                     transforms: Mapping[str, Transform], il: Mapping[str, Any],
-                    progress: bool = True) -> dict[str, Any]:
-    """Train the branched actor on the data set at ``data_path``; a summary of the run.
+                    progress: bool = True) -> tuple[dict[str, Any], BranchedActorNet]:
+    """Train the branched actor on the data set at ``data_path``; a summary of the run and
+    the trained actor (its last state, as in ``checkpoints/last.pt``).
 
     ``transforms`` are the env's image transforms (name -> torchrl transform), applied to
     each batch; ``il`` holds the stage's settings (``conf/il/default.yaml``).
@@ -162,9 +163,11 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
                                    "torch_rng": torch.get_rng_state()})
     bar.close()
     seconds = time.perf_counter() - start_time
-    return {"steps": step, "best_val_loss": best, "train_frames": len(train_index),
-            "val_frames": len(val_index), "samples_per_s": trained / seconds if trained else 0.0,
-            "best_checkpoint": str(run_dir / "checkpoints" / "best.pt")}
+    summary = {"steps": step, "best_val_loss": best, "train_frames": len(train_index),
+               "val_frames": len(val_index), "steps_this_run": trained // il["batch_size"],
+               "samples_per_s": trained / seconds if trained else 0.0,
+               "best_checkpoint": str(run_dir / "checkpoints" / "best.pt")}
+    return summary, net.eval()
 
 
 def _describe(transform: Transform | None) -> dict[str, Any] | None:

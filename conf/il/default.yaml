@@ -1,5 +1,5 @@
 # The imitation stage (CIL's training recipe, sized for a CPU).
-steps: 3000                 # optimiser steps
+steps: 6000                 # optimiser steps
 batch_size: 120             # CIL: 120
 lr: 2.0e-4                  # Adam, CIL: 0.0002
 weight_decay: 0.0

@@ -1,0 +1,124 @@
+"""The imitation stage for real: a tiny data set, a few optimiser steps, files on disk."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import torch
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+from cirl_trl.data import DatasetError, load_demos
+from cirl_trl.data.collect import collect_demos
+from cirl_trl.imitation import CheckpointError, load_actor, train_imitation
+from cirl_trl.imitation.train import _preprocess
+
+IL = OmegaConf.to_container(OmegaConf.load("conf/il/default.yaml"))
+SMALL = OmegaConf.to_container(OmegaConf.load("conf/model/cil_small.yaml"))
+PAPER = OmegaConf.to_container(OmegaConf.load("conf/model/cil_paper.yaml"))
+ENV = OmegaConf.load("conf/env/town.yaml")
+
+
+def _transforms() -> dict:
+    return {k: instantiate(ENV.transforms[k]) for k in ("image", "crop")}
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    path = tmp_path_factory.mktemp("demos") / "d"
+    collect_demos(path, 400, {"town": "town1"}, [{"task": "navigation"},
+                                                {"task": "navigation_dynamic"}],
+                  {"fraction": 0.15}, workers=1, envs_per_worker=2, steps_per_batch=50,
+                  progress=False)
+    return path
+
+
+def _il(**changes) -> dict:
+    il = copy.deepcopy(IL)
+    il.update(steps=20, batch_size=16, eval_every_steps=10, log_every_steps=5,
+              max_validation_frames=64, validation_fraction=0.3)
+    il.update(changes)
+    return il
+
+
+def test_a_small_data_set_can_be_overfit(demos, tmp_path):
+    frames, _ = load_demos(demos)
+    index = torch.arange(64)
+    il = _il(steps=150, batch_size=64, lr=2e-3, validation_fraction=0.0, exclude_perturbed=False,
+             lr_decay_steps=10_000, eval_every_steps=150)
+    il["augment"]["enabled"] = False
+    model = {**SMALL, "fc_dropout": 0.0}
+    # the same 64 frames every step: a data set of 64 frames
+    small = frames[index].clone()
+    small_path = tmp_path / "small"
+    from cirl_trl.data import DemoWriter
+
+    writer = DemoWriter(small_path, 64)
+    writer.append(small)
+    summary, net = train_imitation(small_path, tmp_path / "run", model, _transforms(), il,
+                                   progress=False)
+    batch = _preprocess(load_demos(small_path)[0], index, torch.nn.Sequential(
+        *_transforms().values()))
+    with torch.no_grad():
+        action, _ = net(batch["image"], batch["speed"], batch["command"])
+    error = (action - batch["expert_action"]).pow(2).mean()
+    baseline = (batch["expert_action"] - batch["expert_action"].mean(0)).pow(2).mean()
+    assert error < 0.2 * baseline, (float(error), float(baseline))
+    assert summary["steps"] == 150
+
+
+def test_checkpoint_reloads_into_an_identical_policy(demos, tmp_path):
+    _, net = train_imitation(demos, tmp_path / "run", SMALL, _transforms(), _il(),
+                             progress=False)
+    loaded, payload = load_actor(tmp_path / "run" / "checkpoints" / "last.pt", SMALL)
+    frames, _ = load_demos(demos)
+    batch = _preprocess(frames, torch.arange(8), torch.nn.Sequential(*_transforms().values()))
+    with torch.no_grad():
+        a = net(batch["image"], batch["speed"], batch["command"])
+        b = loaded(batch["image"], batch["speed"], batch["command"])
+    assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
+    assert payload["step"] == 20 and payload["preprocess"]["crop"]["height"] == 64
+    assert (tmp_path / "run" / "checkpoints" / "best.pt").exists()
+    assert list((tmp_path / "run" / "logs").rglob("loss.csv"))
+
+
+def test_a_rerun_resumes_from_the_last_checkpoint(demos, tmp_path):
+    first, _ = train_imitation(demos, tmp_path / "run", SMALL, _transforms(), _il(steps=10),
+                               progress=False)
+    second, _ = train_imitation(demos, tmp_path / "run", SMALL, _transforms(), _il(steps=30),
+                                progress=False)
+    assert first["steps"] == 10 and second["steps"] == 30 and second["steps_this_run"] == 20
+
+
+def test_image_size_the_model_cannot_take_is_refused_by_file(demos, tmp_path):
+    with pytest.raises(DatasetError, match=str(demos)) as err:
+        train_imitation(demos, tmp_path / "run", PAPER, _transforms(), _il(), progress=False)
+    assert "88, 200" in str(err.value) and not (tmp_path / "run" / "checkpoints").exists()
+
+
+def test_missing_data_set_is_refused(tmp_path):
+    with pytest.raises(DatasetError, match="does not exist"):
+        train_imitation(tmp_path / "nowhere", tmp_path / "run", SMALL, _transforms(), _il(),
+                        progress=False)
+
+
+def test_checkpoint_of_another_architecture_is_refused(demos, tmp_path):
+    train_imitation(demos, tmp_path / "run", SMALL, _transforms(), _il(steps=10),
+                    progress=False)
+    last = tmp_path / "run" / "checkpoints" / "last.pt"
+    other = {**SMALL, "joint_fc": [128]}
+    before = last.read_bytes()
+    with pytest.raises(CheckpointError, match="joint_fc"):
+        load_actor(last, other)
+    with pytest.raises(CheckpointError, match="joint_fc"):  # resuming into another model
+        train_imitation(demos, tmp_path / "run", other, _transforms(), _il(steps=20),
+                        progress=False)
+    assert last.read_bytes() == before  # nothing on disk was overwritten
+
+
+def test_damaged_checkpoint_is_refused(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="bad.pt"):
+        load_actor(bad)
