@@ -120,5 +120,5 @@ def test_checkpoint_of_another_architecture_is_refused(demos, tmp_path):
 def test_damaged_checkpoint_is_refused(tmp_path):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="bad.pt"):
+    with pytest.raises(CheckpointError, match=r"bad\.pt"):
         load_actor(bad)

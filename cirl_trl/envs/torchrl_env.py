@@ -114,7 +114,7 @@ class TownBatchEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         mask = None
-        if tensordict is not None and "_reset" in tensordict.keys():
+        if tensordict is not None and "_reset" in tensordict:
             mask = tensordict.get("_reset").reshape(-1).cpu().numpy()
         if not self._last:
             self._last = [None] * len(self.towns)  # type: ignore[list-item]
