@@ -36,19 +36,6 @@ VARIATIONS = [{"weather": "ClearNoon", "task": "navigation"},
               {"weather": "WetNoon", "task": "navigation_dynamic"}]
 SMALL = {"workers": 1, "envs_per_worker": 2, "steps_per_batch": 50, "progress": False}
 
-RERUN_KEEPS_CAPACITY = (
-    "cirl_trl/data/collect.py collect_demos drives until writer.capacity (remaining = "
-    "writer.capacity - writer.frames; break at writer.frames >= writer.capacity), and "
-    "DemoWriter never shrinks its capacity: a rerun with data.frames=800 of a data set "
-    "created with data.frames=5000 collects on to 5000 frames instead of stopping at 800 "
-    "(fix: count remaining and stop against `frames`, not writer.capacity)")
-TRUNCATION_HIDDEN = (
-    "cirl_trl/data/demos.py _open_frames checks the file sizes after "
-    "TensorDict.load_memmap, which has already grown a truncated memmap file back to its "
-    "full size with zeros: the truncation is never reported and the lost frames read as "
-    "zeros (fix: stat the files against meta.json / the manifest before load_memmap)")
-
-
 def _collect(path: Path, frames: int) -> dict:
     return collect_demos(path, frames, CONFIG, variations=VARIATIONS,
                          perturbation={"fraction": 0.2}, **SMALL)
@@ -170,22 +157,21 @@ def _recipe(path: Path, frames: int, run_dir: Path) -> list[str]:
             "collection.steps_per_batch=25", f"hydra.run.dir={run_dir}"]
 
 
-@pytest.mark.xfail(reason=RERUN_KEEPS_CAPACITY, strict=True)
 def test_sigkill_leaves_a_readable_resumable_data_set(tmp_path):
     path = tmp_path / "d"
-    proc = subprocess.Popen(_recipe(path, 5000, tmp_path / "run"), cwd=ROOT,
-                            start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
+    log = tmp_path / "stderr.txt"
+    with log.open("w") as err:
+        proc = subprocess.Popen(_recipe(path, 5000, tmp_path / "run"), cwd=ROOT,
+                                start_new_session=True, stdout=subprocess.DEVNULL, stderr=err)
     try:
         deadline = time.monotonic() + 120
         while _frames_in_manifest(path) < 200:
-            assert proc.poll() is None, f"the recipe ended early: {proc.stderr.read()[-3000:]}"
+            assert proc.poll() is None, f"the recipe ended early: {log.read_text()[-3000:]}"
             assert time.monotonic() < deadline, "no 200 frames within 120 s"
             time.sleep(0.05)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-        proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
 
     frames, manifest = load_demos(path)
@@ -194,9 +180,10 @@ def test_sigkill_leaves_a_readable_resumable_data_set(tmp_path):
     before = _snapshot(frames)
 
     # resume to 800 frames; stop it as soon as it goes past them
-    rerun = subprocess.Popen(_recipe(path, 800, tmp_path / "run2"), cwd=ROOT,
-                             start_new_session=True, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.PIPE)
+    # (polled rather than subprocess.run, so that going past 800 fails at once)
+    with log.open("w") as err:
+        rerun = subprocess.Popen(_recipe(path, 800, tmp_path / "run2"), cwd=ROOT,
+                                 start_new_session=True, stdout=subprocess.DEVNULL, stderr=err)
     try:
         deadline = time.monotonic() + 120
         while rerun.poll() is None:
@@ -204,12 +191,11 @@ def test_sigkill_leaves_a_readable_resumable_data_set(tmp_path):
             assert written <= 800, f"the rerun with data.frames=800 went on to {written} frames"
             assert time.monotonic() < deadline, "the rerun did not end within 120 s"
             time.sleep(0.05)
-        assert rerun.returncode == 0, rerun.stderr.read()[-3000:]
+        assert rerun.returncode == 0, log.read_text()[-3000:]
     finally:
         if rerun.poll() is None:
             os.killpg(rerun.pid, signal.SIGKILL)
             rerun.wait()
-        rerun.stderr.close()
     frames, manifest = load_demos(path)
     assert manifest["frames"] == 800 and frames.shape == (800,)
     _assert_equal(frames[:killed_at], before)
@@ -246,7 +232,6 @@ def test_fake_data_set_loads(tmp_path):
     assert frames.get("image").shape == (40, 8, 12, 3)
 
 
-@pytest.mark.xfail(reason=TRUNCATION_HIDDEN, strict=True)
 def test_truncated_memmap_file(tmp_path):
     path = _fake_dataset(tmp_path / "d")
     image = path / "frames" / "image.memmap"
@@ -328,3 +313,18 @@ def test_episode_split_rejects_bad_fractions(fraction):
     frames = TensorDict({"episode": torch.arange(10)}, batch_size=[10])
     with pytest.raises(ValueError, match="validation_fraction"):
         episode_split(frames, fraction)
+
+
+def test_growth_interrupted_between_its_renames_is_recovered(tmp_path):
+    path = _fake_dataset(tmp_path / "d", n=40)
+    before = _snapshot(load_demos(path)[0])
+    os.replace(path / "frames", path / "frames.old")  # killed after the first rename
+    frames, manifest = load_demos(path)
+    _assert_equal(_snapshot(frames), before)
+    assert not (path / "frames.old").exists()
+    # and a growth after a stale frames.old from an earlier kill goes through
+    (path / "frames.old").mkdir()
+    (path / "frames.old" / "junk").write_text("x")
+    writer = DemoWriter(path, manifest["capacity"] * 2)
+    assert writer.capacity == manifest["capacity"] * 2 and writer.frames == 40
+    _assert_equal(_snapshot(load_demos(path)[0]), before)

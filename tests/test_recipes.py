@@ -56,3 +56,21 @@ def test_render_sheets_writes_the_pngs(tmp_path):
     _run("render_sheets.py", f"out_dir={tmp_path}", f"hydra.run.dir={tmp_path / 'run'}")
     weathers = Image.open(tmp_path / "weathers.png")
     assert weathers.size[0] > weathers.size[1] and (tmp_path / "towns.png").exists()
+
+
+def test_demonstrations_imitation_and_scoring_chain(tmp_path):
+    data = tmp_path / "demos"
+    _run("collect_demos.py", f"data.path={data}", "data.frames=300", "collection.workers=1",
+         "collection.envs_per_worker=2", "collection.steps_per_batch=50",
+         f"hydra.run.dir={tmp_path / 'collect'}")
+    assert json.loads((data / "manifest.json").read_text())["frames"] == 300
+    _run("train_il.py", f"data_path={data}", "il.steps=6", "il.batch_size=8",
+         "il.eval_every_steps=3", f"hydra.run.dir={tmp_path / 'il'}")
+    checkpoint = tmp_path / "il" / "checkpoints" / "best.pt"
+    assert checkpoint.exists()
+    out = _run("evaluate.py", f"policy={checkpoint}", "conditions=[new_weather]",
+               "tasks=[straight]", "poses=1", "workers=1", "envs_per_worker=2",
+               f"hydra.run.dir={tmp_path / 'eval'}")
+    results = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert results["il"]["new_weather"]["straight"]["episodes"] == 2
+    assert "success rate" in out

@@ -60,7 +60,8 @@ def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
         raise ValueError(f"workers={workers}, envs_per_worker={envs_per_worker} and "
                          f"steps_per_batch={steps_per_batch} must all be >= 1")
     writer = DemoWriter(path, frames)
-    remaining = writer.capacity - writer.frames
+    target = max(frames, writer.frames)  # a larger data set is kept whole, never cut
+    remaining = target - writer.frames
     if remaining <= 0:
         return writer.manifest
     policy = SteeringPerturbation(**perturbation)
@@ -76,13 +77,12 @@ def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
     collector.set_seed(seed + writer.frames)
     collector.reset()  # the seeds take effect at a reset
     first_episode = writer.next_episode_id()
-    bar = tqdm(total=writer.capacity, initial=writer.frames, unit="frame",
+    bar = tqdm(total=target, initial=writer.frames, unit="frame",
                desc="collecting demonstrations", disable=not progress)
     try:
         for batch in collector:
-            written = writer.append(_frames(batch, first_episode))
-            bar.update(written)
-            if writer.frames >= writer.capacity:
+            bar.update(writer.append(_frames(batch, first_episode), up_to=target))
+            if writer.frames >= target:
                 break
     finally:
         bar.close()

@@ -35,7 +35,7 @@ from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHERS
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
 FRAMES = "frames"
 POLICY_HZ = 10
@@ -112,6 +112,7 @@ class DemoWriter:
         self.frames_td = layout.memmap_like(prefix=self.path / FRAMES)
         self.manifest = {
             "format_version": FORMAT_VERSION, "frames": 0, "capacity": self.capacity,
+            "file_bytes": _file_sizes(self.path / FRAMES),
             "episodes": 0, "perturbed_frames": 0,
             "image_shape": list(example.get("image").shape[-3:]),
             "keys": sorted(str(k) for k in example.keys(True, True)),
@@ -123,6 +124,7 @@ class DemoWriter:
         """Copy the frames into a larger memmap, then swap it in atomically."""
         new_dir = self.path / (FRAMES + ".new")
         shutil.rmtree(new_dir, ignore_errors=True)
+        shutil.rmtree(self.path / (FRAMES + ".old"), ignore_errors=True)
         bigger = self.frames_td[0].expand(capacity).memmap_like(prefix=new_dir)
         chunk = 4096
         for start in range(0, self.frames, chunk):
@@ -131,18 +133,20 @@ class DemoWriter:
         old_dir = self.path / (FRAMES + ".old")
         os.replace(self.path / FRAMES, old_dir)
         os.replace(new_dir, self.path / FRAMES)
-        self.manifest = {**self.manifest, "capacity": capacity}
+        self.manifest = {**self.manifest, "capacity": capacity,
+                         "file_bytes": _file_sizes(self.path / FRAMES)}
         _write_json(self.path / MANIFEST, self.manifest)
         shutil.rmtree(old_dir, ignore_errors=True)
         self.frames_td = _open_frames(self.path, self.manifest)
 
-    def append(self, batch: TensorDictBase) -> int:
-        """Write ``batch`` (any batch shape) after the frames already there; the number
-        written, fewer than given once the data set is full."""
+    def append(self, batch: TensorDictBase, up_to: int | None = None) -> int:
+        """Write ``batch`` (any batch shape) after the frames already there, until the
+        data set holds ``up_to`` frames (default: its capacity); the number written."""
         batch = batch.reshape(-1)
         if self.frames_td is None:
             self._create(batch)
-        n = min(batch.shape[0], self.capacity - self.frames)
+        limit = self.capacity if up_to is None else min(up_to, self.capacity)
+        n = min(batch.shape[0], limit - self.frames)
         if n <= 0:
             return 0
         batch = batch[:n]
@@ -186,10 +190,33 @@ def read_manifest(path: str | Path) -> dict[str, Any]:
     return manifest
 
 
+def _file_sizes(frames_dir: Path) -> dict[str, int]:
+    """Bytes of every memmap file under ``frames_dir``, by path relative to it."""
+    return {str(f.relative_to(frames_dir)): f.stat().st_size
+            for f in sorted(frames_dir.rglob("*.memmap"))}
+
+
+def _recover_growth(path: Path) -> None:
+    """Finish or undo a growth that a kill interrupted between its two renames."""
+    old_dir, frames_dir = path / (FRAMES + ".old"), path / FRAMES
+    if old_dir.exists() and not frames_dir.exists():
+        os.replace(old_dir, frames_dir)  # the manifest still describes the old frames
+    shutil.rmtree(old_dir, ignore_errors=True)
+
+
 def _open_frames(path: Path, manifest: Mapping[str, Any]) -> TensorDictBase:
+    _recover_growth(path)
     frames_dir = path / FRAMES
     if not frames_dir.exists():
         raise DatasetError(f"{frames_dir} is missing")
+    # sizes first: loading a memmap grows a truncated file back, hiding the damage
+    for name, size in manifest["file_bytes"].items():
+        file = frames_dir / name
+        if not file.exists():
+            raise DatasetError(f"{file} is missing")
+        if file.stat().st_size != size:
+            raise DatasetError(f"{file} is truncated or damaged: {file.stat().st_size} bytes, "
+                               f"{size} expected")
     try:
         frames = TensorDict.load_memmap(frames_dir)
     except (OSError, RuntimeError, ValueError, KeyError) as err:
@@ -197,12 +224,6 @@ def _open_frames(path: Path, manifest: Mapping[str, Any]) -> TensorDictBase:
     if frames.shape[0] != manifest["capacity"]:
         raise DatasetError(f"{frames_dir} holds {frames.shape[0]} frames, the manifest says "
                            f"{manifest['capacity']}")
-    for key, value in frames.items(True, True):
-        expected = value.numel() * value.element_size()
-        file = Path(value.filename) if getattr(value, "filename", None) else None
-        if file is not None and file.stat().st_size < expected:
-            raise DatasetError(f"{file} is truncated: {file.stat().st_size} bytes, "
-                               f"{expected} expected for {key}")
     return frames
 
 
