@@ -53,15 +53,18 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
     results: dict[str, dict[str, dict[str, Any]]] = {}
     for (condition, task, _), outcome in zip(cells, outcomes, strict=True):
         cell = results.setdefault(condition, {}).setdefault(
-            task, {"episodes": 0, "successes": 0, "collision_episodes": 0, "distance_km": 0.0})
+            task, {"episodes": 0, "successes": 0, "successes_without_collision": 0,
+                   "collision_episodes": 0, "distance_km": 0.0})
         collided = any(outcome[k] for k in COLLISION_KEYS)
         cell["episodes"] += 1
         cell["successes"] += outcome["success"] and not (nocrash and collided)
+        cell["successes_without_collision"] += outcome["success"] and not collided
         cell["collision_episodes"] += collided
         cell["distance_km"] += outcome["distance_km"]
     for cells_of_condition in results.values():
         for cell in cells_of_condition.values():
             cell["success_rate"] = cell["successes"] / cell["episodes"]
+            cell["nocrash_success_rate"] = cell["successes_without_collision"] / cell["episodes"]
     return results
 
 

@@ -47,14 +47,16 @@ class Autopilot:
         self.turn_ms = turn_speed_kmh / 3.6
         self._previous_dots = np.zeros((0, 2))
 
-    def _point_ahead(self, distance_m: float) -> np.ndarray:
-        """The route's centre-line point ``distance_m`` ahead of the car's lane position."""
+    def route_points(self, distances_m: np.ndarray) -> np.ndarray:
+        """Points (n, 2) of the route's centre line ``distances_m`` ahead of the car's lane
+        position (the last lane is extended at its end)."""
         env, town = self.env, self.env.town
-        k, s = env.route_index, max(env.lane_s, 0.0) + distance_m
-        while k + 1 < len(env.route.lanes) and s > town.lane_length[env.route.lanes[k]]:
-            s -= town.lane_length[env.route.lanes[k]]
-            k += 1
-        return town.pose_on_lane(env.route.lanes[k], s)[0]
+        lanes = np.asarray(env.route.lanes[env.route_index:env.route_index + 8])
+        lengths = town.lane_length[lanes]
+        ends = np.cumsum(lengths)
+        s = max(env.lane_s, 0.0) + np.asarray(distances_m, dtype=float)
+        k = np.minimum(np.searchsorted(ends, s, side="right"), len(lanes) - 1)
+        return town.pose_on_lane(lanes[k], s - (ends[k] - lengths[k]))[0]
 
     def _turn_ahead_m(self) -> float:
         """Distance [m] to the start of the next turning lane of the route (inf if none)."""
@@ -115,7 +117,7 @@ class Autopilot:
         future = [agents] + [np.column_stack([agents[:, :2] + t * velocity, agents[:, 2:]])
                              for t in np.arange(0.5, PREDICTION_S + 1e-9, 0.5)]
         agents = np.concatenate(future)
-        path = np.array([self._point_ahead(d) for d in np.arange(0.0, reach + 1.0, 1.0)])
+        path = self.route_points(np.arange(0.0, reach + 1.0, 1.0))
         d = path[None, :, :] - agents[:, None, :2]  # (agents, path points, 2)
         c, s = np.cos(agents[:, 2])[:, None], np.sin(agents[:, 2])[:, None]
         ex = np.maximum(np.abs(d[..., 0] * c + d[..., 1] * s) - agents[:, 3:4] / 2, 0.0)
