@@ -57,7 +57,9 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
         shares = [s + s[:1] * (size - len(s)) for s in shares]
         makers = [functools.partial(_make_env, dict(config), s, expert) for s in shares]
         base = (makers[0]() if len(makers) == 1 else ParallelEnv(len(makers), makers))
-        env = TransformedEnv(base, Compose(*transforms)) if transforms else base
+        # fresh copies: a torchrl transform belongs to one env
+        env = (TransformedEnv(base, Compose(*[t.clone() for t in transforms])) if transforms
+               else base)
         env.set_seed(seed + start)
         results.extend(_drive(env, policy, shares, len(chunk)))
         env.close()

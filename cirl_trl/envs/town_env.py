@@ -45,6 +45,10 @@ MAX_STEER_RAD = 0.7
 """Front wheel angle at full lock [rad]."""
 MAX_ACCEL_MS2 = 4.0
 MAX_BRAKE_MS2 = 8.0
+ROLLING_DECEL_MS2 = 0.25
+DRAG_DECEL_PER_MS2 = 0.012
+"""Resistance: the car slows by 0.25 + 0.012 v^2 m/s^2 without throttle, so it needs
+about 0.3 throttle to hold 25 km/h, as a real car does [1/m]."""
 TOP_SPEED_MS = 90 / 3.6
 MAX_SPEED_KMH = 200.0
 """Upper bound of the ``speed`` observation [km/h]."""
@@ -71,6 +75,16 @@ class EgoCar(Vehicle):
 
     def on_state_update(self) -> None:
         self.speed = max(self.speed, 0.0)
+
+
+def throttle_accel_ms2(throttle: float, speed_ms: float) -> float:
+    """Acceleration [m/s^2] the throttle gives at a speed, fading towards the top speed."""
+    return throttle * MAX_ACCEL_MS2 * (1.0 - speed_ms / TOP_SPEED_MS)
+
+
+def resistance_ms2(speed_ms: float) -> float:
+    """Deceleration [m/s^2] of rolling resistance and drag; none once stopped."""
+    return ROLLING_DECEL_MS2 + DRAG_DECEL_PER_MS2 * speed_ms**2 if speed_ms > 0 else 0.0
 
 
 def _near(objects: np.ndarray, position: np.ndarray, radius_m: float) -> np.ndarray:
@@ -214,8 +228,8 @@ class TownEnv(gym.Env):
         self._action = action
         ego = self.ego
         before = ego.position.copy(), ego.heading
-        accel = (throttle * MAX_ACCEL_MS2 * (1.0 - ego.speed / TOP_SPEED_MS)
-                 - brake * MAX_BRAKE_MS2)
+        accel = throttle_accel_ms2(throttle, ego.speed) - brake * MAX_BRAKE_MS2 - (
+            resistance_ms2(ego.speed))
         ego.act({"steering": steer * MAX_STEER_RAD, "acceleration": accel})
         for _ in range(self.substeps):
             ego.step(self.dt)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cirl_trl.envs.town_env import MAX_STEER_RAD, TownEnv
+from cirl_trl.envs.town_env import MAX_STEER_RAD, TownEnv, resistance_ms2, throttle_accel_ms2
 from cirl_trl.envs.towns import NODE_HALF_SIZE_M
 
 CRUISE_SPEED_KMH = 25.0
@@ -181,7 +181,10 @@ class Autopilot:
     def act(self) -> np.ndarray:
         """The autopilot's action (steer, throttle, brake) for the current state."""
         ego = self.env.ego
-        error = self.target_speed_ms() - ego.speed
-        throttle = float(np.clip(0.5 * error, 0.0, 1.0))
+        target = self.target_speed_ms()
+        error = target - ego.speed
+        # feedforward: the throttle that holds the target speed against the resistance
+        hold = resistance_ms2(target) / max(throttle_accel_ms2(1.0, target), 1e-6)
+        throttle = float(np.clip(hold + 0.5 * error, 0.0, 1.0)) if target > 0.1 else 0.0
         brake = float(np.clip(-0.5 * error, 0.0, 1.0)) if error < -0.3 else 0.0
         return np.array([self.steer(), throttle, brake], dtype=np.float32)
