@@ -41,7 +41,7 @@ from cirl_trl.envs.towns import LANE_WIDTH_M, load_town
 from cirl_trl.envs.traffic import Traffic
 from cirl_trl.envs.weathers import Weather
 
-MAX_STEER_RAD = 0.7
+MAX_STEER_RAD = 1.0
 """Front wheel angle at full lock [rad]."""
 MAX_ACCEL_MS2 = 4.0
 MAX_BRAKE_MS2 = 8.0
