@@ -7,6 +7,7 @@ policy: autopilot           # autopilot, or an imitation checkpoint (.pt)
 conditions: [training, new_town, new_weather, new_town_weather]
 tasks: [straight, one_turn, navigation, navigation_dynamic]
 poses: 25                   # pose pairs per task (CoRL2017: 25)
+weathers: null              # null: each condition's weathers; or a list that replaces them
 nocrash: false              # true: any collision fails the episode
 workers: 2                  # processes stepping towns
 envs_per_worker: 50         # towns per process: a whole cell (100 episodes) at once

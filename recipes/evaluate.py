@@ -34,7 +34,7 @@ def main(cfg: DictConfig) -> None:
     config = OmegaConf.to_container(cfg.env.base_env.config, resolve=True)
     results = evaluate(policy, config, list(cfg.conditions), list(cfg.tasks), cfg.poses,
                        transforms, expert, cfg.nocrash, cfg.workers, cfg.envs_per_worker,
-                       cfg.seed)
+                       cfg.seed, weathers=None if cfg.weathers is None else list(cfg.weathers))
     run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
     (run_dir / "results.json").write_text(json.dumps({method: results}, indent=2))
     table = results_table(results)

@@ -40,3 +40,13 @@ def test_results_have_the_suite_layout():
 def test_bad_suite_arguments(kwargs, message):
     with pytest.raises(ValueError, match=message):
         evaluate(autopilot_policy(), {}, expert=True, progress=False, **kwargs)
+
+
+def test_weathers_replace_the_conditions_sets():
+    results = evaluate(autopilot_policy(), {}, ["training"], ["straight"], poses=1,
+                       expert=True, workers=1, envs_per_worker=2, progress=False,
+                       weathers=["SoftRainNoon"])
+    assert results["training"]["straight"]["episodes"] == 1
+    with pytest.raises(ValueError, match="valid weathers"):
+        evaluate(autopilot_policy(), {}, ["training"], ["straight"], expert=True,
+                 progress=False, weathers=["Snow"])

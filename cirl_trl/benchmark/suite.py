@@ -15,7 +15,7 @@ from torchrl.envs import Transform
 from cirl_trl.benchmark.episodes import COLLISION_KEYS, run_episodes
 from cirl_trl.envs.pose_pairs import POSES_PER_TASK
 from cirl_trl.envs.tasks import TASK_NAMES
-from cirl_trl.envs.weathers import TEST_WEATHERS, TRAIN_WEATHERS
+from cirl_trl.envs.weathers import TEST_WEATHERS, TRAIN_WEATHERS, WEATHERS
 
 CONDITIONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "training": ("town1", TRAIN_WEATHERS),
@@ -35,19 +35,25 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
              conditions: Sequence[str], tasks: Sequence[str], poses: int = POSES_PER_TASK,
              transforms: Sequence[Transform] = (), expert: bool = False, nocrash: bool = False,
              workers: int = 2, envs_per_worker: int = 50, seed: int = 0,
-             progress: bool = True) -> dict[str, dict[str, dict[str, Any]]]:
+             progress: bool = True, weathers: Sequence[str] | None = None
+             ) -> dict[str, dict[str, dict[str, Any]]]:
     """Success rates of ``policy`` per condition and task (with ``nocrash``, an episode
     with any collision is a failure).
 
     Episodes run ``workers x envs_per_worker`` at a time, in the order of the cells, so
     the default of 50 per worker drives a whole cell (up to 100 episodes) at once.
+    ``weathers`` replaces every condition's weather set (say, one weather for a quick look).
     """
     _check(conditions, tuple(CONDITIONS), "condition")
     _check(tasks, TASK_NAMES, "task")
     if not 1 <= poses <= POSES_PER_TASK:
         raise ValueError(f"poses={poses} must be in [1, {POSES_PER_TASK}]")
+    if weathers is not None:
+        _check(weathers, tuple(WEATHERS.values()), "weather")
     cells = [(c, t, {"town": CONDITIONS[c][0], "weather": w, "task": t, "pose_index": p})
-             for c in conditions for t in tasks for w in CONDITIONS[c][1] for p in range(poses)]
+             for c in conditions for t in tasks
+             for w in (CONDITIONS[c][1] if weathers is None else weathers)
+             for p in range(poses)]
     outcomes = run_episodes(policy, config, [e for _, _, e in cells], transforms,
                             envs_per_worker, workers, expert, seed, progress)
     results: dict[str, dict[str, dict[str, Any]]] = {}
