@@ -97,7 +97,6 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
     # resume: a rerun in the same run directory continues from its last checkpoint
     net, resumed = load_actor(last, model_cfg) if last.exists() else (build_actor(model_cfg),
                                                                       None)
-    net.train()
     sample = _preprocess(frames, torch.arange(1), preprocess)
     if tuple(sample.get("image").shape[-3:]) != net.image_shape:
         raise DatasetError(
