@@ -27,6 +27,8 @@ transforms:
     left: 0
     height: 64
     width: 96
+    out_height: null                # resize after the crop (model=cil_paper: 88 x 200)
+    out_width: null
   command_onehot:
     _target_: cirl_trl.transforms.CommandOneHot
   reward:                           # the paper's reward, from the measurements
