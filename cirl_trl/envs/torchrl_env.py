@@ -49,8 +49,8 @@ class TownBatchEnv(EnvBase):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r} must be a positive integer")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        base = _plain(config or {})
-        variations = [_plain(v) for v in (variations or [{}])]
+        base = plain_config(config or {})
+        variations = [plain_config(v) for v in (variations or [{}])]
         self.towns = [TownEnv({**base, **variations[k % len(variations)]})
                       for k in range(num_envs)]
         self.config = self.towns[0].config
@@ -152,8 +152,8 @@ def make_town_env(config: Mapping[str, Any] | None = None, num_envs: int = 1,
                   device: str = "cpu", variations: Sequence[Mapping[str, Any]] | None = None,
                   **config_items: Any) -> TownBatchEnv:
     """A ``TownBatchEnv``; ``config_items`` are config keys given one by one."""
-    return TownBatchEnv({**_plain(config or {}), **_plain(config_items)}, num_envs, device,
-                        variations)
+    config = {**plain_config(config or {}), **plain_config(config_items)}
+    return TownBatchEnv(config, num_envs, device, variations)
 
 
 def make_env(base_env: EnvBase, transforms: Mapping[str, Transform | None] | None = None
@@ -168,10 +168,10 @@ def make_env(base_env: EnvBase, transforms: Mapping[str, Transform | None] | Non
     return TransformedEnv(base_env, Compose(*chosen))
 
 
-def _plain(value: Any) -> Any:
+def plain_config(value: Any) -> Any:
     """Hydra hands over OmegaConf containers; the env wants plain dicts and lists."""
     if isinstance(value, Mapping):
-        return {k: _plain(v) for k, v in value.items()}
+        return {k: plain_config(v) for k, v in value.items()}
     if isinstance(value, Sequence) and not isinstance(value, str):
-        return [_plain(v) for v in value]
+        return [plain_config(v) for v in value]
     return value

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torchrl.data import Bounded
 
-from cirl_trl.envs.torchrl_env import TownBatchEnv, _plain
+from cirl_trl.envs.torchrl_env import TownBatchEnv, plain_config
 from cirl_trl.expert.autopilot import Autopilot
 
 
@@ -32,7 +32,7 @@ class ExpertTownEnv(TownBatchEnv):
                  variations: Sequence[Mapping[str, Any]] | None = None,
                  autopilot: Mapping[str, Any] | None = None) -> None:
         super().__init__(config, num_envs, device, variations)
-        self.autopilots = [Autopilot(town, **_plain(autopilot or {})) for town in self.towns]
+        self.autopilots = [Autopilot(town, **plain_config(autopilot or {})) for town in self.towns]
         self.observation_spec["expert_action"] = self.action_spec.clone()
         self.observation_spec["expert_draws"] = Bounded(0.0, 1.0, (num_envs, 3), device=device)
 
