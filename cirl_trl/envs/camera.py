@@ -12,6 +12,8 @@ import numpy as np
 
 from cirl_trl.envs.raster import CLASS_COLOURS, SemanticClass, TownRaster
 
+_LABELS = {k: k for k in SemanticClass}
+_COLOURS = {k: CLASS_COLOURS[k] for k in SemanticClass}
 MIN_CAMERA_PX = 16
 MAX_CAMERA_PX = 512
 
@@ -62,11 +64,11 @@ class Camera:
         index = raster.flat_index(x, y)
         if semantic:
             pixels = raster.classes.ravel().take(index, mode="clip").reshape(self.shape)
-            paint = {k: k for k in SemanticClass}
+            paint = _LABELS
         else:
             packed = raster.packed_colours.take(index, mode="clip")
             pixels = packed.view(np.uint8).reshape((*self.shape, 4))[..., :3]
-            paint = {k: CLASS_COLOURS[k] for k in SemanticClass}
+            paint = _COLOURS
         self._stamp(pixels, position, heading, boxes, dots, paint)
         pixels[self._ego_mask] = paint[SemanticClass.EGO]  # the car always sees itself
         return pixels

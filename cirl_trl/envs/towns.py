@@ -120,7 +120,6 @@ class Town:
         """The command a route taking this lane is given (Follow for road lanes)."""
         self.lane_turn: list[float] = []
         """Heading change along the lane [rad], positive to the right."""
-        self.road_of_lane: list[tuple[str, str] | None] = []
         self._build_lanes()
         self._build_tables()
         self.node_positions = {n: np.array(p, dtype=float) for n, p in layout.nodes.items()}
@@ -130,13 +129,11 @@ class Town:
         self.bounds_max = pts.max(axis=0) + margin
 
     # -- construction -------------------------------------------------------------------
-    def _add_lane(self, key: tuple[str, str], lane: AbstractLane, node: str | None,
-                  road: tuple[str, str] | None) -> None:
+    def _add_lane(self, key: tuple[str, str], lane: AbstractLane, node: str | None) -> None:
         self.network.add_lane(key[0], key[1], lane)
         self.lanes.append(lane)
         self.lane_keys.append((key[0], key[1], 0))
         self.lane_node.append(node)
-        self.road_of_lane.append(road)
         self.lane_turn.append(_wrap(lane.heading_at(lane.length) - lane.heading_at(0.0)))
 
     def _build_lanes(self) -> None:
@@ -152,7 +149,7 @@ class Town:
             centre = LineType.STRIPED if k < len(self.layout.roads) else LineType.NONE
             lane = StraightLane(start, end, LANE_WIDTH_M, (centre, LineType.CONTINUOUS_LINE),
                                 speed_limit=SPEED_LIMIT_MS)
-            self._add_lane((f"{a}>{b}:0", f"{a}>{b}:1"), lane, None, (a, b))
+            self._add_lane((f"{a}>{b}:0", f"{a}>{b}:1"), lane, None)
             self.lane_command.append(Command.FOLLOW)
             ends[(a, b)] = (start, end, float(np.arctan2(d[1], d[0])))
         for a, b in directed:
@@ -161,7 +158,7 @@ class Town:
             for _, c in outgoing:
                 p_out, _, h_out = ends[(b, c)]
                 lane = _connector(p_in, h_in, p_out, h_out)
-                self._add_lane((f"{a}>{b}:1", f"{b}>{c}:0"), lane, b, None)
+                self._add_lane((f"{a}>{b}:1", f"{b}>{c}:0"), lane, b)
                 self.lane_command.append(_command_for(_wrap(h_out - h_in), len(outgoing)))
 
     def _build_tables(self) -> None:
