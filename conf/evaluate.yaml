@@ -3,7 +3,7 @@ defaults:
   - env: town               # its image transforms feed a learned policy
   - _self_
 
-policy: autopilot           # autopilot, or an imitation checkpoint (.pt)
+policy: autopilot           # autopilot, an imitation checkpoint or an RL actor.pt
 conditions: [training, new_town, new_weather, new_town_weather]
 tasks: [straight, one_turn, navigation, navigation_dynamic]
 poses: 25                   # pose pairs per task (CoRL2017: 25)

@@ -3,6 +3,7 @@
     python recipes/evaluate.py policy=autopilot
     python recipes/evaluate.py policy=runs/train_il/<run>/checkpoints/best.pt \\
         conditions=[training] tasks=[straight,one_turn]
+    python recipes/evaluate.py policy=runs/train_rl/<run>/checkpoints/actor.pt
 """
 
 from __future__ import annotations
@@ -27,8 +28,9 @@ def main(cfg: DictConfig) -> None:
     if expert:
         policy, transforms, method = autopilot_policy(), [], "autopilot"
     else:
-        net, _ = load_actor(hydra.utils.to_absolute_path(cfg.policy))
-        policy, method = make_actor(net), "il"
+        net, payload = load_actor(hydra.utils.to_absolute_path(cfg.policy))
+        # imitation checkpoints are "il"; the RL stage's actor.pt says cirl or rl_scratch
+        policy, method = make_actor(net), payload.get("method", "il")
         transforms = [instantiate(cfg.env.transforms[k]) for k in ("image", "crop")
                       if cfg.env.transforms.get(k) is not None]
     config = OmegaConf.to_container(cfg.env.base_env.config, resolve=True)

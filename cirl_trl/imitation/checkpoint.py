@@ -25,18 +25,19 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be used, with the file and what is wrong."""
 
 
-def save_checkpoint(path: str | Path, payload: Mapping[str, Any]) -> Path:
-    """Write ``payload`` atomically (a temporary file, then a rename)."""
+def save_checkpoint(path: str | Path, payload: Mapping[str, Any],
+                    kind: str = CHECKPOINT_KIND) -> Path:
+    """Write ``payload`` atomically (a temporary file, then a rename), stamped ``kind``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    torch.save({"kind": CHECKPOINT_KIND, "version": CHECKPOINT_VERSION, **payload}, tmp)
+    torch.save({"kind": kind, "version": CHECKPOINT_VERSION, **payload}, tmp)
     os.replace(tmp, path)
     return path
 
 
-def read_checkpoint(path: str | Path) -> dict[str, Any]:
-    """The checkpoint at ``path``, loaded without executing code, and checked."""
+def read_checkpoint(path: str | Path, kind: str = CHECKPOINT_KIND) -> dict[str, Any]:
+    """The checkpoint of ``kind`` at ``path``, loaded without executing code, and checked."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
@@ -44,8 +45,9 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many kinds for a damaged file
         raise CheckpointError(f"checkpoint {path} cannot be read: {err}") from err
-    if not isinstance(payload, dict) or payload.get("kind") != CHECKPOINT_KIND:
-        raise CheckpointError(f"{path} is not a cirl_trl imitation checkpoint")
+    if not isinstance(payload, dict) or payload.get("kind") != kind:
+        found = payload.get("kind") if isinstance(payload, dict) else None
+        raise CheckpointError(f"{path} is not a {kind} checkpoint (it holds {found!r})")
     if payload.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(f"{path}: checkpoint version {payload.get('version')!r}, this "
                               f"code reads {CHECKPOINT_VERSION}")

@@ -167,7 +167,7 @@ class BranchedActorNet(nn.Module):
         joint_in = image_dim + out_dim(1, "speed_fc")
         self.joint_fc = _mlp(joint_in, widths["joint_fc"], fc_dropout)
         self.feature_dim = out_dim(joint_in, "joint_fc")
-        self.branches = nn.ModuleList(
+        self.branches = CommandBranches(
             _mlp(self.feature_dim, widths["branch_fc"], fc_dropout, out_features=ACTION_DIM)
             for _ in range(NUM_COMMANDS))
         self.speed_head = _mlp(image_dim, widths["speed_head_fc"], fc_dropout, out_features=1)
@@ -210,14 +210,52 @@ class BranchedActorNet(nn.Module):
             predicted_speed_kmh: (..., 1) [km/h], from the image features only.
         """
         lead, image_features, joint = self._trunk(image, speed)
-        command = _flat_per_sample("command", command, lead).long()
-        # Every branch runs; the gating function G picks the command's branch by gather, whose
-        # backward sends zero gradient to the branches the sample's command did not select.
-        raw = torch.stack([branch(joint) for branch in self.branches], dim=1)
-        raw = raw.gather(1, command.view(-1, 1, 1).expand(-1, 1, ACTION_DIM)).squeeze(1)
-        action = torch.cat([raw[:, :1].tanh(), raw[:, 1:].sigmoid()], dim=-1)
+        action = self.branches(joint, _flat_per_sample("command", command, lead))
         predicted_speed_kmh = self.speed_head(image_features) * self.speed_scale_kmh
         return action.reshape(*lead, ACTION_DIM), predicted_speed_kmh.reshape(*lead, 1)
+
+
+class CommandBranches(nn.ModuleList):
+    """The four command branches and the gating function G(c) that picks one per sample.
+
+    The actor head of the RL stage on its own: with a frozen encoder, the DDPG actor is
+    these branches on the features the env pipeline computed.
+    """
+
+    def forward(self, features: torch.Tensor, command: torch.Tensor) -> torch.Tensor:
+        """The action of each sample's command branch.
+
+        Args:
+            features: (..., feature_dim) joint features of image and speed.
+            command: (...) or (..., 1) int64, 0 Follow, 1 Straight, 2 TurnLeft, 3 TurnRight.
+
+        Returns:
+            (..., 3) steer in [-1, 1], throttle in [0, 1], brake in [0, 1].
+        """
+        lead = features.shape[:-1]
+        features = features.reshape(-1, features.shape[-1])
+        command = _flat_per_sample("command", command, lead).long()
+        # Every branch runs; G picks the command's branch by gather, whose backward sends
+        # zero gradient to the branches the sample's command did not select.
+        raw = torch.stack([branch(features) for branch in self], dim=1)
+        raw = raw.gather(1, command.view(-1, 1, 1).expand(-1, 1, ACTION_DIM)).squeeze(1)
+        action = torch.cat([raw[:, :1].tanh(), raw[:, 1:].sigmoid()], dim=-1)
+        return action.reshape(*lead, ACTION_DIM)
+
+
+class FeatureEncoder(nn.Module):
+    """The image and speed encoders of a branched network alone: (image, speed) -> features.
+
+    The critic's encoder when the RL stage fine-tunes everything (``rl.encoder=finetune``).
+    """
+
+    def __init__(self, net: BranchedActorNet) -> None:
+        super().__init__()
+        self.net = net
+        self.feature_dim = net.feature_dim
+
+    def forward(self, image: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        return self.net.features(image, speed)
 
 
 def make_actor(net: BranchedActorNet,

@@ -1,0 +1,395 @@
+"""CIRL's imitative DDPG stage (Liang et al. 2018, Section 3.2), from torchrl's parts.
+
+A torchrl ``Collector`` drives the exploration policy (actor + the paper's OU noise) in a
+``ParallelEnv`` of training envs; each batch goes to a torchrl replay buffer; after
+``warmup_frames``, ``updates_per_frame`` updates per collected frame train the critic on
+torchrl's ``DDPGLoss`` (one-step TD with target networks, gamma 0.9) and the actor on
+-Q(o, pi(o)), each with its own Adam, both learning rates and the exploration rate falling
+linearly to zero over ``total_frames``; ``SoftUpdate`` moves the target networks. Every
+``eval.every_frames`` the deterministic actor is scored on fixed training-town routes (or
+gym episodes) and logged against env frames; a checkpoint holds everything a resumed run
+needs except the replay buffer, which a resumed run refills.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase, Transform
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives import DDPGLoss
+from torchrl.record.loggers.csv import CSVLogger
+from tqdm import tqdm
+
+from cirl_trl.benchmark.episodes import run_episodes
+from cirl_trl.envs.torchrl_env import plain_config
+from cirl_trl.imitation.checkpoint import read_checkpoint, save_checkpoint
+from cirl_trl.reinforcement.envs import is_town, make_parallel_env, probe_specs, town_overrides
+from cirl_trl.reinforcement.exploration import ou_exploration
+from cirl_trl.reinforcement.networks import (
+    DDPGNetworks,
+    check_continuous,
+    mlp_networks,
+    town_networks,
+)
+from cirl_trl.reinforcement.replay import DEMO_KEY, DemoKeepingWriter, demo_transitions
+from cirl_trl.transforms import REWARD_TERMS
+
+STATE_KIND = "cirl_trl/ddpg-state"
+"""Kind stamped on the RL stage's resumable checkpoint (``checkpoints/last.pt``)."""
+
+
+def _positive_int(name: str, value: Any) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return value
+
+
+def check_settings(rl: Mapping[str, Any]) -> None:
+    """Fail before anything is built on a budget, rate or size that cannot work."""
+    for key in ("total_frames", "workers", "envs_per_worker", "steps_per_batch"):
+        _positive_int(f"rl.{key}", rl[key])
+    for key in ("warmup_frames", "critic_warmup_frames"):
+        if not isinstance(rl[key], int) or isinstance(rl[key], bool) or rl[key] < 0:
+            raise ValueError(f"rl.{key} must be an integer >= 0, got {rl[key]!r}")
+    if not 0.0 < float(rl["updates_per_frame"]) <= 64:
+        raise ValueError(f"rl.updates_per_frame must be in (0, 64], "
+                         f"got {rl['updates_per_frame']!r}")
+    if not 0.0 <= float(rl["loss"]["gamma"]) < 1.0:
+        raise ValueError(f"rl.loss.gamma must be in [0, 1), got {rl['loss']['gamma']!r}")
+    if rl["lr_decay"] not in ("linear", "none"):
+        raise ValueError(f"rl.lr_decay={rl['lr_decay']!r}: choose linear or none")
+    _positive_int("rl.replay_buffer.batch_size", rl["replay_buffer"]["batch_size"])
+    _positive_int("rl.replay_buffer.storage.max_size", rl["replay_buffer"]["storage"]["max_size"])
+    _positive_int("rl.eval.every_frames", rl["eval"]["every_frames"])
+
+
+def _networks(cfg: DictConfig, env_cfg: dict, overrides: dict) -> tuple[DDPGNetworks, EnvBase]:
+    """The networks, and a probe env with the exact training pipeline (for its specs)."""
+    model = OmegaConf.to_container(cfg.model, resolve=True)
+    if is_town(env_cfg):
+        if "image_shape" not in model:
+            raise ValueError("the town env needs a branched model (model=cil_small or "
+                             "cil_paper); model=mlp is for env=gymnasium")
+        il_checkpoint = cfg.il_checkpoint and str(Path(cfg.il_checkpoint).expanduser())
+        nets = town_networks(model, cfg.init, cfg.rl.encoder, list(cfg.rl.critic_cells),
+                             il_checkpoint)
+        probe = probe_specs(env_cfg, overrides, [nets.encoder] if nets.encoder else [])
+        check_continuous(probe.action_spec)
+        return nets, probe
+    if "image_shape" in model:
+        raise ValueError("a branched model takes the town env's image, speed and command; "
+                         "use model=mlp with env=gymnasium")
+    if cfg.init != "scratch":
+        raise ValueError(f"init={cfg.init!r}: a gymnasium env has no imitation actor, use "
+                         f"init=scratch")
+    probe = probe_specs(env_cfg, overrides)
+    check_continuous(probe.action_spec)
+    nets = mlp_networks(model, probe.observation_spec, probe.action_spec,
+                        list(cfg.rl.critic_cells))
+    return nets, probe
+
+
+def _replay_keys(nets: DDPGNetworks) -> list:
+    """The entries a transition needs: the networks' inputs now and next, the action, the
+    reward and the done flags."""
+    inputs = {k for module in (nets.actor, nets.critic) for k in module.in_keys}
+    inputs.discard("action")
+    observed = sorted(inputs - {"critic_features"}, key=str)
+    return [*observed, "action", *[("next", k) for k in observed],
+            *[("next", k) for k in ("reward", "done", "terminated")]]
+
+
+def _linear_to_zero(total: int):
+    return lambda step: max(0.0, 1.0 - step / max(total, 1))
+
+
+class _Evaluator:
+    """Scores the deterministic actor: towns on fixed routes, gym envs by mean return."""
+
+    def __init__(self, cfg: DictConfig, env_cfg: dict, nets: DDPGNetworks) -> None:
+        self.cfg, self.env_cfg, self.nets = cfg, env_cfg, nets
+        self.town = is_town(env_cfg)
+
+    def __call__(self, seed: int) -> dict[str, float]:
+        ev = self.cfg.rl.eval
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            if self.town:
+                return self._town(ev, seed)
+            return self._gym(ev, seed)
+
+    def _town(self, ev: DictConfig, seed: int) -> dict[str, float]:
+        config = {**plain_config(self.env_cfg["base_env"]["config"]), "town": "town1"}
+        episodes = [{"task": t, "pose_index": p, "weather": ev.weather}
+                    for t in ev.tasks for p in ev.poses]
+        transforms = eval_transforms(self.env_cfg, self.nets)
+        workers = self.cfg.rl.workers
+        results = run_episodes(self.nets.actor, config, episodes, transforms,
+                               envs_per_worker=math.ceil(len(episodes) / workers),
+                               workers=workers, seed=seed, progress=False)
+        metrics = {"eval/success_rate": sum(r["success"] for r in results) / len(results)}
+        for task in ev.tasks:
+            mine = [r for r, e in zip(results, episodes, strict=True) if e["task"] == task]
+            metrics[f"eval/success_rate/{task}"] = sum(r["success"] for r in mine) / len(mine)
+        km = sum(r["distance_km"] for r in results)
+        metrics["eval/distance_km"] = km
+        for key in ("collision_vehicle", "collision_pedestrian", "collision_static",
+                    "offroad", "opposite_lane"):
+            metrics[f"eval/{key}_steps"] = float(sum(r[key] for r in results))
+        return metrics
+
+    def _gym(self, ev: DictConfig, seed: int) -> dict[str, float]:
+        env = probe_specs(self.env_cfg, {})
+        env.set_seed(seed)
+        returns = []
+        for _ in range(ev.episodes):
+            rollout = env.rollout(100_000, self.nets.actor, break_when_any_done=True)
+            returns.append(rollout.get(("next", "reward")).sum().item())
+        env.close()
+        return {"eval/mean_return": sum(returns) / len(returns)}
+
+
+def _batch_metrics(batch: TensorDictBase) -> dict[str, float]:
+    """Reward terms and episode ends of a collected batch, for the log."""
+    metrics = {"train/reward": batch.get(("next", "reward")).mean().item()}
+    terms = batch.get(("next", "reward_terms"), None)
+    if terms is not None:
+        for name in REWARD_TERMS:
+            metrics[f"reward/{name}"] = terms.get(name).mean().item()
+    done = batch.get(("next", "done")).reshape(-1)
+    success = batch.get(("next", "success"), None)
+    if success is not None and done.any():
+        metrics["train/episode_success"] = success.reshape(-1)[done].float().mean().item()
+    return metrics
+
+
+def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> dict[str, Any]:
+    """Run the DDPG stage composed by ``cfg`` (``conf/train_rl.yaml``) in ``run_dir``.
+
+    A rerun in the same ``run_dir`` resumes from ``checkpoints/last.pt``. Returns the
+    summary also written to ``run_dir/eval.json``.
+    """
+    run_dir = Path(run_dir)
+    rl = OmegaConf.to_container(cfg.rl, resolve=True)
+    check_settings(rl)
+    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    overrides = town_overrides(env_cfg, rl["envs_per_worker"], list(cfg.get("weathers") or []),
+                               list(cfg.get("tasks") or []))
+    torch.manual_seed(rl["seed"])
+    nets, probe = _networks(cfg, env_cfg, overrides)
+    total = rl["total_frames"]
+    noise = ou_exploration(probe.action_spec_unbatched, total, **rl["exploration"])
+    probe.close()
+    policy = TensorDictSequential(nets.actor, noise)
+    loss = instantiate(cfg.rl.loss, actor_network=nets.actor, value_network=nets.critic)
+    updater = instantiate(cfg.rl.target_net_updater, loss_module=loss)()
+    actor_opt = instantiate(cfg.rl.actor_optimizer)(
+        list(loss.actor_network_params.flatten_keys().values()))
+    critic_opt = instantiate(cfg.rl.critic_optimizer)(
+        list(loss.value_network_params.flatten_keys().values()))
+    total_updates = max(1, math.ceil((total - rl["warmup_frames"]) * rl["updates_per_frame"]))
+    decay = _linear_to_zero(total_updates) if rl["lr_decay"] == "linear" else (lambda _: 1.0)
+    schedulers = [torch.optim.lr_scheduler.LambdaLR(o, decay) for o in (actor_opt, critic_opt)]
+
+    keys = _replay_keys(nets)
+    demos = None
+    writer = None
+    if rl["demo_replay"]["enabled"]:
+        if not is_town(env_cfg):
+            raise ValueError("+ablation=demo_replay loads town demonstrations; it needs the "
+                             "town env")
+        transforms = [instantiate(env_cfg["transforms"][k]) for k in
+                      ("image", "crop", "command_onehot")
+                      if env_cfg["transforms"].get(k) is not None]
+        if nets.encoder is not None:
+            transforms.append(nets.encoder)
+        demos = demo_transitions(Path(rl["demo_replay"]["data_path"]).expanduser(), transforms,
+                                 keys)
+        writer = DemoKeepingWriter(len(demos))
+    buffer = instantiate(cfg.rl.replay_buffer, **({"writer": writer} if writer else {}))
+    if demos is not None:
+        buffer.extend(demos)
+
+    state_path = run_dir / "checkpoints" / "last.pt"
+    frames = updates = 0
+    history: list[dict[str, Any]] = []
+    if state_path.exists():
+        state = read_checkpoint(state_path, STATE_KIND)
+        _check_resume(state, cfg, state_path)
+        loss.load_state_dict(state["loss"])
+        actor_opt.load_state_dict(state["actor_optimizer"])
+        critic_opt.load_state_dict(state["critic_optimizer"])
+        for scheduler, saved in zip(schedulers, state["schedulers"], strict=True):
+            scheduler.load_state_dict(saved)
+        noise.load_state_dict(state["exploration"])
+        frames, updates, history = state["frames"], state["updates"], state["history"]
+        torch.set_rng_state(state["torch_rng"])
+    logger = CSVLogger(exp_name="ddpg", log_dir=str(run_dir / "logs"))
+    evaluator = _Evaluator(cfg, env_cfg, nets)
+    batch_frames = rl["workers"] * rl["steps_per_batch"] * (
+        rl["envs_per_worker"] if overrides else 1)
+    remaining = total - frames
+    started = time.perf_counter()
+    timings = {"collect_s": 0.0, "update_s": 0.0, "eval_s": 0.0}
+    frames_this_run = updates_this_run = 0
+    if remaining > 0:
+        env = make_parallel_env(env_cfg, overrides, [nets.encoder] if nets.encoder else [],
+                                rl["workers"])
+        env.set_seed(rl["seed"] + frames)
+        collector = Collector(env, policy, frames_per_batch=batch_frames,
+                              total_frames=math.ceil(remaining / batch_frames) * batch_frames)
+        bar = tqdm(total=total, initial=frames, unit="frame", desc=f"ddpg ({cfg.init})",
+                   disable=not progress)
+        next_eval = (frames // rl["eval"]["every_frames"] + 1) * rl["eval"]["every_frames"]
+        owed = 0.0  # updates due but not yet done (updates_per_frame may be fractional)
+        tick = time.perf_counter()
+        try:
+            for batch in collector:
+                timings["collect_s"] += time.perf_counter() - tick
+                n = batch.numel()
+                frames += n
+                frames_this_run += n
+                noise.step(n)
+                flat = batch.reshape(-1).select(*keys)
+                flat.set(DEMO_KEY, torch.zeros(n, dtype=torch.bool))
+                buffer.extend(flat)
+                tick = time.perf_counter()
+                if frames >= rl["warmup_frames"]:
+                    owed += n * rl["updates_per_frame"]
+                    losses = _update(loss, buffer, actor_opt, critic_opt, schedulers, updater,
+                                     int(owed), frames >= rl["critic_warmup_frames"],
+                                     rl["demo_replay"])
+                    owed -= int(owed)
+                    count = int(losses.pop("updates"))
+                    updates += count
+                    updates_this_run += count
+                    for key, value in losses.items():
+                        logger.log_scalar(key, value, step=frames)
+                timings["update_s"] += time.perf_counter() - tick
+                for key, value in _batch_metrics(batch).items():
+                    logger.log_scalar(key, value, step=frames)
+                logger.log_scalar("train/exploration_rate", noise.eps.item(), step=frames)
+                logger.log_scalar("train/actor_lr", actor_opt.param_groups[0]["lr"], step=frames)
+                collector.update_policy_weights_()
+                bar.update(n)
+                if frames >= next_eval or frames >= total:
+                    tick = time.perf_counter()
+                    metrics = evaluator(rl["seed"])
+                    timings["eval_s"] += time.perf_counter() - tick
+                    history.append({"frames": frames, "updates": updates, **metrics})
+                    for key, value in metrics.items():
+                        logger.log_scalar(key, value, step=frames)
+                    bar.set_postfix({k.split("/")[-1]: round(v, 3) for k, v in metrics.items()
+                                     if k in ("eval/success_rate", "eval/mean_return")})
+                    next_eval += rl["eval"]["every_frames"]
+                    _save_state(state_path, loss, actor_opt, critic_opt, schedulers, noise,
+                                frames, updates, history, cfg)
+                    _save_policy(run_dir, nets, cfg, frames)
+                if frames >= total:
+                    break
+                tick = time.perf_counter()
+        finally:
+            bar.close()
+            collector.shutdown()
+    wall_s = time.perf_counter() - started
+    final = history[-1] if history else {}
+    summary = {
+        "method": "cirl" if cfg.init == "il" else "rl_scratch",
+        "metric": "success_rate" if is_town(env_cfg) else "mean_return",
+        "value": final.get("eval/success_rate", final.get("eval/mean_return")),
+        "frames": frames, "updates": updates, "wall_time_s": wall_s,
+        "frames_this_run": frames_this_run, "updates_this_run": updates_this_run,
+        "env_frames_per_s": frames_this_run / timings["collect_s"] if timings["collect_s"]
+        else None,
+        "updates_per_s": updates_this_run / timings["update_s"] if timings["update_s"] else None,
+        **timings, "history": history,
+    }
+    (run_dir / "eval.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, count: int,
+            train_actor: bool, demo_replay: Mapping[str, Any]) -> dict[str, float]:
+    """``count`` DDPG updates (the critic's only, without ``train_actor``); the losses of
+    the last one and the count."""
+    out: dict[str, float] = {"updates": count}
+    for _ in range(count):
+        sample = buffer.sample()
+        losses = loss(sample)
+        # DDPGLoss detaches the critic inside the actor loss: one backward serves both
+        critic_opt.zero_grad()
+        actor_opt.zero_grad()
+        if train_actor:
+            (losses["loss_value"] + losses["loss_actor"]).backward()
+            actor_opt.step()
+        else:
+            losses["loss_value"].backward()
+        critic_opt.step()
+        for scheduler in schedulers:
+            scheduler.step()
+        updater.step()
+        if demo_replay["enabled"]:
+            priority = sample.get("td_error").detach().abs().reshape(-1) + (
+                demo_replay["priority_eps"]
+                + demo_replay["demo_bonus"] * sample.get(DEMO_KEY).float().reshape(-1))
+            buffer.update_priority(sample.get("index"), priority)
+    if count:
+        out["train/loss_critic"] = losses["loss_value"].item()
+        out["train/loss_actor"] = losses["loss_actor"].item()
+        out["train/q"] = losses["pred_value"].mean().item()
+        if demo_replay["enabled"]:
+            out["train/demo_fraction"] = sample.get(DEMO_KEY).float().mean().item()
+    return out
+
+
+def _resume_signature(cfg: DictConfig) -> dict[str, Any]:
+    """The settings a resumed run must share with the run it continues."""
+    return {"init": cfg.init, "model": OmegaConf.to_container(cfg.model, resolve=True),
+            "encoder": cfg.rl.encoder, "total_frames": cfg.rl.total_frames,
+            "env": OmegaConf.to_container(cfg.env, resolve=True)}
+
+
+def _check_resume(state: Mapping[str, Any], cfg: DictConfig, path: Path) -> None:
+    saved, wanted = state["signature"], _resume_signature(cfg)
+    for key in wanted:
+        if saved.get(key) != wanted[key]:
+            raise ValueError(f"{path} was written by another run: {key}={saved.get(key)!r} "
+                             f"there, {wanted[key]!r} now; use a new run directory")
+
+
+def _save_state(path: Path, loss: DDPGLoss, actor_opt, critic_opt, schedulers, noise,
+                frames: int, updates: int, history: list, cfg: DictConfig) -> None:
+    save_checkpoint(path, {
+        "loss": loss.state_dict(), "actor_optimizer": actor_opt.state_dict(),
+        "critic_optimizer": critic_opt.state_dict(),
+        "schedulers": [s.state_dict() for s in schedulers],
+        "exploration": noise.state_dict(), "frames": frames, "updates": updates,
+        "history": history, "torch_rng": torch.get_rng_state(),
+        "signature": _resume_signature(cfg)}, kind=STATE_KIND)
+
+
+def _save_policy(run_dir: Path, nets: DDPGNetworks, cfg: DictConfig, frames: int) -> None:
+    """The town actor as an actor checkpoint: ``recipes/evaluate.py policy=...`` scores it."""
+    if nets.net is None:
+        return
+    save_checkpoint(run_dir / "checkpoints" / "actor.pt", {
+        "model_config": nets.net.config, "state_dict": nets.net.state_dict(),
+        "method": "cirl" if cfg.init == "il" else "rl_scratch", "frames": frames})
+
+
+def eval_transforms(env_cfg: Mapping[str, Any], nets: DDPGNetworks) -> list[Transform]:
+    """The observation transforms the actor needs on a scoring env."""
+    transforms = [instantiate(env_cfg["transforms"][k]) for k in ("image", "crop")
+                  if env_cfg["transforms"].get(k) is not None]
+    return transforms + ([nets.encoder] if nets.encoder is not None else [])

@@ -1,0 +1,60 @@
+# CIRL's imitative DDPG (Liang et al. 2018, implementation settings), built from torchrl's
+# own config nodes (torchrl.trainers.algorithms.configs): loss, target-net updater, Adam
+# optimisers, replay buffer, storage and sampler. The networks come from the model group.
+defaults:
+  - /loss@loss: ddpg
+  - /target_net_updater@target_net_updater: soft
+  - /optimizer@actor_optimizer: adam
+  - /optimizer@critic_optimizer: adam
+  - /replay_buffer@replay_buffer: tensordict
+  - /storage@replay_buffer.storage: lazy_tensor
+  - _self_
+
+total_frames: 300000          # env steps (the paper: 0.3M simulation steps, 12 h at 10 fps)
+warmup_frames: 2000           # collected before the first update
+critic_warmup_frames: 20000   # collected before the actor's first update: until then only the
+                              # critic learns, so an untrained critic cannot drag the actor
+                              # away from the imitation policy (not in the paper; 0: off)
+updates_per_frame: 0.25       # gradient updates per collected env frame (x batch 256: 64
+                              # samples per frame; 300k frames -> 75k updates)
+encoder: frozen               # frozen: imitation encoder in the env pipeline | finetune: train all
+critic_cells: [256, 256]      # hidden widths of the critic head
+workers: 2                    # env processes (one per core)
+envs_per_worker: 8            # towns stepped together in each process
+steps_per_batch: 5            # env steps per env between two rounds of updates
+seed: 0
+
+loss:
+  gamma: 0.9                  # the paper's discount
+  delay_actor: true           # target actor and target critic, as DDPG
+  delay_value: true
+  loss_function: l2
+target_net_updater:
+  tau: 0.001                  # DDPG's soft target update
+actor_optimizer:
+  lr: 1.0e-5                  # the paper: small, the actor starts from imitation
+  foreach: true               # one fused step over all tensors: ~30 % faster on a CPU
+critic_optimizer:
+  lr: 1.0e-3
+  foreach: true
+lr_decay: linear              # linear: learning rates fall linearly to 0 over the run | none
+replay_buffer:
+  batch_size: 256
+  sampler:                    # uniform; +ablation=demo_replay: prioritised
+    _target_: torchrl.data.replay_buffers.RandomSampler
+  storage:
+    max_size: 300000          # transitions; frozen encoder: ~1.1 KB each (features, not images)
+
+demo_replay:                  # the DDPGfD ablation: +ablation=demo_replay
+  enabled: false
+  data_path: data/demos
+  priority_eps: 1.0e-3        # every transition's priority floor
+  demo_bonus: 1.0             # extra priority of a demonstration (DDPGfD's epsilon_D)
+
+eval:
+  every_frames: 25000         # and at the end
+  poses: [0, 1, 2, 3, 4, 5]   # pose pairs of each task, in the training town
+  tasks: [straight, one_turn]
+  weather: ClearNoon
+  episodes: 10                # gym envs: episodes per evaluation
+checkpoint_every_frames: 25000

@@ -1,0 +1,253 @@
+"""The DDPG stage for real: torchrl's loss, buffers and collectors on the town and gym envs."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
+from hydra import compose, initialize
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import GymEnv
+
+from cirl_trl.imitation import CheckpointError
+from cirl_trl.imitation.checkpoint import read_checkpoint, save_checkpoint
+from cirl_trl.models import build_actor
+from cirl_trl.reinforcement import (
+    PAPER_OU_MU,
+    PAPER_OU_SIGMA,
+    DemoKeepingWriter,
+    ProportionalSampler,
+    ou_exploration,
+    town_networks,
+    train_ddpg,
+)
+from cirl_trl.reinforcement.envs import make_training_env
+from cirl_trl.reinforcement.networks import check_continuous
+from cirl_trl.reinforcement.train import STATE_KIND
+
+SMALL = OmegaConf.to_container(OmegaConf.load("conf/model/cil_small.yaml"))
+ENV = OmegaConf.to_container(OmegaConf.load("conf/env/town.yaml"))
+
+
+def _cfg(*overrides: str):
+    with initialize(config_path="../conf", version_base="1.3"):
+        return compose("train_rl", overrides=list(overrides))
+
+
+def _action_spec(n: int) -> Bounded:
+    return Bounded(torch.tensor([-1.0, 0.0, 0.0]).expand(n, 3), torch.ones(n, 3), (n, 3))
+
+
+def _ou_path(noise, n: int, steps: int) -> torch.Tensor:
+    """The OU values x_t of ``n`` independent episodes over ``steps`` steps: (steps, n, 3)."""
+    td = TensorDict({"action": torch.zeros(n, 3), "is_init": torch.zeros(n, 1, dtype=torch.bool)},
+                    [n])
+    values = []
+    for _ in range(steps):
+        td.set("action", torch.zeros(n, 3))
+        td = noise(td)
+        values.append(td.get("_ou_prev_noise").clone())
+    return torch.stack(values)
+
+
+def test_the_exploration_noise_is_the_papers_ou_process_per_dimension():
+    torch.manual_seed(0)
+    theta, n = 0.15, 4000
+    noise = ou_exploration(_action_spec(n), 10**9, PAPER_OU_MU, PAPER_OU_SIGMA, theta=theta,
+                           x0=PAPER_OU_MU)
+    x = _ou_path(noise, n, 120)[40:] + torch.tensor(PAPER_OU_MU)  # stored relative to x0
+    mu, sigma = torch.tensor(PAPER_OU_MU), torch.tensor(PAPER_OU_SIGMA)
+    stationary_std = sigma / math.sqrt(theta * (2 - theta))
+    # the episodes are independent: their time averages give a mean with a known error
+    episode_means = x.mean(0)
+    standard_error = episode_means.std(0) / math.sqrt(n)
+    assert torch.all((episode_means.mean(0) - mu).abs() <= 5 * standard_error + 1e-7)
+    assert torch.allclose(x.std((0, 1))[:2], stationary_std[:2], rtol=0.05)
+    assert x[..., 2].std() == 0 and torch.allclose(x[..., 2], torch.tensor(0.5))
+    lag1 = [torch.corrcoef(torch.stack([x[:-1, :, d].reshape(-1), x[1:, :, d].reshape(-1)]))[0, 1]
+            for d in (0, 1)]
+    assert all(abs(r - (1 - theta)) < 0.02 for r in lag1)
+
+
+def test_the_noise_starts_at_x0_each_episode_and_its_rate_falls_linearly_to_zero():
+    torch.manual_seed(0)
+    n, frames = 8, 100
+    noise = ou_exploration(_action_spec(n), frames)
+    assert torch.allclose(_ou_path(noise, n, 1)[0, :, 2], torch.tensor(0.15 * 0.5))
+    for done in range(0, frames, 25):
+        assert noise.eps.item() == pytest.approx(1 - done / frames, abs=1e-6)
+        noise.step(25)
+    assert noise.eps.item() == pytest.approx(0.0, abs=1e-5)  # float32 steps of 1/100
+    td = TensorDict({"action": torch.full((n, 3), 0.3), "is_init": torch.zeros(n, 1, dtype=bool)},
+                    [n])
+    assert torch.allclose(noise(td).get("action"), torch.full((n, 3), 0.3), atol=1e-5)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"mu": [0.0, 0.1]}, "3 finite numbers"),
+    ({"sigma": [0.1, -0.1, 0.0]}, ">= 0.0"),
+    ({"theta": 0.0}, "theta"),
+])
+def test_bad_noise_settings_are_named(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        ou_exploration(_action_spec(1), 100, **kwargs)
+
+
+def _il_checkpoint(tmp_path, model=SMALL):
+    torch.manual_seed(3)
+    net = build_actor(model)
+    with torch.no_grad():  # batch norm statistics that are not the init's
+        for module in net.modules():
+            if isinstance(module, torch.nn.BatchNorm2d):
+                module.running_mean.uniform_(-0.1, 0.1)
+                module.running_var.uniform_(0.5, 1.5)
+    return save_checkpoint(tmp_path / "il.pt", {"model_config": net.config,
+                                                "state_dict": net.state_dict()}), net.eval()
+
+
+@pytest.mark.parametrize("encoder", ["frozen", "finetune"])
+def test_before_any_update_the_ddpg_actor_acts_as_the_imitation_actor(tmp_path, encoder):
+    path, il_net = _il_checkpoint(tmp_path)
+    nets = town_networks(SMALL, "il", encoder, [64], path)
+    def drive(td):  # the same actions in both pipelines: half throttle, straight
+        return td.set("action", torch.tensor([0.0, 0.5, 0.0]).expand(3, 3))
+
+    def last_step(extra):
+        env = make_training_env(ENV, {"num_envs": 3,
+                                      "variations": [{"task": "navigation_dynamic"}]}, extra)
+        env.set_seed(0)
+        return env.rollout(5, drive, break_when_any_done=False)[:, -1]
+
+    td = last_step([nets.encoder] if nets.encoder else [])
+    raw = last_step([])
+    with torch.no_grad():
+        expected, _ = il_net(raw.get("image"), raw.get("speed"), raw.get("command"))
+        acted = nets.actor(td.exclude("action")).get("action")
+    assert torch.allclose(acted, expected, atol=1e-6)
+    assert ("image" in td) == (encoder == "finetune")
+
+
+def test_scratch_init_is_not_the_imitation_actor(tmp_path):
+    path, _ = _il_checkpoint(tmp_path)
+    il = town_networks(SMALL, "il", "frozen", [64], path).net
+    scratch = town_networks(SMALL, "scratch", "frozen", [64]).net
+    assert not torch.equal(il.branches[0][0].weight, scratch.branches[0][0].weight)
+
+
+def test_bad_initialisations_fail_before_training(tmp_path):
+    with pytest.raises(CheckpointError, match="does not exist"):
+        town_networks(SMALL, "il", "frozen", [64], tmp_path / "missing.pt")
+    path, _ = _il_checkpoint(tmp_path)
+    with pytest.raises(CheckpointError, match="another architecture: joint_fc"):
+        town_networks({**SMALL, "joint_fc": [128]}, "il", "frozen", [64], path)
+    with pytest.raises(ValueError, match="needs il_checkpoint"):
+        town_networks(SMALL, "il", "frozen", [64])
+    with pytest.raises(ValueError, match=r"rl\.encoder='half'"):
+        town_networks(SMALL, "scratch", "half", [64])
+
+
+def test_a_discrete_action_space_is_refused():
+    with pytest.raises(ValueError, match="continuous action space"):
+        check_continuous(GymEnv("CartPole-v1").action_spec)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("rl.total_frames=0", "rl.total_frames must be a positive integer"),
+    ("rl.total_frames=-5", "rl.total_frames must be a positive integer"),
+    ("rl.loss.gamma=1.0", r"gamma must be in \[0, 1\)"),
+    ("init=il", "init='il': a gymnasium env has no imitation actor"),
+])
+def test_bad_budgets_and_settings_fail_before_training(tmp_path, override, message):
+    cfg = _cfg("env=gymnasium", "model=mlp", "init=scratch", override)
+    with pytest.raises(ValueError, match=message):
+        train_ddpg(cfg, tmp_path, progress=False)
+    assert not (tmp_path / "checkpoints").exists()
+
+
+def test_demo_replay_never_overwrites_a_demonstration():
+    demos, capacity = 30, 100
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(capacity),
+                                    sampler=ProportionalSampler(capacity, alpha=0.6, beta=0.4),
+                                    writer=DemoKeepingWriter(demos), batch_size=64)
+    buffer.extend(TensorDict({"x": torch.arange(demos).float(), "demo": torch.ones(demos,
+                                                                                   dtype=bool)},
+                             [demos]))
+    for start in range(0, 1000, 40):
+        agent = torch.arange(start, start + 40).float() + 1000
+        buffer.extend(TensorDict({"x": agent, "demo": torch.zeros(40, dtype=bool)}, [40]))
+    stored = buffer[:]
+    assert len(buffer) == capacity
+    assert torch.equal(stored.get("x")[:demos], torch.arange(demos).float())
+    assert stored.get("demo")[:demos].all() and not stored.get("demo")[demos:].any()
+    assert torch.equal(stored.get("x")[demos:].sort().values, torch.arange(1930, 2000).float())
+    # a demonstration bonus on the priorities makes demos the bulk of a batch
+    index = torch.arange(capacity)
+    buffer.update_priority(index, 1e-3 + stored.get("demo").float())
+    sample = buffer.sample()
+    assert sample.get("demo").float().mean() > 0.9
+
+
+def test_the_writer_needs_room_beside_the_demonstrations():
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(10), writer=DemoKeepingWriter(10))
+    with pytest.raises(ValueError, match=r"raise rl\.replay_buffer\.storage\.max_size"):
+        buffer.extend(TensorDict({"x": torch.zeros(4)}, [4]))
+
+
+PENDULUM = ("env=gymnasium", "env.id=Pendulum-v1", "model=mlp", "init=scratch", "rl.workers=1",
+            "rl.steps_per_batch=50", "rl.updates_per_frame=1", "rl.replay_buffer.batch_size=128",
+            "rl.actor_optimizer.lr=1e-3", "rl.critic_warmup_frames=0", "rl.loss.gamma=0.98",
+            "rl.target_net_updater.tau=0.005", "rl.exploration.sigma=0.3",
+            "rl.eval.episodes=3", "rl.lr_decay=none")
+
+
+def test_ddpg_learns_the_pendulum(tmp_path):
+    """Swing-up from scratch: a random policy scores about -1,200 a 200-step episode."""
+    torch.manual_seed(0)
+    summary = train_ddpg(_cfg(*PENDULUM, "rl.total_frames=6000", "rl.warmup_frames=1000",
+                              "rl.eval.every_frames=3000"), tmp_path, progress=False)
+    first, last = summary["history"][0], summary["history"][-1]
+    assert summary["frames"] == 6000 and last["frames"] == 6000
+    assert last["eval/mean_return"] > -600, summary["history"]
+    assert last["eval/mean_return"] > first["eval/mean_return"] + 200
+
+
+def test_a_run_writes_eval_json_a_checkpoint_that_reloads_and_resumes(tmp_path):
+    cfg = _cfg(*PENDULUM, "rl.total_frames=600", "rl.warmup_frames=200",
+               "rl.eval.every_frames=300", "rl.eval.episodes=1", "rl.lr_decay=linear")
+    summary = train_ddpg(cfg, tmp_path, progress=False)
+    written = json.loads((tmp_path / "eval.json").read_text())
+    assert written["frames"] == 600 and written["metric"] == "mean_return"
+    assert [h["frames"] for h in written["history"]] == [300, 600]
+    state = read_checkpoint(tmp_path / "checkpoints" / "last.pt", STATE_KIND)
+    # updates start with the batch that reaches warmup_frames: (600 - 200 + 50) x 1
+    assert state["frames"] == 600 and state["updates"] == summary["updates"] == 450
+    # actor, critic and both targets, as torchrl's DDPGLoss holds them
+    groups = {key.split(".")[0] for key in state["loss"]}
+    assert {"actor_network_params", "value_network_params", "target_actor_network_params",
+            "target_value_network_params"} <= groups
+    online = state["loss"]["value_network_params.module.0.weight"]
+    target = state["loss"]["target_value_network_params.module.0.weight"]
+    assert not torch.equal(online, target)
+    assert state["exploration"]["eps"].item() == pytest.approx(0.0, abs=1e-5)
+    assert state["schedulers"][0]["last_epoch"] == 450
+    # rebuilt from the file, a loss module holds exactly the saved tensors
+    from cirl_trl.reinforcement.envs import town_overrides
+    from cirl_trl.reinforcement.train import _networks
+
+    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    nets, probe = _networks(cfg, env_cfg, town_overrides(env_cfg, 1, [], []))
+    probe.close()
+    loss = instantiate(cfg.rl.loss, actor_network=nets.actor, value_network=nets.critic)
+    loss.load_state_dict(state["loss"])
+    assert torch.equal(loss.state_dict()["target_value_network_params.module.0.weight"], target)
+    # a rerun in the same directory resumes: the budget is spent, nothing more is collected
+    again = train_ddpg(cfg, tmp_path, progress=False)
+    assert again["frames"] == 600 and again["frames_this_run"] == 0
+    with pytest.raises(ValueError, match="written by another run: total_frames"):
+        train_ddpg(_cfg(*PENDULUM, "rl.total_frames=900"), tmp_path, progress=False)
