@@ -1,5 +1,5 @@
 # python recipes/plot_rl_curves.py '+runs={label: run_dir, ...}': learning curves on one plot.
-runs: {}                    # label -> a recipes/train_rl.py run directory
+runs: null                  # {label: a recipes/train_rl.py run directory, ...}
 out: docs/rl_curves.png
 title: TownBench training routes (success rate on fixed routes)
 

@@ -74,3 +74,28 @@ def test_demonstrations_imitation_and_scoring_chain(tmp_path):
     results = json.loads((tmp_path / "eval" / "results.json").read_text())
     assert results["il"]["new_weather"]["straight"]["episodes"] == 2
     assert "success rate" in out
+    # the RL stage from that imitation actor, then its actor through the same scoring
+    _run("train_rl.py", "init=il", f"il_checkpoint={checkpoint}", "rl.total_frames=120",
+         "rl.warmup_frames=40", "rl.critic_warmup_frames=80", "rl.workers=1",
+         "rl.envs_per_worker=2", "rl.steps_per_batch=20", "rl.replay_buffer.batch_size=16",
+         "rl.eval.every_frames=120", "rl.eval.poses=[0]", "rl.eval.tasks=[straight]",
+         f"hydra.run.dir={tmp_path / 'rl'}")
+    summary = json.loads((tmp_path / "rl" / "eval.json").read_text())
+    assert summary["method"] == "cirl" and summary["frames"] == 120
+    _run("evaluate.py", f"policy={tmp_path / 'rl' / 'checkpoints' / 'actor.pt'}",
+         "conditions=[training]", "tasks=[straight]", "poses=1", "workers=1",
+         "envs_per_worker=2", f"hydra.run.dir={tmp_path / 'eval_rl'}")
+    results = json.loads((tmp_path / "eval_rl" / "results.json").read_text())
+    assert results["cirl"]["training"]["straight"]["episodes"] == 4
+
+
+def test_train_rl_on_a_gymnasium_env_and_plot_its_curve(tmp_path):
+    _run("train_rl.py", "env=gymnasium", "env.id=MountainCarContinuous-v0", "model=mlp",
+         "init=scratch", "rl.total_frames=400", "rl.warmup_frames=100", "rl.workers=1",
+         "rl.steps_per_batch=50", "rl.eval.every_frames=200", "rl.eval.episodes=1",
+         f"hydra.run.dir={tmp_path / 'rl'}")
+    summary = json.loads((tmp_path / "rl" / "eval.json").read_text())
+    assert summary["metric"] == "mean_return" and len(summary["history"]) == 2
+    out = _run("plot_rl_curves.py", f"runs={{scratch: {tmp_path / 'rl'}}}",
+               f"out={tmp_path / 'curves.png'}", f"hydra.run.dir={tmp_path / 'plot'}")
+    assert "written" in out and Image.open(tmp_path / "curves.png").size[0] > 300

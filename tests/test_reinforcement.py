@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 
@@ -206,6 +207,7 @@ PENDULUM = ("env=gymnasium", "env.id=Pendulum-v1", "model=mlp", "init=scratch", 
             "rl.eval.episodes=3", "rl.lr_decay=none")
 
 
+@pytest.mark.slow
 def test_ddpg_learns_the_pendulum(tmp_path):
     """Swing-up from scratch: a random policy scores about -1,200 a 200-step episode."""
     torch.manual_seed(0)
@@ -225,8 +227,8 @@ def test_a_run_writes_eval_json_a_checkpoint_that_reloads_and_resumes(tmp_path):
     assert written["frames"] == 600 and written["metric"] == "mean_return"
     assert [h["frames"] for h in written["history"]] == [300, 600]
     state = read_checkpoint(tmp_path / "checkpoints" / "last.pt", STATE_KIND)
-    # updates start with the batch that reaches warmup_frames: (600 - 200 + 50) x 1
-    assert state["frames"] == 600 and state["updates"] == summary["updates"] == 450
+    # one update per frame collected after warmup_frames
+    assert state["frames"] == 600 and state["updates"] == summary["updates"] == 400
     # actor, critic and both targets, as torchrl's DDPGLoss holds them
     groups = {key.split(".")[0] for key in state["loss"]}
     assert {"actor_network_params", "value_network_params", "target_actor_network_params",
@@ -235,7 +237,23 @@ def test_a_run_writes_eval_json_a_checkpoint_that_reloads_and_resumes(tmp_path):
     target = state["loss"]["target_value_network_params.module.0.weight"]
     assert not torch.equal(online, target)
     assert state["exploration"]["eps"].item() == pytest.approx(0.0, abs=1e-5)
-    assert state["schedulers"][0]["last_epoch"] == 450
+    assert [s["last_epoch"] for s in state["schedulers"]] == [400, 400]
+    # learning and exploration rates fall linearly to zero over the run
+    scalars = tmp_path / "logs" / "ddpg" / "scalars" / "train"
+
+    def logged(name):
+        rows = [line.split(",") for line in (scalars / f"{name}.csv").read_text().splitlines()]
+        return [(int(frames), float(value)) for frames, value in rows]
+
+    assert all(eps == pytest.approx(1 - frames / 600, abs=1e-5)
+               for frames, eps in logged("exploration_rate"))
+    before, lrs = [(f, v) for f, v in logged("actor_lr") if f <= 200], [
+        (f, v) for f, v in logged("actor_lr") if f > 200]
+    assert all(v == 1e-3 for _, v in before)  # no update before warmup_frames
+    assert lrs[0][1] == pytest.approx(1e-3 * (1 - 50 / 400))  # one batch of updates done
+    assert lrs[-1][1] == pytest.approx(0.0, abs=1e-12)
+    steps = [b - a for (_, a), (_, b) in itertools.pairwise(lrs)]
+    assert max(steps) == pytest.approx(min(steps), rel=1e-4)  # the same fall every batch
     # rebuilt from the file, a loss module holds exactly the saved tensors
     from cirl_trl.reinforcement.envs import town_overrides
     from cirl_trl.reinforcement.train import _networks
@@ -251,3 +269,72 @@ def test_a_run_writes_eval_json_a_checkpoint_that_reloads_and_resumes(tmp_path):
     assert again["frames"] == 600 and again["frames_this_run"] == 0
     with pytest.raises(ValueError, match="written by another run: total_frames"):
         train_ddpg(_cfg(*PENDULUM, "rl.total_frames=900"), tmp_path, progress=False)
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    from cirl_trl.data.collect import collect_demos
+
+    path = tmp_path_factory.mktemp("demos") / "d"
+    collect_demos(path, 200, {"town": "town1"}, [{"task": "navigation"}], {"fraction": 0.15},
+                  workers=1, envs_per_worker=2, steps_per_batch=50, progress=False)
+    return path
+
+
+def test_demonstrations_become_transitions_with_the_next_frames_features(demos):
+    from cirl_trl.data import load_demos
+    from cirl_trl.reinforcement import demo_transitions
+    from cirl_trl.transforms import CommandOneHot, CropResize, FrozenEncoder
+
+    net = build_actor(SMALL).eval()
+    transforms = [instantiate(ENV["transforms"]["image"]), CropResize(0, 0, 64, 96),
+                  CommandOneHot(), FrozenEncoder(net.config, net.state_dict())]
+    keys = ["features", "command", "command_onehot", "action", ("next", "features"),
+            ("next", "command"), ("next", "command_onehot"), ("next", "reward"),
+            ("next", "done"), ("next", "terminated")]
+    transitions = demo_transitions(demos, transforms, keys)
+    frames, _ = load_demos(demos)
+    episode = frames.get("episode")
+    cut = (episode[1:] != episode[:-1]).sum().item() + 1  # the last frame of every episode
+    assert len(transitions) == len(frames) - cut
+    assert transitions.get("demo").all()
+    # the first transition's o' is the second frame
+    with torch.no_grad():
+        second = frames[1:2].to_tensordict()
+        for transform in transforms:
+            second = transform(second)
+    assert torch.allclose(transitions.get(("next", "features"))[0], second.get("features")[0])
+    assert torch.equal(transitions.get("action")[0], frames.get("action")[0])
+
+
+TINY_TOWN = ("init=scratch", "rl.total_frames=160", "rl.warmup_frames=40", "rl.workers=1",
+             "rl.envs_per_worker=2", "rl.steps_per_batch=20", "rl.critic_warmup_frames=80",
+             "rl.replay_buffer.batch_size=16", "rl.replay_buffer.storage.max_size=4000",
+             "rl.eval.every_frames=160", "rl.eval.poses=[0]", "rl.eval.tasks=[straight]",
+             "tasks=[navigation]", "weathers=[ClearNoon]")
+
+
+def test_demo_replay_trains_on_demonstrations_beside_the_agents_transitions(demos, tmp_path):
+    cfg = _cfg(*TINY_TOWN, "+ablation=demo_replay", f"rl.demo_replay.data_path={demos}")
+    summary = train_ddpg(cfg, tmp_path, progress=False)
+    assert summary["frames"] == 160 and summary["metric"] == "success_rate"
+    demo_fraction = (tmp_path / "logs" / "ddpg" / "scalars" / "train" / "demo_fraction.csv")
+    fractions = [float(line.split(",")[1]) for line in demo_fraction.read_text().splitlines()]
+    assert fractions and all(0.0 < f <= 1.0 for f in fractions)
+
+
+@pytest.mark.parametrize("encoder", ["frozen", "finetune"])
+def test_the_encoder_mode_decides_what_ddpg_trains(tmp_path, encoder):
+    from cirl_trl.imitation import load_actor
+
+    cfg = _cfg(*TINY_TOWN, f"rl.encoder={encoder}", "rl.critic_warmup_frames=0",
+               "rl.actor_optimizer.lr=1e-3")
+    summary = train_ddpg(cfg, tmp_path, progress=False)
+    assert summary["updates"] > 0
+    net, payload = load_actor(tmp_path / "checkpoints" / "actor.pt")
+    assert payload["method"] == "rl_scratch"
+    torch.manual_seed(cfg.rl.seed)  # the run's initial weights, drawn the same way
+    start = town_networks(SMALL, "scratch", encoder, [64]).net
+    assert not torch.equal(net.branches[0][0].weight, start.branches[0][0].weight)
+    conv_moved = not torch.equal(net.image_conv[0].weight, start.image_conv[0].weight)
+    assert conv_moved == (encoder == "finetune")

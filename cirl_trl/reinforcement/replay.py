@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.data.replay_buffers import RoundRobinWriter, Sampler, Storage
 from torchrl.envs import Transform
 
@@ -24,6 +24,8 @@ from cirl_trl.data import load_demos
 
 DEMO_KEY = "demo"
 """Bool entry of every stored transition: True for a demonstration."""
+OUTCOME_KEYS = ("reward", "done", "terminated")
+"""Entries of ``"next"`` that belong to the transition itself, not to the next frame."""
 
 
 class DemoKeepingWriter(RoundRobinWriter):
@@ -150,27 +152,22 @@ def demo_transitions(path: str | Path, transforms: Sequence[Transform], keys: Se
     usable = same_episode_next | terminated
     if not usable.any():
         raise ValueError(f"data set {path} holds no complete transition")
-    observation_keys = [k for k in keys if not isinstance(k, tuple)]
+    outcome = [("next", k) for k in OUTCOME_KEYS]
+    now_keys = [k for k in keys if not isinstance(k, tuple)]
+    next_keys = [k[1] for k in keys if isinstance(k, tuple) and k not in outcome]
     observed = []
     for start in range(0, len(frames), batch_frames):
         chunk = frames[start:start + batch_frames].to_tensordict()
         for transform in transforms:
             chunk = transform(chunk)
-        observed.append(chunk)
+        observed.append(chunk.select(*now_keys, *outcome))  # the images go here
     frames = torch.cat(observed)
     index = torch.nonzero(usable).squeeze(-1)
     # a terminal frame's o' is never used (the target is r alone): itself stands in
     next_index = torch.where(same_episode_next[index], index + 1, index)
-    now = frames[index]
-    out = TensorDict({k: now.get(k) for k in observation_keys if k in now},
-                     batch_size=[len(index)])
+    out = frames[index]
     after = frames[next_index]
-    next_td = TensorDict({k[1]: now.get(k) for k in keys if isinstance(k, tuple)
-                          and k[1] in ("reward", "done", "terminated", "truncated")},
-                         batch_size=[len(index)])
-    for k in keys:
-        if isinstance(k, tuple) and k[1] not in next_td:
-            next_td.set(k[1], after.get(k[1]))
-    out.set("next", next_td)
+    for key in next_keys:
+        out.set(("next", key), after.get(key))
     out.set(DEMO_KEY, torch.ones(len(index), dtype=torch.bool))
     return out

@@ -43,7 +43,12 @@ from cirl_trl.reinforcement.networks import (
     mlp_networks,
     town_networks,
 )
-from cirl_trl.reinforcement.replay import DEMO_KEY, DemoKeepingWriter, demo_transitions
+from cirl_trl.reinforcement.replay import (
+    DEMO_KEY,
+    OUTCOME_KEYS,
+    DemoKeepingWriter,
+    demo_transitions,
+)
 from cirl_trl.transforms import REWARD_TERMS
 
 STATE_KIND = "cirl_trl/ddpg-state"
@@ -108,7 +113,7 @@ def _replay_keys(nets: DDPGNetworks) -> list:
     inputs.discard("action")
     observed = sorted(inputs - {"critic_features"}, key=str)
     return [*observed, "action", *[("next", k) for k in observed],
-            *[("next", k) for k in ("reward", "done", "terminated")]]
+            *[("next", k) for k in OUTCOME_KEYS]]
 
 
 def _linear_to_zero(total: int):
@@ -187,6 +192,9 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     overrides = town_overrides(env_cfg, rl["envs_per_worker"], list(cfg.get("weathers") or []),
                                list(cfg.get("tasks") or []))
     torch.manual_seed(rl["seed"])
+    # An all-zero reward (a car that never moves) sends the critic's gradients, squared in
+    # Adam, below float32's normal range; denormal arithmetic is several times slower on a CPU.
+    torch.set_flush_denormal(True)
     nets, probe = _networks(cfg, env_cfg, overrides)
     total = rl["total_frames"]
     noise = ou_exploration(probe.action_spec_unbatched, total, **rl["exploration"])
@@ -198,9 +206,13 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
         list(loss.actor_network_params.flatten_keys().values()))
     critic_opt = instantiate(cfg.rl.critic_optimizer)(
         list(loss.value_network_params.flatten_keys().values()))
-    total_updates = max(1, math.ceil((total - rl["warmup_frames"]) * rl["updates_per_frame"]))
-    decay = _linear_to_zero(total_updates) if rl["lr_decay"] == "linear" else (lambda _: 1.0)
-    schedulers = [torch.optim.lr_scheduler.LambdaLR(o, decay) for o in (actor_opt, critic_opt)]
+    # each schedule steps with its optimiser: the actor's only once the critic warm-up is over
+    schedulers = []
+    for optimiser, start in ((actor_opt, max(rl["warmup_frames"], rl["critic_warmup_frames"])),
+                             (critic_opt, rl["warmup_frames"])):
+        steps = math.ceil(max(total - start, 1) * rl["updates_per_frame"])
+        decay = _linear_to_zero(steps) if rl["lr_decay"] == "linear" else (lambda _: 1.0)
+        schedulers.append(torch.optim.lr_scheduler.LambdaLR(optimiser, decay))
 
     keys = _replay_keys(nets)
     demos = None
@@ -265,10 +277,12 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                 flat.set(DEMO_KEY, torch.zeros(n, dtype=torch.bool))
                 buffer.extend(flat)
                 tick = time.perf_counter()
-                if frames >= rl["warmup_frames"]:
-                    owed += n * rl["updates_per_frame"]
+                if frames > rl["warmup_frames"]:
+                    # updates are due for the frames collected after the warm-up only
+                    fresh = frames - max(frames - n, rl["warmup_frames"])
+                    owed += fresh * rl["updates_per_frame"]
                     losses = _update(loss, buffer, actor_opt, critic_opt, schedulers, updater,
-                                     int(owed), frames >= rl["critic_warmup_frames"],
+                                     int(owed), frames - n >= rl["critic_warmup_frames"],
                                      rl["demo_replay"])
                     owed -= int(owed)
                     count = int(losses.pop("updates"))
@@ -322,7 +336,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
 def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, count: int,
             train_actor: bool, demo_replay: Mapping[str, Any]) -> dict[str, float]:
     """``count`` DDPG updates (the critic's only, without ``train_actor``); the losses of
-    the last one and the count."""
+    the last one and the count. ``schedulers``: the actor's, then the critic's."""
     out: dict[str, float] = {"updates": count}
     for _ in range(count):
         sample = buffer.sample()
@@ -333,11 +347,11 @@ def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, 
         if train_actor:
             (losses["loss_value"] + losses["loss_actor"]).backward()
             actor_opt.step()
+            schedulers[0].step()
         else:
             losses["loss_value"].backward()
         critic_opt.step()
-        for scheduler in schedulers:
-            scheduler.step()
+        schedulers[1].step()
         updater.step()
         if demo_replay["enabled"]:
             priority = sample.get("td_error").detach().abs().reshape(-1) + (

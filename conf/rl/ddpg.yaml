@@ -32,7 +32,9 @@ loss:
 target_net_updater:
   tau: 0.001                  # DDPG's soft target update
 actor_optimizer:
-  lr: 1.0e-5                  # the paper: small, the actor starts from imitation
+  lr: 1.0e-6                  # the paper: 1e-5. On TownBench 1e-5 drives the actor off the
+                              # imitation policy within ~1-2k updates (success on the eval
+                              # routes 58 % -> 0 %, README); 1e-6 keeps it (measured)
   foreach: true               # one fused step over all tensors: ~30 % faster on a CPU
 critic_optimizer:
   lr: 1.0e-3
@@ -57,4 +59,3 @@ eval:
   tasks: [straight, one_turn]
   weather: ClearNoon
   episodes: 10                # gym envs: episodes per evaluation
-checkpoint_every_frames: 25000

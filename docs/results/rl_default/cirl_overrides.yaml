@@ -1,0 +1,2 @@
+- init=il
+- il_checkpoint=runs/default_il/train/checkpoints/best.pt

@@ -1,0 +1,4 @@
+- il_checkpoint=runs/default_il/train/checkpoints/best.pt
+- rl.total_frames=50000
+- rl.eval.every_frames=10000
+- rl.actor_optimizer.lr=1e-6

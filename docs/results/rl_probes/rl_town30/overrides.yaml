@@ -1,0 +1,4 @@
+- il_checkpoint=runs/default_il/train/checkpoints/best.pt
+- rl.total_frames=30000
+- rl.critic_warmup_frames=10000
+- rl.eval.every_frames=10000

@@ -1,0 +1,4 @@
+- il_checkpoint=runs/default_il/train/checkpoints/best.pt
+- rl.total_frames=40000
+- rl.critic_warmup_frames=25000
+- rl.eval.every_frames=12500
