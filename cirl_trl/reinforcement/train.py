@@ -221,11 +221,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
         if not is_town(env_cfg):
             raise ValueError("+ablation=demo_replay loads town demonstrations; it needs the "
                              "town env")
-        transforms = [instantiate(env_cfg["transforms"][k]) for k in
-                      ("image", "crop", "command_onehot")
-                      if env_cfg["transforms"].get(k) is not None]
-        if nets.encoder is not None:
-            transforms.append(nets.encoder)
+        transforms = eval_transforms(env_cfg, nets, ("image", "crop", "command_onehot"))
         demos = demo_transitions(Path(rl["demo_replay"]["data_path"]).expanduser(), transforms,
                                  keys)
         writer = DemoKeepingWriter(len(demos))
@@ -402,8 +398,10 @@ def _save_policy(run_dir: Path, nets: DDPGNetworks, cfg: DictConfig, frames: int
         "method": "cirl" if cfg.init == "il" else "rl_scratch", "frames": frames})
 
 
-def eval_transforms(env_cfg: Mapping[str, Any], nets: DDPGNetworks) -> list[Transform]:
-    """The observation transforms the actor needs on a scoring env."""
-    transforms = [instantiate(env_cfg["transforms"][k]) for k in ("image", "crop")
+def eval_transforms(env_cfg: Mapping[str, Any], nets: DDPGNetworks,
+                    names: tuple[str, ...] = ("image", "crop")) -> list[Transform]:
+    """The configured transforms ``names`` plus the frozen encoder: the observations the
+    networks read, on a scoring env or on stored demonstrations."""
+    transforms = [instantiate(env_cfg["transforms"][k]) for k in names
                   if env_cfg["transforms"].get(k) is not None]
     return transforms + ([nets.encoder] if nets.encoder is not None else [])
