@@ -1,17 +1,22 @@
 # python recipes/evaluate.py policy=...: a policy on the CoRL2017 suite (or part of it).
 defaults:
-  - env: town               # its image transforms feed a learned policy
+  - env: town               # the town settings; a checkpoint brings its own image transforms
   - _self_
 
-policy: autopilot           # autopilot, an imitation checkpoint or an RL actor.pt
+policy: autopilot           # autopilot, an imitation checkpoint (best.pt) or an RL actor.pt
 conditions: [training, new_town, new_weather, new_town_weather]
+                            # or the paper's extras: new_path, new_town_path2, new_weather2,
+                            # new_town_weather2 (its Table 3), weathers_town1, weathers_town2 (Table 4)
 tasks: [straight, one_turn, navigation, navigation_dynamic]
 poses: 25                   # pose pairs per task (CoRL2017: 25)
 weathers: null              # null: each condition's weathers; or a list that replaces them
-nocrash: false              # true: any collision fails the episode
-workers: 2                  # processes stepping towns
-envs_per_worker: 50         # towns per process: a whole cell (100 episodes) at once
-seed: 0
+nocrash: false              # true: any collision fails the episode (the NoCrash protocol)
+workers: 2                  # processes driving episodes, each with its own copy of the policy
+envs_per_worker: 25         # towns one process drives together
+seed: 0                     # episode i is seeded seed + i
+videos:
+  per_condition: 2          # episodes recorded per condition (0: none), to videos/
+  frame_every: 5            # one frame in this many steps (10 fps driving)
 
 hydra:
   run:

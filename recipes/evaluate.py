@@ -1,23 +1,26 @@
-"""Score a policy on the TownBench CoRL2017 suite; writes results.json and results.md.
+"""Score a policy on the TownBench CoRL2017 suite; writes results.json, results.md, videos/.
 
     python recipes/evaluate.py policy=autopilot
     python recipes/evaluate.py policy=runs/train_il/<run>/checkpoints/best.pt \\
         conditions=[training] tasks=[straight,one_turn]
-    python recipes/evaluate.py policy=runs/train_rl/<run>/checkpoints/actor.pt
+    python recipes/evaluate.py policy=runs/train_rl/<run>/checkpoints/actor.pt nocrash=true
+    python recipes/evaluate.py policy=... tasks=[navigation,navigation_dynamic] \\
+        conditions=[new_town_path2,new_town_weather2,new_path,new_weather2]   # Table 3
 """
 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import hydra
 import torch
-from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from cirl_trl.benchmark import autopilot_policy, evaluate, results_table
-from cirl_trl.imitation import load_actor
+from cirl_trl.benchmark import autopilot_policy, evaluate, results_markdown
+from cirl_trl.benchmark.videos import record_episode, video_episodes
+from cirl_trl.imitation import CheckpointError, load_actor, preprocess_transforms
 from cirl_trl.models import make_actor
 
 
@@ -28,20 +31,37 @@ def main(cfg: DictConfig) -> None:
     if expert:
         policy, transforms, method = autopilot_policy(), [], "autopilot"
     else:
-        net, payload = load_actor(hydra.utils.to_absolute_path(cfg.policy))
+        try:
+            net, payload = load_actor(hydra.utils.to_absolute_path(cfg.policy))
+        except CheckpointError as err:
+            sys.exit(f"policy={cfg.policy}: {err}; valid: autopilot, an imitation checkpoint "
+                     f"(train_il's best.pt) or an RL stage actor.pt")
         # imitation checkpoints are "il"; the RL stage's actor.pt says cirl or rl_scratch
         policy, method = make_actor(net), payload.get("method", "il")
-        transforms = [instantiate(cfg.env.transforms[k]) for k in ("image", "crop")
-                      if cfg.env.transforms.get(k) is not None]
+        transforms = preprocess_transforms(payload)
+        if transforms is None:  # an actor.pt written before checkpoints recorded it
+            transforms = [hydra.utils.instantiate(cfg.env.transforms[k])
+                          for k in ("image", "crop") if cfg.env.transforms.get(k) is not None]
     config = OmegaConf.to_container(cfg.env.base_env.config, resolve=True)
+    weathers = None if cfg.weathers is None else list(cfg.weathers)
     results = evaluate(policy, config, list(cfg.conditions), list(cfg.tasks), cfg.poses,
                        transforms, expert, cfg.nocrash, cfg.workers, cfg.envs_per_worker,
-                       cfg.seed, weathers=None if cfg.weathers is None else list(cfg.weathers))
+                       cfg.seed, weathers=weathers)
     run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
     (run_dir / "results.json").write_text(json.dumps({method: results}, indent=2))
-    table = results_table(results)
-    (run_dir / "results.md").write_text(f"# {method}: success rate (%)\n\n{table}\n")
-    print(f"{method}: success rate (%)\n{table}\nwritten {run_dir / 'results.json'}")
+    markdown = results_markdown({method: results}, cfg.nocrash)
+    (run_dir / "results.md").write_text(markdown)
+    videos = run_dir / "videos"
+    for condition, episode in video_episodes(list(cfg.conditions), list(cfg.tasks),
+                                             cfg.videos.per_condition):
+        videos.mkdir(exist_ok=True)
+        name = (f"{method}_{condition}_{episode['task']}_pose{episode['pose_index']}_"
+                f"{episode['weather']}.gif")
+        outcome = record_episode(policy, config, episode, videos / name, transforms, expert,
+                                 cfg.seed, cfg.videos.frame_every)
+        print(f"video {videos / name}: {'success' if outcome['success'] else 'failure'}, "
+              f"{outcome['steps']} steps")
+    print(f"{markdown}\nwritten {run_dir / 'results.json'} and results.md")
 
 
 if __name__ == "__main__":

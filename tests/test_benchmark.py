@@ -1,10 +1,24 @@
-"""Closed-loop episodes through torchrl's ParallelEnv, and the suite's bookkeeping."""
+"""Closed-loop episodes in worker processes, the suite's bookkeeping and its tables."""
 
 from __future__ import annotations
 
-import pytest
+import json
 
-from cirl_trl.benchmark import autopilot_policy, evaluate, results_table, run_episodes
+import pytest
+import torch
+from PIL import Image
+from tensordict.nn import TensorDictModule
+
+from cirl_trl.benchmark import (
+    ALL_CONDITIONS,
+    autopilot_policy,
+    evaluate,
+    results_markdown,
+    run_episodes,
+)
+from cirl_trl.benchmark.episodes import INFRACTION_KINDS
+from cirl_trl.benchmark.suite import suite_episodes
+from cirl_trl.benchmark.videos import record_episode, video_episodes
 
 ROUTES = [
     {"town": "town1", "task": "one_turn", "pose_index": 3},
@@ -29,7 +43,7 @@ def test_results_have_the_suite_layout():
     cell = results["new_weather"]["straight"]
     assert cell["episodes"] == 4  # two test weathers x two poses
     assert 0.0 <= cell["success_rate"] <= 1.0
-    assert "| new_weather |" in results_table(results)
+    assert set(cell["by_weather"]) == {"WetCloudyNoon", "SoftRainSunset"}
 
 
 @pytest.mark.parametrize(("kwargs", "message"), [
@@ -50,3 +64,94 @@ def test_weathers_replace_the_conditions_sets():
     with pytest.raises(ValueError, match="valid weathers"):
         evaluate(autopilot_policy(), {}, ["training"], ["straight"], expert=True,
                  progress=False, weathers=["Snow"])
+
+
+class _SteerRight(torch.nn.Module):
+    """Full right lock at a crawl: the car leaves its lane and climbs the sidewalk."""
+
+    def forward(self, speed: torch.Tensor) -> torch.Tensor:
+        return torch.tensor([1.0, 0.4, 0.0]).expand(*speed.shape[:-1], 3)
+
+
+def test_infractions_are_counted_once_each_as_they_start():
+    policy = TensorDictModule(_SteerRight(), in_keys=["speed"], out_keys=["action"])
+    [result] = run_episodes(policy, {}, [{"task": "straight", "pose_index": 0}], workers=1,
+                            envs_per_worker=1, progress=False)
+    assert not result["success"]
+    # on the sidewalk for many steps, yet only a few separate off-road infractions
+    assert 1 <= result["offroad"] < result["steps"] / 10
+
+
+def test_episode_results_do_not_depend_on_the_batching():
+    routes = [{"task": "navigation_dynamic", "pose_index": p} for p in (0, 1, 2)]
+    one = run_episodes(autopilot_policy(), {}, routes, envs_per_worker=3, workers=1,
+                       expert=True, seed=5, progress=False)
+    split = run_episodes(autopilot_policy(), {}, routes, envs_per_worker=1, workers=2,
+                         expert=True, seed=5, progress=False)
+    assert one == split
+
+
+def test_suite_episode_counts_per_cell():
+    counts = {}
+    for condition, task, _ in suite_episodes(list(ALL_CONDITIONS), ["straight", "one_turn",
+                                                                    "navigation",
+                                                                    "navigation_dynamic"]):
+        counts[condition, task] = counts.get((condition, task), 0) + 1
+    for task in ("straight", "one_turn", "navigation", "navigation_dynamic"):
+        assert counts["training", task] == counts["new_town", task] == 100  # 4 weathers x 25
+        assert counts["new_weather", task] == counts["new_town_weather", task] == 50
+        assert counts["new_weather2", task] == counts["new_town_weather2", task] == 100
+        assert counts["weathers_town1", task] == counts["weathers_town2", task] == 125
+    # the new paths are Navigation routes only
+    assert counts["new_path", "navigation"] == counts["new_town_path2", "navigation_dynamic"] == 100
+    assert ("new_path", "straight") not in counts
+    with pytest.raises(ValueError, match="routes only for tasks"):
+        suite_episodes(["new_path"], ["straight"])
+
+
+def test_results_json_schema(tmp_path):
+    results = evaluate(autopilot_policy(), {}, ["new_town_weather"], ["one_turn"], poses=1,
+                       expert=True, workers=1, envs_per_worker=2, progress=False)
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps({"autopilot": results}))
+    cell = json.loads(path.read_text())["autopilot"]["new_town_weather"]["one_turn"]
+    assert cell["episodes"] == 2 and isinstance(cell["episodes"], int)
+    assert 0.0 <= cell["success_rate"] <= 1.0
+    assert set(cell["km_per_infraction"]) == set(INFRACTION_KINDS)
+    for kind, km in cell["km_per_infraction"].items():
+        count = cell["infractions"][kind]
+        assert (km is None) == (count == 0)
+        if km is not None:
+            assert km == pytest.approx(cell["distance_km"] / count)
+    assert cell["distance_km"] > 0
+
+
+def _cell(rate: float, episodes: int = 100) -> dict:
+    return {"success_rate": rate, "episodes": episodes, "distance_km": 2.0,
+            "infractions": dict.fromkeys(INFRACTION_KINDS, 0) | {"offroad": 4},
+            "km_per_infraction": dict.fromkeys(INFRACTION_KINDS) | {"offroad": 0.5},
+            "by_weather": {}}
+
+
+def test_results_md_renders_a_hand_made_results_file():
+    results = {"il": {"training": {"straight": _cell(0.95), "one_turn": _cell(0.885)},
+                      "new_town": {"straight": _cell(0.5)}},
+               "cirl": {"training": {"straight": _cell(1.0), "one_turn": _cell(0.97)},
+                        "new_town": {"straight": _cell(0.71)}}}
+    text = results_markdown(results)
+    assert ("| Task | Training<br>IL | Training<br>CIRL | New town<br>IL | New town<br>CIRL |"
+            in text)
+    assert "| Straight | 95 | 100 | 50 | 71 |" in text
+    assert "| One turn | 88 | 97 |  |  |" in text
+    assert "| Training | Straight | 2.00 |  | 0.50 |  |  |  |" in text
+    assert "Table 3" not in text  # no extra settings in these results
+
+
+def test_an_episode_video_shows_the_camera_and_the_overview(tmp_path):
+    [(condition, episode)] = video_episodes(["new_town"], ["straight"], 1)
+    assert condition == "new_town" and episode["town"] == "town2"
+    out = record_episode(autopilot_policy(), {}, episode, tmp_path / "ep.gif", expert=True,
+                         frame_every=10)
+    gif = Image.open(out["video"])
+    assert out["success"] and gif.n_frames == out["steps"] // 10 + 2
+    assert gif.size[0] > gif.size[1]

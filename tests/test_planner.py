@@ -112,3 +112,21 @@ def test_pose_index_out_of_range_names_the_value(bad):
 def test_unknown_names_list_the_valid_ones(kind, call):
     with pytest.raises(ValueError, match=f"valid {kind}s: "):
         call()
+
+
+@pytest.mark.parametrize("town_name", TOWN_NAMES)
+def test_the_new_path_routes_are_navigation_routes_unlike_the_benchmark_ones(town_name):
+    town = load_town(town_name)
+    corl = {pose_pair(town_name, "navigation", i) for i in range(POSES_PER_TASK)}
+    path2 = {pose_pair(town_name, "navigation", i, "path2") for i in range(POSES_PER_TASK)}
+    assert len(path2) == POSES_PER_TASK and not corl & path2
+    for start, goal in path2:
+        route = Route(town, start, goal)
+        assert _connected(town, route.lanes) and get_task("navigation").accepts(route)
+
+
+def test_bad_pose_sets_are_refused():
+    with pytest.raises(ValueError, match="valid pose sets: corl2017, path2"):
+        pose_pair("town1", "navigation", 0, "path3")
+    with pytest.raises(ValueError, match="Navigation routes only"):
+        pose_pair("town1", "straight", 0, "path2")

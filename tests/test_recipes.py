@@ -73,7 +73,7 @@ def test_demonstrations_imitation_and_scoring_chain(tmp_path):
                f"hydra.run.dir={tmp_path / 'eval'}")
     results = json.loads((tmp_path / "eval" / "results.json").read_text())
     assert results["il"]["new_weather"]["straight"]["episodes"] == 2
-    assert "success rate" in out
+    assert "Success rate" in out
     # the RL stage from that imitation actor, then its actor through the same scoring
     _run("train_rl.py", "init=il", f"il_checkpoint={checkpoint}", "rl.total_frames=120",
          "rl.warmup_frames=40", "rl.critic_warmup_frames=80", "rl.workers=1",

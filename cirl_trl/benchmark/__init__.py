@@ -1,6 +1,8 @@
-"""The CoRL2017 benchmark on TownBench: closed-loop episodes and success rates."""
+"""The CoRL2017 benchmark on TownBench: closed-loop episodes, success rates and tables."""
 
 from cirl_trl.benchmark.episodes import autopilot_policy, run_episodes
-from cirl_trl.benchmark.suite import CONDITIONS, evaluate, results_table
+from cirl_trl.benchmark.suite import ALL_CONDITIONS, CONDITIONS, EXTRA_CONDITIONS, evaluate
+from cirl_trl.benchmark.tables import results_markdown
 
-__all__ = ["CONDITIONS", "autopilot_policy", "evaluate", "results_table", "run_episodes"]
+__all__ = ["ALL_CONDITIONS", "CONDITIONS", "EXTRA_CONDITIONS", "autopilot_policy", "evaluate",
+           "results_markdown", "run_episodes"]

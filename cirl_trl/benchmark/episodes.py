@@ -1,28 +1,38 @@
 """Closed-loop episodes of a policy on benchmark pose pairs, in parallel over the cores.
 
 Every env of a batch drives exactly one episode (a pose pair under a weather) with
-CoRL2017's rules: collisions do not end it, the time budget does. torchrl's
-``ParallelEnv`` runs one ``TownBatchEnv`` per worker process; the policy runs in this
-process on the whole batch.
+CoRL2017's rules: collisions do not end it, the time budget does. The episodes are cut
+into batches of ``envs_per_worker``; each worker process drives whole batches with its
+own copy of the policy (a ``TownBatchEnv`` stepped in the process, the policy on the
+towns still driving), so the workers never wait for each other.
 """
 
 from __future__ import annotations
 
-import functools
 import math
+import multiprocessing
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
-from torchrl.envs import Compose, EnvBase, ParallelEnv, Transform, TransformedEnv
+from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from tqdm import tqdm
 
 from cirl_trl.envs.torchrl_env import TownBatchEnv
 from cirl_trl.expert.env import ExpertTownEnv
+from cirl_trl.models.branched import ACTION_DIM
 
 COLLISION_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static")
+INFRACTION_KINDS = ("opposite_lane", "offroad", *COLLISION_KEYS)
+"""CoRL2017's infractions, reported as km driven per infraction."""
+OPPOSITE_LANE_THRESHOLD = 0.3
+"""An opposite-lane infraction: more than this fraction of the car in the other lane."""
+OFFROAD_THRESHOLD = 0.4
+"""An off-road (sidewalk) infraction: more than this fraction of the car off the road."""
 
 
 def autopilot_policy() -> TensorDictModule:
@@ -30,9 +40,38 @@ def autopilot_policy() -> TensorDictModule:
     return TensorDictModule(torch.nn.Identity(), in_keys=["expert_action"], out_keys=["action"])
 
 
-def _make_env(config: dict, episodes: list[dict], expert: bool) -> EnvBase:
+def make_episode_env(config: Mapping[str, Any], episodes: Sequence[Mapping[str, Any]],
+                     transforms: Sequence[Transform] = (), expert: bool = False) -> EnvBase:
+    """One town per episode of ``episodes``, under CoRL2017's rules, with ``transforms``."""
     cls = ExpertTownEnv if expert else TownBatchEnv
-    return cls(config, num_envs=len(episodes), variations=episodes)
+    base = cls({**config, "terminate_on_collision": False}, num_envs=len(episodes),
+               variations=[dict(e) for e in episodes])
+    # fresh copies: a torchrl transform belongs to one env
+    return TransformedEnv(base, Compose(*[t.clone() for t in transforms])) if transforms else base
+
+
+_WORKER: dict[str, Any] = {}
+"""What a worker process drives with, set once by ``_init_worker``."""
+
+
+def _set_worker(policy: TensorDictModuleBase, config: Mapping[str, Any],
+                transforms: Sequence[Transform], expert: bool) -> None:
+    _WORKER.update(policy=policy, config=config, transforms=transforms, expert=expert)
+
+
+def _init_worker(*args: Any) -> None:
+    torch.set_num_threads(1)  # one process per core
+    _set_worker(*args)
+
+
+def _drive_batch(episodes: Sequence[Mapping[str, Any]], seed: int) -> list[dict[str, Any]]:
+    env = make_episode_env(_WORKER["config"], episodes, _WORKER["transforms"],
+                           _WORKER["expert"])
+    env.set_seed(seed)
+    try:
+        return _drive(env, _WORKER["policy"])
+    finally:
+        env.close()
 
 
 def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
@@ -41,52 +80,69 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
                  seed: int = 0, progress: bool = True) -> list[dict[str, Any]]:
     """Drive each of ``episodes`` (config overrides: town, weather, task, pose_index) once.
 
+    Episode ``i`` is seeded with ``seed + i`` whatever the batching, so the results do
+    not depend on ``workers`` or ``envs_per_worker``. ``workers=1`` drives in this process.
+
     Returns one result per episode, in order: ``success``, ``steps``, ``distance_km``,
-    and the number of steps with each kind of collision and with off-road or
-    opposite-lane overlap.
+    and the number of infractions of each of ``INFRACTION_KINDS`` (onsets, as CoRL2017).
     """
-    config = {**config, "terminate_on_collision": False}
-    per_batch = envs_per_worker * workers
-    results: list[dict[str, Any]] = []
+    if workers < 1 or envs_per_worker < 1:
+        raise ValueError(f"workers={workers} and envs_per_worker={envs_per_worker} must be >= 1")
+    starts = range(0, len(episodes), envs_per_worker)
+    batches = {start: list(episodes[start:start + envs_per_worker]) for start in starts}
+    results: dict[int, list[dict[str, Any]]] = {}
     bar = tqdm(total=len(episodes), unit="episode", desc="episodes", disable=not progress)
-    for start in range(0, len(episodes), per_batch):
-        chunk = [dict(e) for e in episodes[start:start + per_batch]]
-        shares = [chunk[w::workers] for w in range(workers) if chunk[w::workers]]
-        # workers of one ParallelEnv need the same batch size: pad with repeats
-        size = max(len(s) for s in shares)
-        shares = [s + s[:1] * (size - len(s)) for s in shares]
-        makers = [functools.partial(_make_env, dict(config), s, expert) for s in shares]
-        base = (makers[0]() if len(makers) == 1 else ParallelEnv(len(makers), makers))
-        # fresh copies: a torchrl transform belongs to one env
-        env = (TransformedEnv(base, Compose(*[t.clone() for t in transforms])) if transforms
-               else base)
-        env.set_seed(seed + start)
-        results.extend(_drive(env, policy, shares, len(chunk)))
-        env.close()
-        bar.update(len(chunk))
+    init = (policy, dict(config), list(transforms), expert)
+    if workers == 1 or len(batches) == 1:
+        _set_worker(*init)
+        for start, batch in batches.items():
+            results[start] = _drive_batch(batch, seed + start)
+            bar.update(len(batch))
+    else:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(min(workers, len(batches)), context, _init_worker,
+                                 init) as pool:
+            futures = {pool.submit(_drive_batch, batch, seed + start): start
+                       for start, batch in batches.items()}
+            for future in as_completed(futures):
+                results[futures[future]] = future.result()
+                bar.update(len(batches[futures[future]]))
     bar.close()
-    return results
+    return [r for start in sorted(results) for r in results[start]]
 
 
-def _drive(env: EnvBase, policy: TensorDictModuleBase, shares: list[list[dict]],
-           count: int) -> list[dict[str, Any]]:
+def _act(policy: TensorDictModuleBase, td: TensorDictBase, running: torch.Tensor
+         ) -> TensorDictBase:
+    """The policy's action for the envs still driving; ended episodes are frozen and
+    ignore theirs, so the network skips them (a batch waits for its longest episode)."""
+    if running.all():
+        return policy(td)
+    index = running.nonzero(as_tuple=True)
+    action = torch.zeros((*td.batch_size, ACTION_DIM))
+    if index[0].numel():
+        action[index] = policy(td[index]).get("action")
+    td.set("action", action)
+    return td
+
+
+def _drive(env: EnvBase, policy: TensorDictModuleBase) -> list[dict[str, Any]]:
     td = env.reset()
     shape = td.batch_size
     budget = td.get("time_left_s").max().item()
     max_steps = math.ceil(budget * 10) + 1
     finished = torch.zeros(shape, dtype=torch.bool)
-    stats = {k: torch.zeros(shape) for k in (*COLLISION_KEYS, "offroad", "opposite_lane",
-                                              "distance_m", "steps")}
+    stats = {k: torch.zeros(shape) for k in (*INFRACTION_KINDS, "distance_m", "steps")}
+    previous = {k: torch.zeros(shape, dtype=torch.bool) for k in INFRACTION_KINDS}
     success = torch.zeros(shape, dtype=torch.bool)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(max_steps):
-            td = env.step(policy(td))
-            nxt = td.get("next")
             running = ~finished
-            for key in COLLISION_KEYS:
-                stats[key] += (nxt.get(key) & running).float()
-            stats["offroad"] += ((nxt.get("offroad_fraction") > 0) & running).float()
-            stats["opposite_lane"] += ((nxt.get("opposite_lane_fraction") > 0) & running).float()
+            td = env.step(_act(policy, td, running))
+            nxt = td.get("next")
+            for kind, now in _infracting(nxt).items():
+                # CoRL2017 counts an infraction when it starts, not every step it lasts
+                stats[kind] += (now & ~previous[kind] & running).float()
+                previous[kind] = now
             stats["distance_m"] += nxt.get("distance_driven_m") * running
             stats["steps"] += running.float()
             done = nxt.get("done").reshape(shape)
@@ -95,15 +151,16 @@ def _drive(env: EnvBase, policy: TensorDictModuleBase, shares: list[list[dict]],
             if finished.all():
                 break
             td = step_mdp(td)
-    # env (w, k) of the batch drove shares[w][k]; put the results back in episode order
-    flat = [(w, k) for k in range(len(shares[0])) for w in range(len(shares))]
-    results = []
-    for w, k in flat[:count]:
-        idx = (w, k) if len(shape) == 2 else (k,)
-        results.append({
-            "success": bool(success[idx]), "steps": int(stats["steps"][idx]),
-            "distance_km": float(stats["distance_m"][idx]) / 1000,
-            **{key: int(stats[key][idx]) for key in (*COLLISION_KEYS, "offroad",
-                                                      "opposite_lane")},
-        })
-    return results
+    return [{"success": bool(success[k]), "steps": int(stats["steps"][k]),
+             "distance_km": float(stats["distance_m"][k]) / 1000,
+             **{kind: int(stats[kind][k]) for kind in INFRACTION_KINDS}}
+            for k in range(shape[0])]
+
+
+def _infracting(measurements: TensorDictBase) -> dict[str, torch.Tensor]:
+    """Whether each env is in each kind of infraction now, with CoRL2017's thresholds."""
+    return {
+        "opposite_lane": measurements.get("opposite_lane_fraction") > OPPOSITE_LANE_THRESHOLD,
+        "offroad": measurements.get("offroad_fraction") > OFFROAD_THRESHOLD,
+        **{kind: measurements.get(kind).bool() for kind in COLLISION_KEYS},
+    }

@@ -1,28 +1,63 @@
 """The CoRL2017 suite on TownBench: conditions x tasks, each cell every weather x 25 poses.
 
 ``evaluate`` scores a policy on any part of it and returns the results in the layout of
-``results.json``: ``{condition: {task: {"success_rate", "episodes", ...}}}``.
+``results.json``: ``{condition: {task: {"success_rate", "episodes", "km_per_infraction",
+...}}}``. Besides CoRL2017's four conditions there are the paper's extra settings: new
+paths (25 more Navigation routes per town, its Table 3), New weather2 (Table 3) and the
+per-weather Navigation table (Table 4).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Transform
 
-from cirl_trl.benchmark.episodes import COLLISION_KEYS, run_episodes
+from cirl_trl.benchmark.episodes import COLLISION_KEYS, INFRACTION_KINDS, run_episodes
 from cirl_trl.envs.pose_pairs import POSES_PER_TASK
 from cirl_trl.envs.tasks import TASK_NAMES
-from cirl_trl.envs.weathers import TEST_WEATHERS, TRAIN_WEATHERS, WEATHERS
+from cirl_trl.envs.weathers import TEST_WEATHERS, TEST_WEATHERS2, TRAIN_WEATHERS, WEATHERS
 
-CONDITIONS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "training": ("town1", TRAIN_WEATHERS),
-    "new_town": ("town2", TRAIN_WEATHERS),
-    "new_weather": ("town1", TEST_WEATHERS),
-    "new_town_weather": ("town2", TEST_WEATHERS),
+NAVIGATION_TASKS = ("navigation", "navigation_dynamic")
+WEATHER_TABLE_WEATHERS = ("CloudyNoon", "MidRainyNoon", "CloudySunset", "WetCloudySunset",
+                          "HardRainSunset")
+"""The five weathers of the paper's per-weather table (its Table 4)."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    """A column group of the paper's tables: a town, its weathers and which routes."""
+
+    title: str
+    town: str
+    weathers: tuple[str, ...]
+    pose_set: str = "corl2017"
+    tasks: tuple[str, ...] = TASK_NAMES
+
+
+CONDITIONS: dict[str, Condition] = {
+    "training": Condition("Training", "town1", TRAIN_WEATHERS),
+    "new_town": Condition("New town", "town2", TRAIN_WEATHERS),
+    "new_weather": Condition("New weather", "town1", TEST_WEATHERS),
+    "new_town_weather": Condition("New town/weather", "town2", TEST_WEATHERS),
 }
+"""CoRL2017's four conditions (the paper's Table 1)."""
+
+EXTRA_CONDITIONS: dict[str, Condition] = {
+    "new_town_path2": Condition("New town/path2", "town2", TRAIN_WEATHERS, "path2",
+                                NAVIGATION_TASKS),
+    "new_town_weather2": Condition("New town/weather2", "town2", TEST_WEATHERS2),
+    "new_path": Condition("New path", "town1", TRAIN_WEATHERS, "path2", NAVIGATION_TASKS),
+    "new_weather2": Condition("New weather2", "town1", TEST_WEATHERS2),
+    "weathers_town1": Condition("Town 1", "town1", WEATHER_TABLE_WEATHERS),
+    "weathers_town2": Condition("New town", "town2", WEATHER_TABLE_WEATHERS),
+}
+"""The paper's extra settings: Table 3 (new paths, New weather2) and Table 4 (per weather)."""
+
+ALL_CONDITIONS: dict[str, Condition] = {**CONDITIONS, **EXTRA_CONDITIONS}
 
 
 def _check(names: Sequence[str], valid: Sequence[str], what: str) -> None:
@@ -31,54 +66,80 @@ def _check(names: Sequence[str], valid: Sequence[str], what: str) -> None:
         raise ValueError(f"unknown {what} {bad}; valid {what}s: {', '.join(valid)}")
 
 
+def suite_episodes(conditions: Sequence[str], tasks: Sequence[str],
+                   poses: int = POSES_PER_TASK, weathers: Sequence[str] | None = None
+                   ) -> list[tuple[str, str, dict[str, Any]]]:
+    """The suite's episodes in cell order: ``(condition, task, env overrides)`` each.
+
+    A condition skips the tasks it has no routes for (the new paths are Navigation only).
+    ``weathers`` replaces every condition's weather set (say, one weather for a quick look).
+    """
+    _check(conditions, tuple(ALL_CONDITIONS), "condition")
+    _check(tasks, TASK_NAMES, "task")
+    if isinstance(poses, bool) or not isinstance(poses, int) or not 1 <= poses <= POSES_PER_TASK:
+        raise ValueError(f"poses={poses!r} must be an integer in [1, {POSES_PER_TASK}]")
+    if weathers is not None:
+        _check(weathers, tuple(WEATHERS.values()), "weather")
+    episodes = []
+    for name in conditions:
+        condition = ALL_CONDITIONS[name]
+        cell_tasks = [t for t in tasks if t in condition.tasks]
+        if not cell_tasks:
+            raise ValueError(f"condition {name!r} has routes only for tasks "
+                             f"{list(condition.tasks)}, not {list(tasks)}")
+        for task in cell_tasks:
+            for weather in condition.weathers if weathers is None else weathers:
+                episodes.extend(
+                    (name, task, {"town": condition.town, "weather": weather, "task": task,
+                                  "pose_set": condition.pose_set, "pose_index": p})
+                    for p in range(poses))
+    return episodes
+
+
 def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
              conditions: Sequence[str], tasks: Sequence[str], poses: int = POSES_PER_TASK,
              transforms: Sequence[Transform] = (), expert: bool = False, nocrash: bool = False,
-             workers: int = 2, envs_per_worker: int = 50, seed: int = 0,
+             workers: int = 2, envs_per_worker: int = 25, seed: int = 0,
              progress: bool = True, weathers: Sequence[str] | None = None
              ) -> dict[str, dict[str, dict[str, Any]]]:
-    """Success rates of ``policy`` per condition and task (with ``nocrash``, an episode
-    with any collision is a failure).
+    """Success rates and infractions of ``policy`` per condition and task.
 
-    Episodes run ``workers x envs_per_worker`` at a time, in the order of the cells, so
-    the default of 50 per worker drives a whole cell (up to 100 episodes) at once.
-    ``weathers`` replaces every condition's weather set (say, one weather for a quick look).
+    With ``nocrash``, an episode with any collision is a failure (``success_rate``); the
+    CoRL2017 rate and the NoCrash rate are both kept (``corl2017_success_rate``,
+    ``nocrash_success_rate``). ``km_per_infraction`` is the distance driven in the cell
+    over the number of infractions of each kind, ``null`` where there were none.
     """
-    _check(conditions, tuple(CONDITIONS), "condition")
-    _check(tasks, TASK_NAMES, "task")
-    if not 1 <= poses <= POSES_PER_TASK:
-        raise ValueError(f"poses={poses} must be in [1, {POSES_PER_TASK}]")
-    if weathers is not None:
-        _check(weathers, tuple(WEATHERS.values()), "weather")
-    cells = [(c, t, {"town": CONDITIONS[c][0], "weather": w, "task": t, "pose_index": p})
-             for c in conditions for t in tasks
-             for w in (CONDITIONS[c][1] if weathers is None else weathers)
-             for p in range(poses)]
+    cells = suite_episodes(conditions, tasks, poses, weathers)
     outcomes = run_episodes(policy, config, [e for _, _, e in cells], transforms,
                             envs_per_worker, workers, expert, seed, progress)
     results: dict[str, dict[str, dict[str, Any]]] = {}
-    for (condition, task, _), outcome in zip(cells, outcomes, strict=True):
-        cell = results.setdefault(condition, {}).setdefault(
-            task, {"episodes": 0, "successes": 0, "successes_without_collision": 0,
-                   "collision_episodes": 0, "distance_km": 0.0})
+    for (condition, task, episode), outcome in zip(cells, outcomes, strict=True):
+        cell = results.setdefault(condition, {}).setdefault(task, {
+            "episodes": 0, "corl2017_successes": 0, "nocrash_successes": 0,
+            "distance_km": 0.0, "infractions": dict.fromkeys(INFRACTION_KINDS, 0),
+            "by_weather": {}})
         collided = any(outcome[k] for k in COLLISION_KEYS)
+        weather = cell["by_weather"].setdefault(episode["weather"],
+                                                {"episodes": 0, "successes": 0})
+        success = outcome["success"] and not (nocrash and collided)
         cell["episodes"] += 1
-        cell["successes"] += outcome["success"] and not (nocrash and collided)
-        cell["successes_without_collision"] += outcome["success"] and not collided
-        cell["collision_episodes"] += collided
+        cell["corl2017_successes"] += outcome["success"]
+        cell["nocrash_successes"] += outcome["success"] and not collided
         cell["distance_km"] += outcome["distance_km"]
+        weather["episodes"] += 1
+        weather["successes"] += success
+        for kind in INFRACTION_KINDS:
+            cell["infractions"][kind] += outcome[kind]
     for cells_of_condition in results.values():
         for cell in cells_of_condition.values():
-            cell["success_rate"] = cell["successes"] / cell["episodes"]
-            cell["nocrash_success_rate"] = cell["successes_without_collision"] / cell["episodes"]
+            n = cell["episodes"]
+            cell["corl2017_success_rate"] = cell["corl2017_successes"] / n
+            cell["nocrash_success_rate"] = cell["nocrash_successes"] / n
+            cell["success_rate"] = cell["nocrash_success_rate" if nocrash
+                                        else "corl2017_success_rate"]
+            cell["km_per_infraction"] = {
+                kind: (cell["distance_km"] / count if count else None)
+                for kind, count in cell["infractions"].items()}
+            for weather in cell["by_weather"].values():
+                weather["success_rate"] = weather["successes"] / weather["episodes"]
     return results
-
-
-def results_table(results: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
-    """A markdown table of success rates in percent: conditions as rows, tasks as columns."""
-    tasks = [t for t in TASK_NAMES if any(t in r for r in results.values())]
-    lines = ["| condition | " + " | ".join(tasks) + " |", "|---|" + "---:|" * len(tasks)]
-    for condition, cells in results.items():
-        row = [f"{100 * cells[t]['success_rate']:.0f}" if t in cells else "" for t in tasks]
-        lines.append(f"| {condition} | " + " | ".join(row) + " |")
-    return "\n".join(lines)

@@ -183,17 +183,88 @@ _PAIRS: dict[str, dict[str, tuple]] = {
             (("c0r1>c0r0", 18.0), ("c1r3>c0r3", 32.0)),
         ),
     },
-
 }
 
+# The paper's "new path" settings (its Table 3): 25 more Navigation routes per town, drawn
+# the same way with another seed, none of them a CoRL2017 pair.
+_PATH2_PAIRS: dict[str, tuple] = {
+    "town1": (
+        (("c0r1>c1r1", 28.0), ("c2r2>c1r2", 23.0)),
+        (("c2r0>c3r0", 43.0), ("c2r1>c2r0", 30.0)),
+        (("c0r0>c0r1", 30.0), ("c2r0>c3r0", 30.0)),
+        (("c3r0>c2r0", 50.0), ("c2r1>c2r0", 49.0)),
+        (("c0r1>c0r0", 65.0), ("c1r0>c0r0", 61.0)),
+        (("c2r1>c3r1", 52.0), ("c2r0>c1r0", 31.0)),
+        (("c1r0>c2r0", 37.0), ("c1r2>c2r2", 37.0)),
+        (("c0r2>c1r2", 17.0), ("c3r1>c3r0", 29.0)),
+        (("c1r0>c2r0", 48.0), ("c0r0>c1r0", 44.0)),
+        (("c3r0>c3r1", 42.0), ("c1r2>c0r2", 51.0)),
+        (("c0r1>c0r2", 34.0), ("c3r0>c2r0", 58.0)),
+        (("c3r0>c3r1", 8.0), ("c0r0>c0r1", 26.0)),
+        (("c1r0>c1r1", 38.0), ("c3r0>c3r1", 48.0)),
+        (("c3r0>c3r1", 42.0), ("c0r1>c0r0", 36.0)),
+        (("c3r1>c2r1", 75.0), ("c1r1>c2r1", 61.0)),
+        (("c1r2>c2r2", 37.0), ("c2r0>c1r0", 42.0)),
+        (("c0r1>c0r0", 19.0), ("c1r2>c0r2", 60.0)),
+        (("c0r0>c0r1", 28.0), ("c1r2>c2r2", 36.0)),
+        (("c1r0>c0r0", 61.0), ("c2r1>c1r1", 57.0)),
+        (("c3r2>c2r2", 67.0), ("c2r1>c2r0", 9.0)),
+        (("c3r2>c2r2", 63.0), ("c1r0>c1r1", 44.0)),
+        (("c1r2>c1r1", 43.0), ("c2r1>c1r1", 47.0)),
+        (("c2r2>c1r2", 33.0), ("c1r0>c2r0", 42.0)),
+        (("c1r1>c0r1", 75.0), ("c0r1>c1r1", 28.0)),
+        (("c0r2>c1r2", 40.0), ("c1r0>c0r0", 52.0)),
+    ),
+    "town2": (
+        (("c2r2>c1r2", 44.0), ("c1r3>c1r2", 35.0)),
+        (("c0r1>c0r0", 37.0), ("c1r0>c0r0", 38.0)),
+        (("c0r0>c1r0", 30.0), ("c0r2>c1r2", 10.0)),
+        (("c1r0>c2r0", 32.0), ("c1r3>c1r2", 30.0)),
+        (("c1r3>c2r3", 46.0), ("c1r3>c0r3", 20.0)),
+        (("c1r0>c1r1", 5.0), ("c0r3>c1r3", 18.0)),
+        (("c1r1>c1r0", 32.0), ("c1r1>c1r2", 21.0)),
+        (("c0r3>c1r3", 24.0), ("c1r1>c1r2", 24.0)),
+        (("c0r2>c0r3", 12.0), ("c2r2>c2r1", 22.0)),
+        (("c0r2>c0r3", 28.0), ("c1r0>c1r1", 25.0)),
+        (("c0r3>c1r3", 31.0), ("c0r0>c1r0", 28.0)),
+        (("c1r2>c1r1", 28.0), ("c2r1>c1r1", 49.0)),
+        (("c2r1>c2r2", 30.0), ("c0r3>c0r2", 32.0)),
+        (("c0r2>c1r2", 25.0), ("c2r2>c1r2", 51.0)),
+        (("c0r1>c0r0", 23.0), ("c0r2>c0r1", 13.0)),
+        (("c0r1>c0r2", 26.0), ("c1r1>c1r2", 45.0)),
+        (("c2r1>c2r2", 7.0), ("c0r0>c0r1", 16.0)),
+        (("c2r3>c1r3", 66.0), ("c1r0>c1r1", 31.0)),
+        (("c1r0>c2r0", 65.0), ("c1r3>c2r3", 40.0)),
+        (("c0r1>c0r0", 12.0), ("c0r3>c0r2", 38.0)),
+        (("c0r0>c0r1", 17.0), ("c1r1>c1r2", 23.0)),
+        (("c1r0>c0r0", 38.0), ("c1r1>c1r0", 29.0)),
+        (("c2r1>c2r0", 33.0), ("c1r3>c1r2", 8.0)),
+        (("c2r1>c2r0", 32.0), ("c1r0>c2r0", 44.0)),
+        (("c1r2>c1r1", 22.0), ("c0r3>c1r3", 27.0)),
+    ),
+}
 
-def pose_pair(town: str, task: str, index: int) -> tuple[Pose, Pose]:
-    """The ``index``-th benchmark (start, goal) pair of ``task`` in ``town``."""
+POSE_SETS = ("corl2017", "path2")
+"""``corl2017``: the benchmark's pairs; ``path2``: the new-path Navigation routes."""
+
+
+def pose_pair(town: str, task: str, index: int, pose_set: str = "corl2017"
+              ) -> tuple[Pose, Pose]:
+    """The ``index``-th (start, goal) pair of ``task`` in ``town`` from ``pose_set``."""
     task = "navigation" if get_task(task).dynamic else task
     town_map = load_town(town)
     if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < POSES_PER_TASK:
         raise ValueError(f"pose_index={index!r} is out of range; valid: integers 0 to "
                          f"{POSES_PER_TASK - 1}, or None for a random route")
-    (start_road, start_s), (goal_road, goal_s) = _PAIRS[town][task][index]
+    if pose_set not in POSE_SETS:
+        raise ValueError(f"unknown pose_set {pose_set!r}; valid pose sets: {', '.join(POSE_SETS)}")
+    if pose_set == "path2":
+        if task != "navigation":
+            raise ValueError(f"pose_set='path2' holds Navigation routes only, not {task!r}; "
+                             f"valid tasks for it: navigation, navigation_dynamic")
+        pairs = _PATH2_PAIRS[town]
+    else:
+        pairs = _PAIRS[town][task]
+    (start_road, start_s), (goal_road, goal_s) = pairs[index]
     return (Pose(town_map.road_lane(start_road), start_s),
             Pose(town_map.road_lane(goal_road), goal_s))

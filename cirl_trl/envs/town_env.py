@@ -112,7 +112,8 @@ class TownEnv(gym.Env):
         self.town = load_town(cfg["town"])
         self.task = get_task(cfg["task"])
         if cfg["pose_index"] is not None:
-            pose_pair(cfg["town"], cfg["task"], cfg["pose_index"])  # validates the index
+            # validates the index and the pose set
+            pose_pair(cfg["town"], cfg["task"], cfg["pose_index"], cfg["pose_set"])
         cam = cfg["camera"]
         self.camera = Camera(cam["height_px"], cam["width_px"], cam["m_per_px"],
                              cam["ego_row_fraction"], EgoCar.LENGTH, EgoCar.WIDTH)
@@ -149,6 +150,7 @@ class TownEnv(gym.Env):
             "weather": "ClearNoon",
             "task": "navigation",
             "pose_index": None,  # int in [0, 25): a benchmark pose pair; None: random route
+            "pose_set": "corl2017",  # corl2017 | path2: the new-path Navigation routes
             "camera": {
                 "height_px": 80,
                 "width_px": 96,
@@ -188,7 +190,8 @@ class TownEnv(gym.Env):
         if pose_index is None:
             start, goal = self._random_route()
         else:
-            start, goal = pose_pair(self.config["town"], self.task.name, pose_index)
+            start, goal = pose_pair(self.config["town"], self.task.name, pose_index,
+                                    self.config["pose_set"])
         self.route = Route(self.town, start, goal)
         position, heading = self.town.pose_on_lane(start.lane, start.s)
         self.ego = EgoCar(self.road, position.astype(float).copy(), float(heading), 0.0)

@@ -14,8 +14,10 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torchrl.envs import ToTensorImage, Transform
 
 from cirl_trl.models import BranchedActorNet, build_actor
+from cirl_trl.transforms import CropResize
 
 CHECKPOINT_KIND = "cirl_trl/imitation-actor"
 CHECKPOINT_VERSION = 1
@@ -79,3 +81,35 @@ def load_actor(path: str | Path, model_config: Mapping[str, Any] | None = None
                               ) from err
     net.eval()
     return net, payload
+
+
+_PREPROCESS_FIELDS = ("top", "left", "height", "width", "out_size")
+
+
+def describe_transform(transform: Transform | None) -> dict[str, Any] | None:
+    """An image transform's settings as plain values, recorded in a checkpoint."""
+    if transform is None:
+        return None
+    return {"class": type(transform).__name__,
+            **{k: getattr(transform, k) for k in _PREPROCESS_FIELDS if hasattr(transform, k)}}
+
+
+def preprocess_transforms(payload: Mapping[str, Any]) -> list[Transform] | None:
+    """The image transforms recorded in a checkpoint (``None`` where it records none)."""
+    recorded = payload.get("preprocess")
+    if recorded is None:
+        return None
+    transforms: list[Transform] = []
+    for name, entry in recorded.items():
+        if entry is None:
+            continue
+        if entry["class"] == "ToTensorImage":
+            transforms.append(ToTensorImage(in_keys=["image"]))
+        elif entry["class"] == "CropResize":
+            out = entry.get("out_size") or (None, None)
+            transforms.append(CropResize(entry["top"], entry["left"], entry["height"],
+                                         entry["width"], out[0], out[1]))
+        else:
+            raise CheckpointError(f"checkpoint preprocess {name!r}: unknown transform "
+                                  f"{entry['class']!r}; known: ToTensorImage, CropResize")
+    return transforms

@@ -25,7 +25,7 @@ from tqdm import tqdm
 from cirl_trl.data.demos import DatasetError, episode_split, load_demos
 from cirl_trl.envs.commands import COMMAND_NAMES, NUM_COMMANDS
 from cirl_trl.imitation.augment import photometric_augment
-from cirl_trl.imitation.checkpoint import load_actor, save_checkpoint
+from cirl_trl.imitation.checkpoint import describe_transform, load_actor, save_checkpoint
 from cirl_trl.models import BranchedActorNet, build_actor
 
 ACTIONS = ("steer", "throttle", "brake")
@@ -151,7 +151,7 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
                 logger.log_scalar(key, value, step=step)
             val_loss = metrics.get("val/loss", loss.item())
             payload = {"model_config": net.config, "state_dict": net.state_dict(),
-                       "preprocess": {k: _describe(t) for k, t in transforms.items()},
+                       "preprocess": {k: describe_transform(t) for k, t in transforms.items()},
                        "step": step, "val_loss": val_loss, "data": str(data_path)}
             if val_loss < best:
                 best = val_loss
@@ -167,12 +167,3 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
                "samples_per_s": trained / seconds if trained else 0.0,
                "best_checkpoint": str(run_dir / "checkpoints" / "best.pt")}
     return summary, net.eval()
-
-
-def _describe(transform: Transform | None) -> dict[str, Any] | None:
-    """A transform's settings as plain values, recorded in the checkpoint."""
-    if transform is None:
-        return None
-    keep = ("top", "left", "height", "width", "out_size")
-    return {"class": type(transform).__name__,
-            **{k: getattr(transform, k) for k in keep if hasattr(transform, k)}}

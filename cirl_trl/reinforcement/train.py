@@ -32,9 +32,9 @@ from torchrl.objectives import DDPGLoss
 from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
-from cirl_trl.benchmark.episodes import run_episodes
+from cirl_trl.benchmark.episodes import INFRACTION_KINDS, run_episodes
 from cirl_trl.envs.torchrl_env import plain_config
-from cirl_trl.imitation.checkpoint import read_checkpoint, save_checkpoint
+from cirl_trl.imitation.checkpoint import describe_transform, read_checkpoint, save_checkpoint
 from cirl_trl.reinforcement.envs import is_town, make_parallel_env, probe_specs, town_overrides
 from cirl_trl.reinforcement.exploration import ou_exploration
 from cirl_trl.reinforcement.networks import (
@@ -61,6 +61,11 @@ def _positive_int(name: str, value: Any) -> int:
     return value
 
 
+def budget_frames(rl: Mapping[str, Any]) -> int:
+    """The run's env frames: ``total_frames`` x ``frames_factor`` (the more-steps ablation)."""
+    return round(rl["total_frames"] * rl["frames_factor"])
+
+
 def check_settings(rl: Mapping[str, Any]) -> None:
     """Fail before anything is built on a budget, rate or size that cannot work."""
     for key in ("total_frames", "workers", "envs_per_worker", "steps_per_batch"):
@@ -68,6 +73,8 @@ def check_settings(rl: Mapping[str, Any]) -> None:
     for key in ("warmup_frames", "critic_warmup_frames"):
         if not isinstance(rl[key], int) or isinstance(rl[key], bool) or rl[key] < 0:
             raise ValueError(f"rl.{key} must be an integer >= 0, got {rl[key]!r}")
+    if not 0.0 < float(rl["frames_factor"]) <= 100:
+        raise ValueError(f"rl.frames_factor must be in (0, 100], got {rl['frames_factor']!r}")
     if not 0.0 < float(rl["updates_per_frame"]) <= 64:
         raise ValueError(f"rl.updates_per_frame must be in (0, 64], "
                          f"got {rl['updates_per_frame']!r}")
@@ -149,9 +156,8 @@ class _Evaluator:
             metrics[f"eval/success_rate/{task}"] = sum(r["success"] for r in mine) / len(mine)
         km = sum(r["distance_km"] for r in results)
         metrics["eval/distance_km"] = km
-        for key in ("collision_vehicle", "collision_pedestrian", "collision_static",
-                    "offroad", "opposite_lane"):
-            metrics[f"eval/{key}_steps"] = float(sum(r[key] for r in results))
+        for kind in INFRACTION_KINDS:
+            metrics[f"eval/{kind}_infractions"] = float(sum(r[kind] for r in results))
         return metrics
 
     def _gym(self, ev: DictConfig, seed: int) -> dict[str, float]:
@@ -196,7 +202,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     # Adam, below float32's normal range; denormal arithmetic is several times slower on a CPU.
     torch.set_flush_denormal(True)
     nets, probe = _networks(cfg, env_cfg, overrides)
-    total = rl["total_frames"]
+    total = budget_frames(rl)
     noise = ou_exploration(probe.action_spec_unbatched, total, **rl["exploration"])
     probe.close()
     policy = TensorDictSequential(nets.actor, noise)
@@ -366,7 +372,7 @@ def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, 
 def _resume_signature(cfg: DictConfig) -> dict[str, Any]:
     """The settings a resumed run must share with the run it continues."""
     return {"init": cfg.init, "model": OmegaConf.to_container(cfg.model, resolve=True),
-            "encoder": cfg.rl.encoder, "total_frames": cfg.rl.total_frames,
+            "encoder": cfg.rl.encoder, "total_frames": budget_frames(cfg.rl),
             "env": OmegaConf.to_container(cfg.env, resolve=True)}
 
 
@@ -393,9 +399,12 @@ def _save_policy(run_dir: Path, nets: DDPGNetworks, cfg: DictConfig, frames: int
     """The town actor as an actor checkpoint: ``recipes/evaluate.py policy=...`` scores it."""
     if nets.net is None:
         return
+    preprocess = {k: describe_transform(instantiate(cfg.env.transforms[k]))
+                  for k in ("image", "crop") if cfg.env.transforms.get(k) is not None}
     save_checkpoint(run_dir / "checkpoints" / "actor.pt", {
         "model_config": nets.net.config, "state_dict": nets.net.state_dict(),
-        "method": "cirl" if cfg.init == "il" else "rl_scratch", "frames": frames})
+        "preprocess": preprocess, "method": "cirl" if cfg.init == "il" else "rl_scratch",
+        "frames": frames})
 
 
 def eval_transforms(env_cfg: Mapping[str, Any], nets: DDPGNetworks,

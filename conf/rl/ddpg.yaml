@@ -11,6 +11,7 @@ defaults:
   - _self_
 
 total_frames: 300000          # env steps (the paper: 0.3M simulation steps, 12 h at 10 fps)
+frames_factor: 1.0            # the run drives total_frames x this (+ablation=more_steps: 5/3)
 warmup_frames: 2000           # collected before the first update
 critic_warmup_frames: 20000   # collected before the actor's first update: until then only the
                               # critic learns, so an untrained critic cannot drag the actor

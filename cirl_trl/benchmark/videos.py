@@ -1,0 +1,68 @@
+"""Episode videos of a policy on suite routes: camera view and overview, with the command."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import Transform
+from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+from cirl_trl.benchmark.episodes import make_episode_env
+from cirl_trl.benchmark.suite import ALL_CONDITIONS
+from cirl_trl.envs.overview import render_frame, write_gif
+
+
+def video_episodes(conditions: Sequence[str], tasks: Sequence[str], per_condition: int
+                   ) -> list[tuple[str, dict[str, Any]]]:
+    """``per_condition`` suite episodes of each condition: the hardest tasks first, the
+    condition's first weather, pose pairs 0, 1, ..."""
+    chosen = []
+    for name in conditions:
+        condition = ALL_CONDITIONS[name]
+        cell_tasks = [t for t in reversed(tasks) if t in condition.tasks]
+        for k in range(per_condition):
+            task = cell_tasks[k % len(cell_tasks)]
+            chosen.append((name, {"town": condition.town, "weather": condition.weathers[0],
+                                  "task": task, "pose_set": condition.pose_set,
+                                  "pose_index": k // len(cell_tasks)}))
+    return chosen
+
+
+def record_episode(policy: TensorDictModuleBase, config: Mapping[str, Any],
+                   episode: Mapping[str, Any], path: str | Path,
+                   transforms: Sequence[Transform] = (), expert: bool = False, seed: int = 0,
+                   frame_every: int = 2) -> dict[str, Any]:
+    """Drive ``episode`` once in this process and write it as a GIF at ``path``.
+
+    Returns the episode's ``success``, ``steps`` and the video's path.
+    """
+    if frame_every < 1:
+        raise ValueError(f"frame_every={frame_every} must be >= 1")
+    env = make_episode_env(config, [episode], transforms, expert)
+    town = (env.base_env if hasattr(env, "base_env") else env).towns[0]
+    env.set_seed(seed)
+    td = env.reset()
+    frames = [render_frame(town)]
+    max_steps = math.ceil(td.get("time_left_s").max().item() * 10) + 1
+    success, steps = False, 0
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        for steps in range(1, max_steps + 1):
+            td = env.step(policy(td))
+            if steps % frame_every == 0:
+                frames.append(render_frame(town))
+            if td.get(("next", "done")).all():
+                success = bool(td.get(("next", "success")).all())
+                break
+            td = step_mdp(td)
+    env.close()
+    frames.append(render_frame(town))
+    write_gif(frames, path, fps=10 / frame_every)
+    return {"success": success, "steps": steps, "video": str(path)}
+
+
+__all__ = ["record_episode", "video_episodes"]

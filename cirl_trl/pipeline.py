@@ -1,0 +1,246 @@
+"""The whole CIRL pipeline as resumable stages: each stage is one recipe run in a process.
+
+A stage writes into its own directory of the run directory and, once its recipe has
+exited cleanly, ``stage.json`` there (command, commit, wall time). A rerun skips every
+stage that has that file, so a stopped pipeline picks up where it stopped; the stage's
+own recipe resumes from its checkpoints. A failing stage stops the pipeline with the
+stage named and its log kept; the finished stages' outputs stay as they are.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cirl_trl.benchmark.tables import Results
+
+METHODS = ("autopilot", "il", "rl_scratch", "cirl")
+"""The Table 1 rows the pipeline scores, in the paper's order."""
+
+
+class StageError(RuntimeError):
+    """A stage's recipe failed: the stage, its exit code and its log."""
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One recipe run: ``recipes/<recipe>.py overrides... hydra.run.dir=<run_dir>/<directory>``."""
+
+    name: str
+    recipe: str
+    directory: str
+    overrides: Sequence[str] = field(default_factory=tuple)
+    multirun: bool = False
+    """A Hydra sweep (``-m``): its jobs go to ``<directory>/<hydra.sweep.subdir>``."""
+
+
+def git_commit(cwd: str | Path | None = None) -> str:
+    """The checked-out commit (with ``+dirty`` for uncommitted changes), or ``unknown``."""
+    try:
+        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=cwd, check=True,
+                             capture_output=True, text=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=cwd, capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return sha + ("+dirty" if dirty else "")
+
+
+def _atomic_json(path: Path, value: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(value, indent=2))
+    os.replace(tmp, path)
+
+
+def shown_path(path: str | Path) -> Path:
+    """``path`` relative to the working directory where it lies under it (commands in the
+    report read the same on every machine), else absolute."""
+    path = Path(path).resolve()
+    return path.relative_to(Path.cwd()) if path.is_relative_to(Path.cwd()) else path
+
+
+def run_stage(stage: Stage, run_dir: str | Path, recipes_dir: str | Path,
+              echo: bool = True) -> dict[str, Any]:
+    """Run ``stage`` unless its ``stage.json`` exists; returns that record.
+
+    The recipe's output goes to ``<run_dir>/logs/<stage>.log`` (and the console).
+    """
+    run_dir = shown_path(run_dir)
+    out = run_dir / stage.directory
+    marker = out / "stage.json"
+    if marker.is_file():
+        return {**json.loads(marker.read_text()), "skipped": True}
+    recipe = Path(recipes_dir) / f"{stage.recipe}.py"
+    where = ["-m", f"hydra.sweep.dir={out}"] if stage.multirun else [f"hydra.run.dir={out}"]
+    command = [sys.executable, str(recipe), *stage.overrides, *where]
+    logs = run_dir / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    log_path = logs / f"{stage.name}.log"
+    start = time.perf_counter()
+    with open(log_path, "ab") as log:
+        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        assert process.stdout is not None
+        for chunk in iter(lambda: process.stdout.read1(4096), b""):
+            log.write(chunk)
+            if echo:
+                sys.stdout.buffer.write(chunk)
+                sys.stdout.flush()
+        code = process.wait()
+    if code != 0:
+        tail = log_path.read_text(errors="replace").strip().splitlines()[-5:]
+        raise StageError(f"stage {stage.name!r} failed (exit code {code}); its log: {log_path}; "
+                         f"last lines:\n  " + "\n  ".join(tail))
+    record = {"stage": stage.name,
+              "command": shlex.join(["python", f"recipes/{stage.recipe}.py", *command[2:]]),
+              "commit": git_commit(recipes_dir), "wall_s": round(time.perf_counter() - start, 1),
+              "finished": datetime.datetime.now().isoformat(timespec="seconds")}
+    _atomic_json(marker, record)
+    return record
+
+
+def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stage]:
+    """Demonstrations, imitation, CIRL, the scratch baseline and the four scorings."""
+    run_dir = shown_path(run_dir)
+    demos = run_dir / "demos"
+    il_checkpoint = run_dir / "train_il" / "checkpoints" / "best.pt"
+    model = list(preset["model"])
+    rl = [*model, *preset["train_rl"], f"rl.demo_replay.data_path={demos}"]
+    score = list(preset["evaluate"])
+    policies = {"autopilot": "autopilot", "il": il_checkpoint,
+                "rl_scratch": run_dir / "train_scratch" / "checkpoints" / "actor.pt",
+                "cirl": run_dir / "train_cirl" / "checkpoints" / "actor.pt"}
+    stages = [
+        Stage("collect_demos", "collect_demos", "collect_demos",
+              [f"data.path={demos}", *preset["collect_demos"]]),
+        Stage("train_il", "train_il", "train_il",
+              [f"data_path={demos}", *model, *preset["train_il"]]),
+        Stage("train_cirl", "train_rl", "train_cirl", ["init=il", f"il_checkpoint={il_checkpoint}",
+                                                        *rl]),
+        Stage("train_scratch", "train_rl", "train_scratch", ["init=scratch", *rl]),
+        *(Stage(f"score_{m}", "evaluate", f"score/{m}", [f"policy={p}", *score])
+          for m, p in policies.items()),
+    ]
+    if preset.get("extras"):
+        stages.append(Stage("score_cirl_extras", "evaluate", "score/cirl_extras",
+                            [f"policy={policies['cirl']}", *preset["extras"]]))
+    return stages
+
+
+def merge_results(paths: Sequence[str | Path]) -> Results:
+    """``results.json`` files merged: ``{method: {condition: {task: cell}}}``."""
+    merged: dict[str, dict[str, Any]] = {}
+    for path in paths:
+        for method, by_condition in json.loads(Path(path).read_text()).items():
+            merged.setdefault(method, {}).update(by_condition)
+    return merged
+
+
+def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: str | Path,
+                 command: str) -> Path:
+    """Every stage of ``preset`` (skipping finished ones), then ``report.md``."""
+    from cirl_trl.benchmark.report import write_report
+    from cirl_trl.benchmark.tables import results_markdown
+    from cirl_trl.reinforcement.curves import plot_learning_curves
+
+    run_dir = shown_path(run_dir)
+    stages = pipeline_stages(preset, run_dir)
+    records = []
+    for k, stage in enumerate(stages, 1):
+        print(f"[pipeline {k}/{len(stages)}] {stage.name} -> {run_dir / stage.directory}",
+              flush=True)
+        record = run_stage(stage, run_dir, recipes_dir)
+        if record.get("skipped"):
+            print(f"[pipeline] {stage.name}: done before ({record['finished']}), skipped")
+        records.append(record)
+    score_dirs = [run_dir / s.directory for s in stages if s.recipe == "evaluate"]
+    results = merge_results([d / "results.json" for d in score_dirs])
+    _atomic_json(run_dir / "results.json", results)
+    (run_dir / "results.md").write_text(results_markdown(results))
+    curves = plot_learning_curves({"CIRL": run_dir / "train_cirl",
+                                   "RL from scratch": run_dir / "train_scratch"},
+                                  run_dir / "rl_curves.png")
+    videos = sorted(p for d in score_dirs for p in (d / "videos").glob("*.gif"))
+    report = write_report(run_dir, preset, command, records, results, curves.name, videos)
+    print(f"[pipeline] written {report}")
+    return report
+
+
+ABLATIONS = ("none", "steer_reward_off", "demo_replay", "more_steps", "reward_x10",
+             "reward_div10", "no_speed_reward", "no_offroad_collision_reward")
+"""The paper's ablations (Tables 5 and 7), ``conf/ablation/<name>.yaml``; ``none``: CIRL."""
+
+
+def ablation_stages(names: Sequence[str], run_dir: str | Path, il_checkpoint: str | Path,
+                    demos: str | Path, train_rl: Sequence[str], evaluate: Sequence[str],
+                    conf_dir: str | Path) -> list[Stage]:
+    """One Hydra sweep of ``train_rl.py -m +ablation=...``, then a scoring per ablation."""
+    known = sorted(p.stem for p in (Path(conf_dir) / "ablation").glob("*.yaml"))
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise ValueError(f"unknown ablation(s) {unknown or list(names)}; valid ablations: "
+                         f"{', '.join(known)}")
+    checkpoint = shown_path(il_checkpoint)
+    if not checkpoint.is_file():
+        raise FileNotFoundError(f"il_checkpoint {checkpoint} does not exist: train the "
+                                f"imitation stage first (recipes/train_il.py)")
+    sweep = Stage("sweep", "train_rl", "sweep", [
+        f"+ablation={','.join(names)}", "init=il", f"il_checkpoint={checkpoint}",
+        f"rl.demo_replay.data_path={shown_path(demos)}", *train_rl,
+        "hydra.sweep.subdir=${hydra:runtime.choices.ablation}"], multirun=True)
+    actors = shown_path(run_dir) / sweep.directory
+    return [sweep, *(Stage(f"score_{n}", "evaluate", f"score/{n}",
+                           [f"policy={actors / n / 'checkpoints' / 'actor.pt'}", *evaluate])
+                     for n in names)]
+
+
+def run_ablations(names: Sequence[str], run_dir: str | Path, recipes_dir: str | Path,
+                  conf_dir: str | Path, il_checkpoint: str | Path, demos: str | Path,
+                  train_rl: Sequence[str], evaluate: Sequence[str], command: str) -> Path:
+    """The sweep, the scorings (skipping finished stages), then ``ablations.md``."""
+    from cirl_trl.benchmark.tables import ablation_tables
+
+    run_dir = shown_path(run_dir)
+    stages = ablation_stages(names, run_dir, il_checkpoint, demos, train_rl, evaluate,
+                             conf_dir)
+    records = []
+    for k, stage in enumerate(stages, 1):
+        print(f"[ablations {k}/{len(stages)}] {stage.name} -> {run_dir / stage.directory}",
+              flush=True)
+        records.append(run_stage(stage, run_dir, recipes_dir))
+    results = {name: merge_results([run_dir / "score" / name / "results.json"])
+               for name in names}
+    _atomic_json(run_dir / "results.json", results)
+    lines = ["# Ablations on TownBench (One turn)", "", f"- command: `{command}`",
+             f"- commit: {', '.join(sorted({r['commit'] for r in records}))}",
+             f"- RL overrides of every run: `{' '.join(train_rl) or '(the defaults)'}`", "",
+             "| stage | wall time (s) | command |", "|---|---:|---|",
+             *(f"| {r['stage']} | {r['wall_s']:.0f} | `{r['command']}` |" for r in records),
+             "", ablation_tables(results)]
+    out = run_dir / "ablations.md"
+    out.write_text("\n".join(lines) + "\n")
+    print(f"[ablations] written {out}")
+    return out
+
+
+__all__ = [
+    "ABLATIONS",
+    "METHODS",
+    "Stage",
+    "StageError",
+    "ablation_stages",
+    "git_commit",
+    "merge_results",
+    "pipeline_stages",
+    "run_ablations",
+    "run_pipeline",
+    "run_stage",
+]

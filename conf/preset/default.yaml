@@ -1,0 +1,10 @@
+# The real result on a CPU: the recipes' own defaults (100k demonstration frames, 6,000
+# imitation steps, 0.3M RL frames for CIRL and for the scratch baseline), the full suite.
+name: default
+note: null
+model: []
+collect_demos: []
+train_il: []
+train_rl: []
+evaluate: []
+extras: null

@@ -1,0 +1,12 @@
+# The paper's sizes: CIL's 88 x 200 network, 14 h of demonstrations (504,000 frames at
+# 10 fps), the paper's actor learning rate, and its extra settings (Tables 3 and 4).
+# Sized for a GPU machine; on 2 CPU cores it takes days.
+name: paper
+note: null
+model: [model=cil_paper, env.transforms.crop.out_height=88, env.transforms.crop.out_width=200]
+collect_demos: [data.frames=504000]
+train_il: [il.steps=60000, il.lr_decay_steps=10000]
+train_rl: [rl.actor_optimizer.lr=1.0e-5]
+evaluate: []
+extras: ["conditions=[new_town_path2,new_town_weather2,new_path,new_weather2,weathers_town1,weathers_town2]",
+         "tasks=[navigation,navigation_dynamic]"]

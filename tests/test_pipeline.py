@@ -1,0 +1,173 @@
+"""The pipeline's stages, the ablation configs, the report, and the whole chain, tiny."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+from PIL import Image
+
+from cirl_trl.benchmark.episodes import INFRACTION_KINDS
+from cirl_trl.benchmark.report import ordering_findings
+from cirl_trl.benchmark.tables import ablation_tables
+from cirl_trl.pipeline import ABLATIONS, Stage, StageError, ablation_stages, run_stage
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+RECIPES = ROOT / "recipes"
+
+EXPECTED_CHANGES = {
+    "none": {},
+    "steer_reward_off": {"env.transforms.reward.enabled.steer": False},
+    "demo_replay": None,  # the sampler and the switch: checked below
+    "more_steps": {"rl.frames_factor": pytest.approx(5 / 3)},
+    "reward_x10": {"env.transforms.reward.scale": 10.0},
+    "reward_div10": {"env.transforms.reward.scale": 0.1},
+    "no_speed_reward": {"env.transforms.reward.enabled.speed": False},
+    "no_offroad_collision_reward": {"env.transforms.reward.enabled.offroad": False,
+                                    "env.transforms.reward.enabled.collision": False},
+}
+
+
+def _flat(node, prefix=""):
+    if isinstance(node, dict):
+        out = {}
+        for key, value in node.items():
+            out.update(_flat(value, f"{prefix}{key}."))
+        return out
+    return {prefix[:-1]: node}
+
+
+def _composed(*overrides):
+    import torchrl.trainers.algorithms.configs  # noqa: F401  torchrl's config nodes
+
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        cfg = compose("train_rl", overrides=list(overrides))
+    return _flat(OmegaConf.to_container(cfg, resolve=False))
+
+
+def test_every_ablation_has_a_config():
+    assert sorted(ABLATIONS) == sorted(p.stem for p in (CONF / "ablation").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("name", ABLATIONS)
+def test_an_ablation_changes_exactly_the_setting_it_names(name):
+    base, changed = _composed(), _composed(f"+ablation={name}")
+    diff = {k: changed.get(k) for k in set(base) | set(changed) if base.get(k) != changed.get(k)}
+    if name == "demo_replay":
+        assert diff.pop("rl.demo_replay.enabled") is True
+        assert diff.pop("rl.replay_buffer.sampler._target_").endswith("ProportionalSampler")
+        assert set(diff) <= {f"rl.replay_buffer.sampler.{k}"
+                             for k in ("max_capacity", "alpha", "beta", "eps")}
+    else:
+        assert diff == EXPECTED_CHANGES[name]
+
+
+def test_unknown_ablations_and_a_missing_checkpoint_are_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"valid ablations: .*steer_reward_off"):
+        ablation_stages(["steer_reward_of"], tmp_path, tmp_path, tmp_path, [], [], CONF)
+    with pytest.raises(FileNotFoundError, match=r"il_checkpoint .* does not exist"):
+        ablation_stages(["none"], tmp_path, tmp_path / "best.pt", tmp_path, [], [], CONF)
+
+
+def test_an_unknown_preset_lists_the_valid_ones(tmp_path):
+    result = subprocess.run([sys.executable, "recipes/pipeline.py", "preset=fast",
+                             f"hydra.run.dir={tmp_path}"], cwd=ROOT, capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode != 0
+    assert "preset" in result.stderr and all(p in result.stderr
+                                             for p in ("quick", "default", "paper"))
+
+
+def test_a_missing_policy_is_a_clear_error(tmp_path):
+    result = subprocess.run([sys.executable, "recipes/evaluate.py",
+                             f"policy={tmp_path / 'nope.pt'}", f"hydra.run.dir={tmp_path}"],
+                            cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert result.returncode != 0 and "does not exist" in result.stderr
+    assert "valid: autopilot" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_a_failed_stage_is_named_and_the_finished_ones_stay(tmp_path):
+    tiny = ["conditions=[training]", "tasks=[straight]", "poses=1", "weathers=[ClearNoon]",
+            "workers=1", "videos.per_condition=0"]
+    first = Stage("score_autopilot", "evaluate", "score/autopilot", ["policy=autopilot", *tiny])
+    record = run_stage(first, tmp_path, RECIPES, echo=False)
+    results = tmp_path / "score" / "autopilot" / "results.json"
+    before = results.read_bytes()
+    assert record["wall_s"] > 0 and "recipes/evaluate.py" in record["command"]
+    broken = Stage("score_il", "evaluate", "score/il", [f"policy={tmp_path / 'none.pt'}", *tiny])
+    with pytest.raises(StageError, match=r"(?s)stage 'score_il' failed .*does not exist"):
+        run_stage(broken, tmp_path, RECIPES, echo=False)
+    assert not (tmp_path / "score" / "il" / "stage.json").exists()
+    assert results.read_bytes() == before
+    again = run_stage(first, tmp_path, RECIPES, echo=False)
+    assert again["skipped"] and again["wall_s"] == record["wall_s"]
+
+
+def _results(rates):
+    cells = {c: {t: {"success_rate": r, "episodes": 100,
+                     "km_per_infraction": dict.fromkeys(INFRACTION_KINDS)}
+                 for t in ("straight", "one_turn", "navigation", "navigation_dynamic")}
+             for c, r in rates.items()}
+    return cells
+
+
+def test_the_ordering_findings_are_computed_from_the_results():
+    results = {"il": _results({"training": 0.6, "new_town": 0.3}),
+               "cirl": _results({"training": 0.5, "new_town": 0.4})}
+    findings = ordering_findings(results)
+    assert "CIRL above IL: in 4 of 8 cells (0 ties); the paper: CIRL above IL in 7 of 8." \
+        in findings
+    assert any(f.startswith("IL drops in the new town: mean success 60 %") for f in findings)
+
+
+def test_ablation_tables_put_the_paper_beside_townbench():
+    rows = {name: {"cirl": _results({"training": 0.5, "new_town": 0.25, "new_weather": 1.0,
+                                     "new_town_weather": 0.0})} for name in ("none", "reward_x10")}
+    text = ablation_tables(rows)
+    assert "| CIRL | 50 / 97 | 25 / 71 | 100 / 94 | 0 / 82 |" in text
+    assert "| rewards x10 | 25 / 70 | 0 / 82 |" in text
+
+
+def _listed(key: str, *overrides: str) -> str:
+    """A Hydra override setting ``key`` to a list of override strings (quoted)."""
+    return f"{key}=[" + ",".join(f"'{o}'" for o in overrides) + "]"
+
+
+@pytest.mark.slow
+def test_the_pipeline_end_to_end_at_a_tiny_budget(tmp_path):
+    overrides = [
+        "preset=quick",
+        _listed("preset.collect_demos", "data.frames=400", "collection.envs_per_worker=2"),
+        _listed("preset.train_il", "il.steps=6", "il.batch_size=8", "il.eval_every_steps=3"),
+        _listed("preset.train_rl", "rl.total_frames=120", "rl.warmup_frames=40",
+                "rl.critic_warmup_frames=80", "rl.workers=1", "rl.envs_per_worker=2",
+                "rl.steps_per_batch=20", "rl.replay_buffer.batch_size=16",
+                "rl.eval.every_frames=120", "rl.eval.poses=[0]", "rl.eval.tasks=[straight]"),
+        _listed("preset.evaluate", "conditions=[training,new_town]", "tasks=[straight]",
+                "poses=1", "weathers=[ClearNoon]", "workers=1", "videos.per_condition=1",
+                "videos.frame_every=20"),
+        f"hydra.run.dir={tmp_path}"]
+    result = subprocess.run([sys.executable, "recipes/pipeline.py", *overrides], cwd=ROOT,
+                            capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert list(results) == ["autopilot", "il", "rl_scratch", "cirl"]
+    assert all(results[m]["new_town"]["straight"]["episodes"] == 1 for m in results)
+    report = (tmp_path / "report.md").read_text()
+    assert "preset `quick`" in report and "smoke test" in report
+    assert "| Straight |" in report and "Against the paper's ordering" in report
+    assert "![learning curves](rl_curves.png)" in report
+    assert Image.open(tmp_path / "success_bars.png").size[0] > 400
+    stages = [json.loads(p.read_text()) for p in tmp_path.glob("**/stage.json")]
+    assert len(stages) == 8 and all(s["wall_s"] > 0 for s in stages)
+    # a rerun in the same directory redoes nothing and writes the same tables
+    again = subprocess.run([sys.executable, "recipes/pipeline.py", *overrides], cwd=ROOT,
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and again.stdout.count("skipped") == 8
+    assert json.loads((tmp_path / "results.json").read_text()) == results
