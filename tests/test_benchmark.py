@@ -143,7 +143,7 @@ def test_results_md_renders_a_hand_made_results_file():
             in text)
     assert "| Straight | 95 | 100 | 50 | 71 |" in text
     assert "| One turn | 88 | 97 |  |  |" in text
-    assert "| Training | Straight | 2.00 |  | 0.50 |  |  |  |" in text
+    assert "| Training | Straight | 2.00 |  | 0.5 |  |  |  |" in text
     assert "Table 3" not in text  # no extra settings in these results
 
 

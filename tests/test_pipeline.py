@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from PIL import Image
@@ -84,12 +85,17 @@ def test_an_unknown_preset_lists_the_valid_ones(tmp_path):
                                              for p in ("quick", "default", "paper"))
 
 
-def test_a_missing_policy_is_a_clear_error(tmp_path):
-    result = subprocess.run([sys.executable, "recipes/evaluate.py",
-                             f"policy={tmp_path / 'nope.pt'}", f"hydra.run.dir={tmp_path}"],
+@pytest.mark.parametrize("stored", [None, {"kind": "cirl_trl/ddpg-state", "version": 1}])
+def test_a_missing_or_foreign_policy_file_is_a_clear_error(tmp_path, stored):
+    policy = tmp_path / "policy.pt"
+    if stored is not None:
+        torch.save(stored, policy)
+    result = subprocess.run([sys.executable, "recipes/evaluate.py", f"policy={policy}",
+                             f"hydra.run.dir={tmp_path / 'run'}"],
                             cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert result.returncode != 0 and "does not exist" in result.stderr
-    assert "valid: autopilot" in result.stderr and "Traceback" not in result.stderr
+    assert result.returncode != 0 and "Traceback" not in result.stderr
+    expected = "does not exist" if stored is None else "it holds 'cirl_trl/ddpg-state'"
+    assert expected in result.stderr and "valid: autopilot" in result.stderr
 
 
 def test_a_failed_stage_is_named_and_the_finished_ones_stay(tmp_path):

@@ -122,15 +122,14 @@ def write_report(run_dir: str | Path, preset: Mapping[str, Any], command: str,
     lines = [f"# TownBench results: preset `{preset['name']}`", ""]
     if preset.get("note"):
         lines += [f"> **{preset['note']}**", ""]
-    commits = sorted({s["commit"] for s in stages})
     lines += [
         f"- command: `{command}`",
-        f"- commit: {', '.join(commits)}",
         f"- machine: {platform.machine()}, {os.cpu_count()} CPU cores, "
         f"{platform.system()} {platform.release()}, Python {platform.python_version()}",
         f"- wall time, all stages: {_duration(total_s)}", "",
-        "| stage | wall time | finished | command |", "|---|---:|---|---|",
-        *(f"| {s['stage']} | {_duration(s['wall_s'])} | {s['finished']} | `{s['command']}` |"
+        "| stage | wall time | finished | commit | command |", "|---|---:|---|---|---|",
+        *(f"| {s['stage']} | {_duration(s['wall_s'])} | {s['finished']} | {s['commit']} | "
+          f"`{s['command']}`{' (' + s['note'] + ')' if s.get('note') else ''} |"
           for s in stages),
         "", "## Success rate (%), CoRL2017 conditions", "",
         "TownBench, this run:", "", table1(results), "",

@@ -97,7 +97,7 @@ def infractions_table(method: str, by_condition: Mapping[str, Mapping[str, Any]]
             rows.append([ALL_CONDITIONS[condition].title, TASK_TITLES[task],
                          f"{cell['distance_km']:.2f}",
                          *("" if cell["km_per_infraction"][k] is None
-                           else f"{cell['km_per_infraction'][k]:.2f}" for k in INFRACTION_KINDS)])
+                           else f"{cell['km_per_infraction'][k]:.3g}" for k in INFRACTION_KINDS)])
     return _markdown(["Condition", "Task", "km driven", *INFRACTION_KINDS], rows)
 
 
