@@ -21,10 +21,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cirl_trl.benchmark.tables import Results
-
-METHODS = ("autopilot", "il", "rl_scratch", "cirl")
-"""The Table 1 rows the pipeline scores, in the paper's order."""
+from cirl_trl.benchmark.report import write_report
+from cirl_trl.benchmark.tables import Results, ablation_tables, results_markdown
+from cirl_trl.reinforcement.curves import plot_learning_curves
 
 
 class StageError(RuntimeError):
@@ -147,10 +146,6 @@ def merge_results(paths: Sequence[str | Path]) -> Results:
 def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: str | Path,
                  command: str) -> Path:
     """Every stage of ``preset`` (skipping finished ones), then ``report.md``."""
-    from cirl_trl.benchmark.report import write_report
-    from cirl_trl.benchmark.tables import results_markdown
-    from cirl_trl.reinforcement.curves import plot_learning_curves
-
     run_dir = shown_path(run_dir)
     stages = pipeline_stages(preset, run_dir)
     records = []
@@ -206,8 +201,6 @@ def run_ablations(names: Sequence[str], run_dir: str | Path, recipes_dir: str | 
                   conf_dir: str | Path, il_checkpoint: str | Path, demos: str | Path,
                   train_rl: Sequence[str], evaluate: Sequence[str], command: str) -> Path:
     """The sweep, the scorings (skipping finished stages), then ``ablations.md``."""
-    from cirl_trl.benchmark.tables import ablation_tables
-
     run_dir = shown_path(run_dir)
     stages = ablation_stages(names, run_dir, il_checkpoint, demos, train_rl, evaluate,
                              conf_dir)
@@ -233,7 +226,6 @@ def run_ablations(names: Sequence[str], run_dir: str | Path, recipes_dir: str | 
 
 __all__ = [
     "ABLATIONS",
-    "METHODS",
     "Stage",
     "StageError",
     "ablation_stages",
