@@ -84,6 +84,7 @@ def run_stage(stage: Stage, run_dir: str | Path, recipes_dir: str | Path,
     logs = run_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     log_path = logs / f"{stage.name}.log"
+    commit = git_commit(recipes_dir)  # the code the stage runs is the code at its start
     start = time.perf_counter()
     with open(log_path, "ab") as log:
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -100,7 +101,7 @@ def run_stage(stage: Stage, run_dir: str | Path, recipes_dir: str | Path,
                          f"last lines:\n  " + "\n  ".join(tail))
     record = {"stage": stage.name,
               "command": shlex.join(["python", f"recipes/{stage.recipe}.py", *command[2:]]),
-              "commit": git_commit(recipes_dir), "wall_s": round(time.perf_counter() - start, 1),
+              "commit": commit, "wall_s": round(time.perf_counter() - start, 1),
               "finished": datetime.datetime.now().isoformat(timespec="seconds")}
     _atomic_json(marker, record)
     return record
