@@ -79,8 +79,11 @@ def run_stage(stage: Stage, run_dir: str | Path, recipes_dir: str | Path,
     if marker.is_file():
         return {**json.loads(marker.read_text()), "skipped": True}
     recipe = Path(recipes_dir) / f"{stage.recipe}.py"
-    where = ["-m", f"hydra.sweep.dir={out}"] if stage.multirun else [f"hydra.run.dir={out}"]
-    command = [sys.executable, str(recipe), *stage.overrides, *where]
+    if stage.multirun:  # Hydra's -m goes before the overrides
+        command = [sys.executable, str(recipe), "-m", *stage.overrides,
+                   f"hydra.sweep.dir={out}"]
+    else:
+        command = [sys.executable, str(recipe), *stage.overrides, f"hydra.run.dir={out}"]
     logs = run_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     log_path = logs / f"{stage.name}.log"

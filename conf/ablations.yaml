@@ -6,7 +6,7 @@ names: [none, steer_reward_off, demo_replay, more_steps, reward_x10, reward_div1
 il_checkpoint: null         # the imitation actor every run starts from (required)
 demos: data/demos           # the demonstrations demo_replay loads
 train_rl: []                # overrides for every run, e.g. a budget: [rl.total_frames=50000]
-evaluate: [tasks=[one_turn], videos.per_condition=0]
+evaluate: ["tasks=[one_turn]", videos.per_condition=0]
 
 hydra:
   run:

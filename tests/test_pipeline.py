@@ -177,3 +177,39 @@ def test_the_pipeline_end_to_end_at_a_tiny_budget(tmp_path):
                            capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and again.stdout.count("skipped") == 8
     assert json.loads((tmp_path / "results.json").read_text()) == results
+
+
+@pytest.mark.slow
+def test_the_ablation_sweep_end_to_end_at_a_tiny_budget(tmp_path):
+    data, il = tmp_path / "demos", tmp_path / "il"
+    for recipe, overrides in (
+            ("collect_demos.py", [f"data.path={data}", "data.frames=300",
+                                  "collection.workers=1", "collection.envs_per_worker=2",
+                                  f"hydra.run.dir={tmp_path / 'c'}"]),
+            ("train_il.py", [f"data_path={data}", "il.steps=4", "il.batch_size=8",
+                             "il.eval_every_steps=2", f"hydra.run.dir={il}"])):
+        done = subprocess.run([sys.executable, f"recipes/{recipe}", *overrides], cwd=ROOT,
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+    result = subprocess.run([
+        sys.executable, "recipes/ablations.py", f"il_checkpoint={il / 'checkpoints' / 'best.pt'}",
+        f"demos={data}", "names=[none,reward_x10]",
+        _listed("train_rl", "rl.total_frames=80", "rl.warmup_frames=40",
+                "rl.critic_warmup_frames=40", "rl.workers=1", "rl.envs_per_worker=2",
+                "rl.steps_per_batch=20", "rl.replay_buffer.batch_size=16",
+                "rl.eval.every_frames=80", "rl.eval.poses=[0]", "rl.eval.tasks=[one_turn]"),
+        _listed("evaluate", "tasks=[one_turn]", "poses=1", "weathers=[ClearNoon]", "workers=1",
+                "videos.per_condition=0"),
+        f"hydra.run.dir={tmp_path / 'ablations'}"], cwd=ROOT, capture_output=True, text=True,
+        timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    out = tmp_path / "ablations"
+    # one Hydra multirun, one job directory per ablation, named after it
+    assert sorted(p.name for p in (out / "sweep").iterdir() if p.is_dir()) == ["none",
+                                                                               "reward_x10"]
+    summary = json.loads((out / "sweep" / "reward_x10" / "eval.json").read_text())
+    assert summary["frames"] == 80
+    tables = (out / "ablations.md").read_text()
+    assert "Table 5" in tables and "Table 7" in tables and "| rewards x10 |" in tables
+    results = json.loads((out / "results.json").read_text())
+    assert results["none"]["cirl"]["new_town"]["one_turn"]["episodes"] == 1
