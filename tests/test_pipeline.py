@@ -213,3 +213,21 @@ def test_the_ablation_sweep_end_to_end_at_a_tiny_budget(tmp_path):
     assert "Table 5" in tables and "Table 7" in tables and "| rewards x10 |" in tables
     results = json.loads((out / "results.json").read_text())
     assert results["none"]["cirl"]["new_town"]["one_turn"]["episodes"] == 1
+
+
+@pytest.mark.parametrize("preset", ["quick", "default", "paper"])
+def test_every_stage_of_every_preset_composes_with_its_recipe(preset, tmp_path):
+    import torchrl.trainers.algorithms.configs  # noqa: F401  torchrl's config nodes
+
+    from cirl_trl.pipeline import pipeline_stages
+
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        chosen = compose("pipeline", overrides=[f"preset={preset}"]).preset
+        stages = pipeline_stages(OmegaConf.to_container(chosen), tmp_path)
+        for stage in stages:  # an override of a key the recipe lacks fails here
+            cfg = compose(stage.recipe, overrides=list(stage.overrides))
+            if preset == "paper" and stage.recipe in ("train_il", "train_rl"):
+                assert cfg.model.image_shape == [3, 88, 200]
+    assert [s.name for s in stages][:4] == ["collect_demos", "train_il", "train_cirl",
+                                            "train_scratch"]
+    assert ("score_cirl_extras" in [s.name for s in stages]) == (preset == "paper")
