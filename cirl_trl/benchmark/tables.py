@@ -89,7 +89,7 @@ def table4(results: Results, task: str = "navigation") -> str:
     return _markdown([f"{TASK_TITLES[task]} task", *weathers], rows)
 
 
-def infractions_table(method: str, by_condition: Mapping[str, Mapping[str, Any]]) -> str:
+def infractions_table(by_condition: Mapping[str, Mapping[str, Any]]) -> str:
     """Km driven per infraction of each kind, per condition and task (blank: none)."""
     rows = []
     for condition, cells in by_condition.items():
@@ -116,7 +116,7 @@ def results_markdown(results: Results, nocrash: bool = False) -> str:
                            for cell in cells.values()})
         parts += [f"## {method_title(method)}: km driven per infraction",
                   f"Episodes per cell: {', '.join(map(str, episodes))}.",
-                  infractions_table(method, by_condition)]
+                  infractions_table(by_condition)]
     return "\n\n".join(parts) + "\n"
 
 
