@@ -14,7 +14,7 @@ from cirl_trl.benchmark.paper import (
     TABLE4,
     TASK_TITLES,
 )
-from cirl_trl.benchmark.suite import ALL_CONDITIONS, CONDITIONS, EXTRA_CONDITIONS
+from cirl_trl.benchmark.suite import ALL_CONDITIONS, CONDITIONS
 
 Results = Mapping[str, Mapping[str, Mapping[str, Mapping[str, Any]]]]
 """``{method: {condition: {task: cell}}}``, the layout of ``results.json``."""
@@ -180,7 +180,6 @@ def ablation_tables(results: Mapping[str, Results], task: str = "one_turn") -> s
 
 
 __all__ = [
-    "EXTRA_CONDITIONS",
     "ablation_tables",
     "infractions_table",
     "method_title",
