@@ -110,6 +110,20 @@ def run_stage(stage: Stage, run_dir: str | Path, recipes_dir: str | Path,
     return record
 
 
+def run_stages(stages: Sequence[Stage], run_dir: Path, recipes_dir: str | Path, label: str
+               ) -> list[dict[str, Any]]:
+    """``run_stage`` on each of ``stages`` in order, saying which one runs; their records."""
+    records = []
+    for k, stage in enumerate(stages, 1):
+        print(f"[{label} {k}/{len(stages)}] {stage.name} -> {run_dir / stage.directory}",
+              flush=True)
+        record = run_stage(stage, run_dir, recipes_dir)
+        if record.get("skipped"):
+            print(f"[{label}] {stage.name}: done before ({record['finished']}), skipped")
+        records.append(record)
+    return records
+
+
 def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stage]:
     """Demonstrations, imitation, CIRL, the scratch baseline and the four scorings."""
     run_dir = shown_path(run_dir)
@@ -152,14 +166,7 @@ def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: st
     """Every stage of ``preset`` (skipping finished ones), then ``report.md``."""
     run_dir = shown_path(run_dir)
     stages = pipeline_stages(preset, run_dir)
-    records = []
-    for k, stage in enumerate(stages, 1):
-        print(f"[pipeline {k}/{len(stages)}] {stage.name} -> {run_dir / stage.directory}",
-              flush=True)
-        record = run_stage(stage, run_dir, recipes_dir)
-        if record.get("skipped"):
-            print(f"[pipeline] {stage.name}: done before ({record['finished']}), skipped")
-        records.append(record)
+    records = run_stages(stages, run_dir, recipes_dir, "pipeline")
     score_dirs = [run_dir / s.directory for s in stages if s.recipe == "evaluate"]
     results = merge_results([d / "results.json" for d in score_dirs])
     _atomic_json(run_dir / "results.json", results)
@@ -208,11 +215,7 @@ def run_ablations(names: Sequence[str], run_dir: str | Path, recipes_dir: str | 
     run_dir = shown_path(run_dir)
     stages = ablation_stages(names, run_dir, il_checkpoint, demos, train_rl, evaluate,
                              conf_dir)
-    records = []
-    for k, stage in enumerate(stages, 1):
-        print(f"[ablations {k}/{len(stages)}] {stage.name} -> {run_dir / stage.directory}",
-              flush=True)
-        records.append(run_stage(stage, run_dir, recipes_dir))
+    records = run_stages(stages, run_dir, recipes_dir, "ablations")
     results = {name: merge_results([run_dir / "score" / name / "results.json"])
                for name in names}
     _atomic_json(run_dir / "results.json", results)
@@ -239,4 +242,5 @@ __all__ = [
     "run_ablations",
     "run_pipeline",
     "run_stage",
+    "run_stages",
 ]

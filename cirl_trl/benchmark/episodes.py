@@ -125,11 +125,15 @@ def _act(policy: TensorDictModuleBase, td: TensorDictBase, running: torch.Tensor
     return td
 
 
+def episode_steps(reset: TensorDictBase) -> int:
+    """Steps that outlast the longest time budget of a batch just reset (10 steps a second)."""
+    return math.ceil(reset.get("time_left_s").max().item() * 10) + 1
+
+
 def _drive(env: EnvBase, policy: TensorDictModuleBase) -> list[dict[str, Any]]:
     td = env.reset()
     shape = td.batch_size
-    budget = td.get("time_left_s").max().item()
-    max_steps = math.ceil(budget * 10) + 1
+    max_steps = episode_steps(td)
     finished = torch.zeros(shape, dtype=torch.bool)
     stats = {k: torch.zeros(shape) for k in (*INFRACTION_KINDS, "distance_m", "steps")}
     previous = {k: torch.zeros(shape, dtype=torch.bool) for k in INFRACTION_KINDS}

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -12,7 +11,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Transform
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-from cirl_trl.benchmark.episodes import make_episode_env
+from cirl_trl.benchmark.episodes import episode_steps, make_episode_env
 from cirl_trl.benchmark.suite import ALL_CONDITIONS
 from cirl_trl.envs.overview import render_frame, write_gif
 
@@ -48,7 +47,7 @@ def record_episode(policy: TensorDictModuleBase, config: Mapping[str, Any],
     env.set_seed(seed)
     td = env.reset()
     frames = [render_frame(town)]
-    max_steps = math.ceil(td.get("time_left_s").max().item() * 10) + 1
+    max_steps = episode_steps(td)
     success, steps = False, 0
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for steps in range(1, max_steps + 1):
