@@ -20,10 +20,12 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from cirl_trl.config import recipe
 from cirl_trl.pipeline import StageError, run_ablations
 
 
 @hydra.main(config_path="../conf", config_name="ablations", version_base="1.3")
+@recipe("ablations")
 def main(cfg: DictConfig) -> None:
     if cfg.il_checkpoint is None:
         sys.exit("il_checkpoint=... is required: the imitation actor every ablation starts from")

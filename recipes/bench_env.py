@@ -13,6 +13,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from cirl_trl.config import recipe
 from cirl_trl.envs.throughput import measure_all, pin_to_one_core
 
 ROWS = (
@@ -24,6 +25,7 @@ ROWS = (
 
 
 @hydra.main(config_path="../conf", config_name="bench_env", version_base="1.3")
+@recipe("bench_env")
 def main(cfg: DictConfig) -> None:
     core = pin_to_one_core()
     results = measure_all(cfg.camera.height_px, cfg.camera.width_px, cfg.stock_steps,

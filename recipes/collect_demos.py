@@ -12,10 +12,12 @@ import time
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from cirl_trl.config import recipe
 from cirl_trl.data.collect import collect_demos, frames_for
 
 
 @hydra.main(config_path="../conf", config_name="collect_demos", version_base="1.3")
+@recipe("collect_demos")
 def main(cfg: DictConfig) -> None:
     config = OmegaConf.to_container(cfg.env.base_env.config, resolve=True)
     config.update(town=cfg.town, pose_index=None)  # random routes of the training town

@@ -9,10 +9,12 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from cirl_trl.config import recipe
 from cirl_trl.expert.drive import drive_episode
 
 
 @hydra.main(config_path="../conf", config_name="drive", version_base="1.3")
+@recipe("drive")
 def main(cfg: DictConfig) -> None:
     run_dir = hydra.core.hydra_config.HydraConfig.get().runtime.output_dir
     summary = drive_episode(

@@ -20,11 +20,13 @@ from omegaconf import DictConfig, OmegaConf
 
 from cirl_trl.benchmark import autopilot_policy, evaluate, results_markdown
 from cirl_trl.benchmark.videos import record_episode, video_episodes
+from cirl_trl.config import recipe
 from cirl_trl.imitation import CheckpointError, load_actor, preprocess_transforms
 from cirl_trl.models import make_actor
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
+@recipe("evaluate")
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(1)
     expert = cfg.policy == "autopilot"

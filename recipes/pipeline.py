@@ -14,10 +14,12 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from cirl_trl.config import recipe
 from cirl_trl.pipeline import StageError, run_pipeline
 
 
 @hydra.main(config_path="../conf", config_name="pipeline", version_base="1.3")
+@recipe("pipeline")
 def main(cfg: DictConfig) -> None:
     run_dir = hydra.core.hydra_config.HydraConfig.get().runtime.output_dir
     command = shlex.join(["python", "recipes/pipeline.py", *sys.argv[1:]])

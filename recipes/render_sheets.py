@@ -11,11 +11,13 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 from PIL import Image
 
+from cirl_trl.config import recipe
 from cirl_trl.envs.overview import town_sheet, weather_sheet
 from cirl_trl.envs.towns import TOWN_NAMES
 
 
 @hydra.main(config_path="../conf", config_name="render_sheets", version_base="1.3")
+@recipe("render_sheets")
 def main(cfg: DictConfig) -> None:
     out = Path(hydra.utils.to_absolute_path(cfg.out_dir))
     out.mkdir(parents=True, exist_ok=True)

@@ -15,10 +15,12 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from cirl_trl.config import recipe
 from cirl_trl.imitation import train_imitation
 
 
 @hydra.main(config_path="../conf", config_name="train_il", version_base="1.3")
+@recipe("train_il")
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(cfg.num_threads)
     run_dir = hydra.core.hydra_config.HydraConfig.get().runtime.output_dir

@@ -18,10 +18,12 @@ import torch
 import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
 from omegaconf import DictConfig
 
+from cirl_trl.config import recipe
 from cirl_trl.reinforcement import train_ddpg
 
 
 @hydra.main(config_path="../conf", config_name="train_rl", version_base="1.3")
+@recipe("train_rl")
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(cfg.num_threads)
     run_dir = hydra.core.hydra_config.HydraConfig.get().runtime.output_dir

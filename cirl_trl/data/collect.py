@@ -63,7 +63,7 @@ def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
     target = max(frames, writer.frames)  # a larger data set is kept whole, never cut
     remaining = target - writer.frames
     if remaining <= 0:
-        return writer.manifest
+        return writer.manifest if writer.manifest.get("sha256") else writer.seal()
     policy = SteeringPerturbation(**perturbation)
     make_env = [functools.partial(make_collection_env, dict(config), envs_per_worker,
                                   list(variations), w * envs_per_worker)
@@ -87,7 +87,7 @@ def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
     finally:
         bar.close()
         collector.shutdown()
-    return writer.manifest
+    return writer.seal()
 
 
 def _frames(batch: TensorDictBase, first_episode: int) -> TensorDictBase:

@@ -14,11 +14,16 @@ is not stored (it would double the size): it is the image of the frame of the sa
 
 Only the first ``manifest["frames"]`` frames are data. The manifest is rewritten
 atomically after every append, so a collection killed at any moment leaves a readable data
-set of the frames appended so far, and a rerun resumes after them.
+set of the frames appended so far, and a rerun resumes after them. The frame files are
+allocated on disk in full when created or grown, so a disk that is too small fails then,
+not part-way; a manifest that cannot be written (a full disk) leaves the previous one, and
+the data set holds the frames of the last complete append. A finished collection seals the
+data set with the SHA-256 of every file, checked by ``load_demos``; an append unseals it.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -47,8 +52,35 @@ class DatasetError(ValueError):
 
 def _write_json(path: Path, data: Mapping[str, Any]) -> None:
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(data, indent=2))
+        os.replace(tmp, path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise DatasetError(f"cannot write {path} ({err}): the data set keeps the frames of "
+                           "its last complete write") from err
+
+
+def _reserve(frames_dir: Path) -> None:
+    """Allocate every frame file's blocks now: a memmap written past a full disk would
+    kill the process (SIGBUS) instead of raising."""
+    for file in sorted(frames_dir.rglob("*.memmap")):
+        fd = os.open(file, os.O_RDWR)
+        try:
+            os.posix_fallocate(fd, 0, file.stat().st_size)
+        except OSError as err:
+            raise DatasetError(f"cannot allocate {file} ({file.stat().st_size} bytes): "
+                               f"{err}") from err
+        finally:
+            os.close(fd)
+
+
+def _sha256(file: Path) -> str:
+    sha = hashlib.sha256()
+    with file.open("rb") as stream:
+        for block in iter(lambda: stream.read(1 << 24), b""):
+            sha.update(block)
+    return sha.hexdigest()
 
 
 def _counts(frames: TensorDictBase) -> dict[str, dict[str, int]]:
@@ -110,6 +142,12 @@ class DemoWriter:
         self.path.mkdir(parents=True, exist_ok=True)
         layout = example[0].expand(self.capacity)
         self.frames_td = layout.memmap_like(prefix=self.path / FRAMES)
+        try:
+            _reserve(self.path / FRAMES)
+        except DatasetError:
+            self.frames_td = None
+            shutil.rmtree(self.path / FRAMES)  # nothing written yet: the directory stays empty
+            raise
         self.manifest = {
             "format_version": FORMAT_VERSION, "frames": 0, "capacity": self.capacity,
             "file_bytes": _file_sizes(self.path / FRAMES),
@@ -126,6 +164,11 @@ class DemoWriter:
         shutil.rmtree(new_dir, ignore_errors=True)
         shutil.rmtree(self.path / (FRAMES + ".old"), ignore_errors=True)
         bigger = self.frames_td[0].expand(capacity).memmap_like(prefix=new_dir)
+        try:
+            _reserve(new_dir)
+        except DatasetError:
+            shutil.rmtree(new_dir)  # the data set stays as it was
+            raise
         chunk = 4096
         for start in range(0, self.frames, chunk):
             stop = min(start + chunk, self.frames)
@@ -161,9 +204,19 @@ class DemoWriter:
                 batch.get("perturbed").sum()),
             "counts": _add_counts(self.manifest["counts"], _counts(batch)),
             "hours": round((start + n) / POLICY_HZ / 3600, 4),
+            "sha256": None,
         }
         _write_json(self.path / MANIFEST, self.manifest)
         return n
+
+    def seal(self) -> dict[str, Any]:
+        """Record the SHA-256 of every frame file (a finished collection); the manifest."""
+        if self.frames_td is not None:
+            frames_dir = self.path / FRAMES
+            self.manifest = {**self.manifest, "sha256": {
+                name: _sha256(frames_dir / name) for name in self.manifest["file_bytes"]}}
+            _write_json(self.path / MANIFEST, self.manifest)
+        return self.manifest
 
     def next_episode_id(self) -> int:
         """An episode id above every id written so far, for a resumed collection."""
@@ -227,12 +280,28 @@ def _open_frames(path: Path, manifest: Mapping[str, Any]) -> TensorDictBase:
     return frames
 
 
+def verify(path: str | Path, manifest: Mapping[str, Any]) -> bool:
+    """Check a sealed data set's files against their SHA-256; False where it is unsealed
+    (a collection still going or stopped), DatasetError naming a file that differs."""
+    sealed = manifest.get("sha256")
+    if not sealed:
+        return False
+    for name, digest in sealed.items():
+        file = Path(path) / FRAMES / name
+        if _sha256(file) != digest:
+            raise DatasetError(f"{file} is corrupted: its SHA-256 differs from the one the "
+                               f"collection sealed it with")
+    return True
+
+
 def load_demos(path: str | Path) -> tuple[TensorDictBase, dict[str, Any]]:
-    """The frames (memory-mapped, only those written) and the manifest of a data set."""
+    """The frames (memory-mapped, only those written) and the manifest of a data set,
+    its files checked against their sizes and (a sealed data set) their SHA-256."""
     manifest = read_manifest(path)
     if manifest["frames"] == 0:
         raise DatasetError(f"data set {path} is empty: no frame was written")
     frames = _open_frames(Path(path), manifest)
+    verify(path, manifest)
     return frames[: manifest["frames"]], manifest
 
 

@@ -24,6 +24,7 @@ from tqdm import tqdm
 
 from cirl_trl.data.demos import DatasetError, episode_split, load_demos
 from cirl_trl.envs.commands import COMMAND_NAMES, NUM_COMMANDS
+from cirl_trl.guards import FiniteGuard, gradient_norm
 from cirl_trl.imitation.augment import photometric_augment
 from cirl_trl.imitation.checkpoint import describe_transform, load_actor, save_checkpoint
 from cirl_trl.models import BranchedActorNet, build_actor
@@ -126,6 +127,7 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
     total = il["steps"]
     bar = tqdm(total=total, initial=step, desc="imitation", unit="step", disable=not progress)
     start_time, trained = time.perf_counter(), 0
+    guard = FiniteGuard(il["nonfinite"], "imitation")
     net.train()
     while step < total:
         index = torch.as_tensor(rng.choice(len(train_index), il["batch_size"]))
@@ -136,7 +138,8 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
         loss, _ = imitation_loss(net, batch, weights)
         optimizer.zero_grad()
         loss.backward()
-        optimizer.step()
+        if guard.ok(step + 1, {"loss": loss, "gradient": gradient_norm(net.parameters())}):
+            optimizer.step()
         scheduler.step()
         step += 1
         trained += il["batch_size"]
@@ -165,5 +168,6 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
     summary = {"steps": step, "best_val_loss": best, "train_frames": len(train_index),
                "val_frames": len(val_index), "steps_this_run": trained // il["batch_size"],
                "samples_per_s": trained / seconds if trained else 0.0,
+               "skipped_batches": guard.skipped,
                "best_checkpoint": str(run_dir / "checkpoints" / "best.pt")}
     return summary, net.eval()

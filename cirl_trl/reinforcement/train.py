@@ -33,7 +33,9 @@ from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from cirl_trl.benchmark.episodes import INFRACTION_KINDS, run_episodes
+from cirl_trl.config import check_group
 from cirl_trl.envs.torchrl_env import plain_config
+from cirl_trl.guards import FiniteActions, FiniteGuard, gradient_norm
 from cirl_trl.imitation.checkpoint import describe_transform, read_checkpoint, save_checkpoint
 from cirl_trl.reinforcement.envs import is_town, make_parallel_env, probe_specs, town_overrides
 from cirl_trl.reinforcement.exploration import ou_exploration
@@ -55,36 +57,9 @@ STATE_KIND = "cirl_trl/ddpg-state"
 """Kind stamped on the RL stage's resumable checkpoint (``checkpoints/last.pt``)."""
 
 
-def _positive_int(name: str, value: Any) -> int:
-    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return value
-
-
 def budget_frames(rl: Mapping[str, Any]) -> int:
     """The run's env frames: ``total_frames`` x ``frames_factor`` (the more-steps ablation)."""
     return round(rl["total_frames"] * rl["frames_factor"])
-
-
-def check_settings(rl: Mapping[str, Any]) -> None:
-    """Fail before anything is built on a budget, rate or size that cannot work."""
-    for key in ("total_frames", "workers", "envs_per_worker", "steps_per_batch"):
-        _positive_int(f"rl.{key}", rl[key])
-    for key in ("warmup_frames", "critic_warmup_frames"):
-        if not isinstance(rl[key], int) or isinstance(rl[key], bool) or rl[key] < 0:
-            raise ValueError(f"rl.{key} must be an integer >= 0, got {rl[key]!r}")
-    if not 0.0 < float(rl["frames_factor"]) <= 100:
-        raise ValueError(f"rl.frames_factor must be in (0, 100], got {rl['frames_factor']!r}")
-    if not 0.0 < float(rl["updates_per_frame"]) <= 64:
-        raise ValueError(f"rl.updates_per_frame must be in (0, 64], "
-                         f"got {rl['updates_per_frame']!r}")
-    if not 0.0 <= float(rl["loss"]["gamma"]) < 1.0:
-        raise ValueError(f"rl.loss.gamma must be in [0, 1), got {rl['loss']['gamma']!r}")
-    if rl["lr_decay"] not in ("linear", "none"):
-        raise ValueError(f"rl.lr_decay={rl['lr_decay']!r}: choose linear or none")
-    _positive_int("rl.replay_buffer.batch_size", rl["replay_buffer"]["batch_size"])
-    _positive_int("rl.replay_buffer.storage.max_size", rl["replay_buffer"]["storage"]["max_size"])
-    _positive_int("rl.eval.every_frames", rl["eval"]["every_frames"])
 
 
 def _networks(cfg: DictConfig, env_cfg: dict, overrides: dict) -> tuple[DDPGNetworks, EnvBase]:
@@ -193,7 +168,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     """
     run_dir = Path(run_dir)
     rl = OmegaConf.to_container(cfg.rl, resolve=True)
-    check_settings(rl)
+    check_group(rl, "rl", "rl.")
     env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
     overrides = town_overrides(env_cfg, rl["envs_per_worker"], list(cfg.get("weathers") or []),
                                list(cfg.get("tasks") or []))
@@ -205,7 +180,9 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     total = budget_frames(rl)
     noise = ou_exploration(probe.action_spec_unbatched, total, **rl["exploration"])
     probe.close()
-    policy = TensorDictSequential(nets.actor, noise)
+    finite_actions = FiniteActions()
+    policy = TensorDictSequential(nets.actor, noise, finite_actions)
+    guard = FiniteGuard(rl["nonfinite"], "ddpg update")
     loss = instantiate(cfg.rl.loss, actor_network=nets.actor, value_network=nets.critic)
     updater = instantiate(cfg.rl.target_net_updater, loss_module=loss)()
     actor_opt = instantiate(cfg.rl.actor_optimizer)(
@@ -275,6 +252,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                 frames += n
                 frames_this_run += n
                 noise.step(n)
+                finite_actions.frames = frames
                 flat = batch.reshape(-1).select(*keys)
                 flat.set(DEMO_KEY, torch.zeros(n, dtype=torch.bool))
                 buffer.extend(flat)
@@ -285,7 +263,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                     owed += fresh * rl["updates_per_frame"]
                     losses = _update(loss, buffer, actor_opt, critic_opt, schedulers, updater,
                                      int(owed), frames - n >= rl["critic_warmup_frames"],
-                                     rl["demo_replay"])
+                                     rl["demo_replay"], guard, updates)
                     owed -= int(owed)
                     count = int(losses.pop("updates"))
                     updates += count
@@ -335,27 +313,41 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     return summary
 
 
+def _gradient_norm(optimiser: torch.optim.Optimizer) -> torch.Tensor:
+    return gradient_norm(p for g in optimiser.param_groups for p in g["params"])
+
+
 def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, count: int,
-            train_actor: bool, demo_replay: Mapping[str, Any]) -> dict[str, float]:
+            train_actor: bool, demo_replay: Mapping[str, Any], guard: FiniteGuard,
+            done: int) -> dict[str, float]:
     """``count`` DDPG updates (the critic's only, without ``train_actor``); the losses of
-    the last one and the count. ``schedulers``: the actor's, then the critic's."""
+    the last one and the count. ``schedulers``: the actor's, then the critic's; ``done``:
+    the updates before these, for the guard's messages."""
     out: dict[str, float] = {"updates": count}
-    for _ in range(count):
+    for i in range(count):
         sample = buffer.sample()
         losses = loss(sample)
         # DDPGLoss detaches the critic inside the actor loss: one backward serves both
         critic_opt.zero_grad()
         actor_opt.zero_grad()
+        terms = {"loss_value": losses["loss_value"]}
         if train_actor:
             (losses["loss_value"] + losses["loss_actor"]).backward()
-            actor_opt.step()
-            schedulers[0].step()
+            terms.update(loss_actor=losses["loss_actor"],
+                         actor_gradient=_gradient_norm(actor_opt))
         else:
             losses["loss_value"].backward()
-        critic_opt.step()
+        terms["critic_gradient"] = _gradient_norm(critic_opt)
+        finite = guard.ok(done + i + 1, terms)
+        if finite and train_actor:
+            actor_opt.step()
+        if train_actor:
+            schedulers[0].step()
+        if finite:
+            critic_opt.step()
+            updater.step()
         schedulers[1].step()
-        updater.step()
-        if demo_replay["enabled"]:
+        if finite and demo_replay["enabled"]:
             priority = sample.get("td_error").detach().abs().reshape(-1) + (
                 demo_replay["priority_eps"]
                 + demo_replay["demo_bonus"] * sample.get(DEMO_KEY).float().reshape(-1))
@@ -364,6 +356,7 @@ def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, 
         out["train/loss_critic"] = losses["loss_value"].item()
         out["train/loss_actor"] = losses["loss_actor"].item()
         out["train/q"] = losses["pred_value"].mean().item()
+        out["train/skipped_updates"] = guard.skipped
         if demo_replay["enabled"]:
             out["train/demo_fraction"] = sample.get(DEMO_KEY).float().mean().item()
     return out

@@ -16,6 +16,7 @@ max_validation_frames: 4000
 eval_every_steps: 500
 log_every_steps: 50
 seed: 0
+nonfinite: stop             # a NaN/Inf loss or gradient: stop naming the step | skip the batch
 augment:                    # photometric augmentation, for weathers never seen
   enabled: true
   probability: 0.8

@@ -24,6 +24,7 @@ workers: 2                    # env processes (one per core)
 envs_per_worker: 8            # towns stepped together in each process
 steps_per_batch: 5            # env steps per env between two rounds of updates
 seed: 0
+nonfinite: stop               # a NaN/Inf loss or gradient: stop naming the update | skip it
 
 loss:
   gamma: 0.9                  # the paper's discount

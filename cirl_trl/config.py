@@ -1,0 +1,463 @@
+"""Schemas of the project's config groups, checked when a recipe starts.
+
+Each schema is a dataclass registered in Hydra's ConfigStore as ``schema/<name>``. Its
+fields are the keys this project owns (torchrl's own config nodes keep their own
+schemas), typed for OmegaConf, each with the values it allows. ``check_config`` checks a
+recipe's composed config against them before anything is built, so a mistyped override
+fails in a second with the key, the value and what is allowed; ``recipe`` turns such
+plain user mistakes into a one-line exit instead of a traceback.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import sys
+from collections.abc import Callable, Collection, Mapping
+from dataclasses import dataclass, field, fields, is_dataclass
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from cirl_trl.benchmark.suite import CONDITIONS, EXTRA_CONDITIONS
+from cirl_trl.envs.pose_pairs import POSES_PER_TASK
+from cirl_trl.envs.tasks import TASK_NAMES
+from cirl_trl.envs.towns import TOWN_NAMES
+from cirl_trl.envs.weathers import WEATHER_IDS
+
+
+class ConfigError(ValueError):
+    """A config value that cannot work, with its key, its value and what is allowed."""
+
+
+@dataclass(frozen=True)
+class Allowed:
+    """What a key accepts: a test and the words that describe it."""
+
+    test: Callable[[Any], bool]
+    text: str
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def at_least(low: float) -> Allowed:
+    return Allowed(lambda v: _number(v) and v >= low, f">= {low}")
+
+
+def above(low: float) -> Allowed:
+    return Allowed(lambda v: _number(v) and v > low, f"> {low}")
+
+
+def within(low: float, high: float, high_open: bool = False) -> Allowed:
+    """``[low, high]``, or ``[low, high)`` with ``high_open``."""
+    return Allowed(lambda v: _number(v) and low <= v and (v < high if high_open else v <= high),
+                   f"in [{low}, {high}{')' if high_open else ']'}")
+
+
+def one_of(names: Collection[str]) -> Allowed:
+    return Allowed(lambda v: v in names, f"one of {', '.join(names)}")
+
+
+def each_of(names: Collection[str]) -> Allowed:
+    """A non-empty list of ``names``."""
+    return Allowed(lambda v: len(v) > 0 and all(n in names for n in v),
+                   f"a non-empty list of {', '.join(names)}")
+
+
+def each(allowed: Allowed) -> Allowed:
+    """A non-empty list whose every item is ``allowed``."""
+    return Allowed(lambda v: len(v) > 0 and all(allowed.test(x) for x in v),
+                   f"a non-empty list of numbers {allowed.text}")
+
+
+def optional(allowed: Allowed) -> Allowed:
+    return Allowed(lambda v: v is None or allowed.test(v), f"null or {allowed.text}")
+
+
+def key(allowed: Allowed | None = None) -> Any:
+    """A schema field with no default (the YAML gives it) and the values it allows."""
+    return field(default=MISSING, metadata={"allowed": allowed})
+
+
+def group(schema: type) -> Any:
+    return field(default_factory=schema)
+
+
+POSITIVE = at_least(1)
+COUNT = at_least(0)
+PROBABILITY = within(0.0, 1.0, high_open=True)
+POSE = within(0, POSES_PER_TASK - 1)
+WEATHER_NAMES = tuple(WEATHER_IDS)
+ALL_CONDITIONS = (*CONDITIONS, *EXTRA_CONDITIONS)
+
+
+# -- env ---------------------------------------------------------------------------------
+@dataclass
+class CameraSchema:
+    height_px: int = key(at_least(8))
+    width_px: int = key(at_least(8))
+    m_per_px: float = key(within(0.05, 2.0))
+    ego_row_fraction: float = key(Allowed(lambda v: _number(v) and 0 < v < 1, "in (0, 1)"))
+
+
+@dataclass
+class TownSchema:
+    """``env.base_env.config``: the town env's settings."""
+
+    town: str = key(one_of(TOWN_NAMES))
+    weather: str = key(one_of(WEATHER_NAMES))
+    task: str = key(one_of(TASK_NAMES))
+    pose_index: int | None = key(optional(POSE))
+    terminate_on_collision: bool = key()
+    vehicles: int | None = key(optional(COUNT))
+    pedestrians: int | None = key(optional(COUNT))
+    camera: CameraSchema = group(CameraSchema)
+
+
+@dataclass
+class CropSchema:
+    """``env.transforms.crop``: CropResize's rows, columns and output size."""
+
+    top: int = key(COUNT)
+    left: int = key(COUNT)
+    height: int = key(POSITIVE)
+    width: int = key(POSITIVE)
+    out_height: int | None = key(optional(POSITIVE))
+    out_width: int | None = key(optional(POSITIVE))
+
+
+# -- data --------------------------------------------------------------------------------
+@dataclass
+class DataSchema:
+    path: str = key()
+    frames: int | None = key(optional(POSITIVE))
+    hours: float | None = key(optional(above(0.0)))
+
+
+@dataclass
+class CollectionSchema:
+    workers: int = key(POSITIVE)
+    envs_per_worker: int = key(POSITIVE)
+    steps_per_batch: int = key(POSITIVE)
+    seed: int = key()
+
+
+@dataclass
+class PerturbationSchema:
+    fraction: float = key(PROBABILITY)
+    duration_s: list[float] = key(each(above(0.0)))
+    peak_steer: list[float] = key(each(within(0.0, 1.0)))
+
+
+@dataclass
+class CollectDemosSchema:
+    """``conf/collect_demos.yaml``."""
+
+    data: DataSchema = group(DataSchema)
+    collection: CollectionSchema = group(CollectionSchema)
+    town: str = key(one_of(TOWN_NAMES))
+    weathers: list[str] = key(each_of(WEATHER_NAMES))
+    tasks: list[str] = key(each_of(TASK_NAMES))
+    perturbation: PerturbationSchema = group(PerturbationSchema)
+
+
+# -- imitation ---------------------------------------------------------------------------
+@dataclass
+class LossWeightsSchema:
+    steer: float = key(COUNT)
+    throttle: float = key(COUNT)
+    brake: float = key(COUNT)
+    speed: float = key(COUNT)
+
+
+@dataclass
+class AugmentSchema:
+    enabled: bool = key()
+    probability: float = key(within(0.0, 1.0))
+    brightness: float = key(within(0.0, 1.0))
+    contrast: float = key(within(0.0, 1.0))
+    colour: float = key(within(0.0, 1.0))
+    noise_std: float = key(within(0.0, 1.0))
+
+
+@dataclass
+class ILSchema:
+    """``il``: the imitation stage."""
+
+    steps: int = key(POSITIVE)
+    batch_size: int = key(POSITIVE)
+    lr: float = key(above(0.0))
+    weight_decay: float = key(COUNT)
+    lr_decay_steps: int = key(POSITIVE)
+    lr_decay_factor: float = key(Allowed(lambda v: _number(v) and 0 < v <= 1, "in (0, 1]"))
+    loss_weights: LossWeightsSchema = group(LossWeightsSchema)
+    exclude_perturbed: bool = key()
+    validation_fraction: float = key(PROBABILITY)
+    max_validation_frames: int = key(POSITIVE)
+    eval_every_steps: int = key(POSITIVE)
+    log_every_steps: int = key(POSITIVE)
+    seed: int = key()
+    nonfinite: str = key(one_of(("stop", "skip")))
+    augment: AugmentSchema = group(AugmentSchema)
+
+
+# -- reinforcement -----------------------------------------------------------------------
+@dataclass
+class LossSchema:
+    gamma: float = key(PROBABILITY)
+
+
+@dataclass
+class TargetUpdaterSchema:
+    tau: float = key(Allowed(lambda v: _number(v) and 0 < v <= 1, "in (0, 1]"))
+
+
+@dataclass
+class OptimizerSchema:
+    lr: float = key(above(0.0))
+
+
+@dataclass
+class StorageSchema:
+    max_size: int = key(POSITIVE)
+
+
+@dataclass
+class ReplayBufferSchema:
+    batch_size: int = key(POSITIVE)
+    storage: StorageSchema = group(StorageSchema)
+
+
+@dataclass
+class DemoReplaySchema:
+    enabled: bool = key()
+    data_path: str = key()
+    priority_eps: float = key(above(0.0))
+    demo_bonus: float = key(COUNT)
+
+
+@dataclass
+class RLEvalSchema:
+    every_frames: int = key(POSITIVE)
+    poses: list[int] = key(each(POSE))
+    tasks: list[str] = key(each_of(TASK_NAMES))
+    weather: str = key(one_of(WEATHER_NAMES))
+    episodes: int = key(POSITIVE)
+
+
+@dataclass
+class RLSchema:
+    """``rl``: the imitative DDPG stage (torchrl's nodes checked for the keys used here)."""
+
+    total_frames: int = key(POSITIVE)
+    frames_factor: float = key(Allowed(lambda v: _number(v) and 0 < v <= 100, "in (0, 100]"))
+    warmup_frames: int = key(COUNT)
+    critic_warmup_frames: int = key(COUNT)
+    updates_per_frame: float = key(Allowed(lambda v: _number(v) and 0 < v <= 64, "in (0, 64]"))
+    encoder: str = key(one_of(("frozen", "finetune")))
+    critic_cells: list[int] = key(each(POSITIVE))
+    workers: int = key(POSITIVE)
+    envs_per_worker: int = key(POSITIVE)
+    steps_per_batch: int = key(POSITIVE)
+    seed: int = key()
+    nonfinite: str = key(one_of(("stop", "skip")))
+    loss: LossSchema = group(LossSchema)
+    target_net_updater: TargetUpdaterSchema = group(TargetUpdaterSchema)
+    actor_optimizer: OptimizerSchema = group(OptimizerSchema)
+    critic_optimizer: OptimizerSchema = group(OptimizerSchema)
+    lr_decay: str = key(one_of(("linear", "none")))
+    replay_buffer: ReplayBufferSchema = group(ReplayBufferSchema)
+    demo_replay: DemoReplaySchema = group(DemoReplaySchema)
+    eval: RLEvalSchema = group(RLEvalSchema)
+
+
+# -- benchmark ---------------------------------------------------------------------------
+@dataclass
+class VideosSchema:
+    per_condition: int = key(COUNT)
+    frame_every: int = key(POSITIVE)
+
+
+@dataclass
+class EvaluateSchema:
+    """``conf/evaluate.yaml``."""
+
+    policy: str = key()
+    conditions: list[str] = key(each_of(ALL_CONDITIONS))
+    tasks: list[str] = key(each_of(TASK_NAMES))
+    poses: int = key(within(1, POSES_PER_TASK))
+    weathers: list[str] | None = key(optional(each_of(WEATHER_NAMES)))
+    nocrash: bool = key()
+    workers: int = key(POSITIVE)
+    envs_per_worker: int = key(POSITIVE)
+    seed: int = key()
+    videos: VideosSchema = group(VideosSchema)
+
+
+@dataclass
+class FuzzSchema:
+    """``conf/fuzz_env.yaml``."""
+
+    steps: int = key(POSITIVE)
+    chunk_steps: int = key(POSITIVE)
+    max_episode_steps: int = key(POSITIVE)
+    workers: int = key(POSITIVE)
+    seed: int = key()
+    towns: list[str] = key(each_of(TOWN_NAMES))
+    tasks: list[str] = key(each_of(TASK_NAMES))
+    weathers: list[str] = key(each_of(WEATHER_NAMES))
+
+
+SCHEMAS: dict[str, type] = {
+    "town": TownSchema, "crop": CropSchema, "collect_demos": CollectDemosSchema,
+    "il": ILSchema, "rl": RLSchema, "evaluate": EvaluateSchema, "fuzz_env": FuzzSchema,
+}
+for _name, _schema in SCHEMAS.items():
+    ConfigStore.instance().store(group="schema", name=_name, node=_schema)
+
+
+def _pick(values: Mapping[str, Any], schema: type) -> dict[str, Any]:
+    """The keys of ``values`` that ``schema`` knows, nested schemas picked alike."""
+    picked = {}
+    for f in fields(schema):
+        if f.name not in values:
+            continue
+        value = values[f.name]
+        nested = f.default_factory if f.default_factory is not MISSING else None
+        if is_dataclass(nested) and isinstance(value, Mapping):
+            value = _pick(value, nested)
+        picked[f.name] = value
+    return picked
+
+
+def _check_ranges(node: DictConfig, schema: type, prefix: str) -> None:
+    for f in fields(schema):
+        value = node[f.name]
+        nested = f.default_factory if f.default_factory is not MISSING else None
+        if is_dataclass(nested):
+            _check_ranges(value, nested, f"{prefix}{f.name}.")
+            continue
+        allowed = f.metadata.get("allowed")
+        if isinstance(value, ListConfig):
+            value = list(value)
+        if allowed is not None and not allowed.test(value):
+            raise ConfigError(f"{prefix}{f.name}={value!r}: must be {allowed.text}")
+
+
+def check_group(values: Mapping[str, Any] | DictConfig, name: str, prefix: str) -> None:
+    """Check ``values`` against the schema ``schema/<name>``; ``prefix`` names their place
+    in the recipe's config (``"rl."``). Raises ConfigError on the first bad key."""
+    if isinstance(values, DictConfig):
+        values = OmegaConf.to_container(values, resolve=True)
+    schema = SCHEMAS[name]
+    try:
+        typed = OmegaConf.merge(OmegaConf.structured(schema), _pick(values, schema))
+        for missing in sorted(OmegaConf.missing_keys(typed)):
+            raise ConfigError(f"{prefix}{missing} is missing")
+    except OmegaConfBaseException as err:
+        value = getattr(err, "value", None)
+        reason = str(err.msg).splitlines()[0] if getattr(err, "msg", None) else str(err)
+        raise ConfigError(f"{prefix}{err.full_key}={value!r}: {reason}") from None
+    _check_ranges(typed, schema, prefix)
+
+
+def _check_model(cfg: DictConfig) -> None:
+    """The model builds, and takes the images the env's crop makes."""
+    from cirl_trl.models import build_actor  # the models import torch: only when checked
+
+    model = OmegaConf.to_container(cfg.model, resolve=True)
+    if not str(model.get("_target_", "")).endswith("BranchedActorNet"):
+        return
+    crop = cfg.env.transforms.get("crop")
+    if crop is not None:
+        image = [3, crop.out_height or crop.height, crop.out_width or crop.width]
+        if list(model["image_shape"]) != image:
+            raise ConfigError(
+                f"model.image_shape={list(model['image_shape'])}: the env's crop gives "
+                f"images of {image}; set model.image_shape={image} or change env.transforms.crop")
+    try:
+        build_actor(model)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"model: {err}") from None
+
+
+def _check_town(cfg: DictConfig) -> None:
+    check_group(cfg.env.base_env.config, "town", "env.base_env.config.")
+    crop = cfg.env.transforms.get("crop")
+    if crop is None:
+        return
+    check_group(crop, "crop", "env.transforms.crop.")
+    camera = cfg.env.base_env.config.camera
+    if crop.top + crop.height > camera.height_px or crop.left + crop.width > camera.width_px:
+        raise ConfigError(
+            f"env.transforms.crop rows {crop.top}:{crop.top + crop.height}, columns "
+            f"{crop.left}:{crop.left + crop.width} do not fit the camera's "
+            f"{camera.height_px} x {camera.width_px} image")
+
+
+def _is_town(cfg: DictConfig) -> bool:
+    env = cfg.get("env")
+    return env is not None and "town" in env.get("base_env", {}).get("config", {})
+
+
+def _check_lists(cfg: DictConfig, prefix: str = "") -> None:
+    """The top-level training weathers and tasks of the RL recipe."""
+    for name, valid in (("weathers", WEATHER_NAMES), ("tasks", TASK_NAMES)):
+        value = cfg.get(name)
+        if value is not None and not each_of(valid).test(list(value)):
+            raise ConfigError(f"{prefix}{name}={list(value)!r}: must be "
+                              f"{each_of(valid).text}")
+
+
+RECIPE_CHECKS = ("collect_demos", "train_il", "train_rl", "evaluate", "fuzz_env")
+
+
+def check_config(cfg: DictConfig, recipe: str) -> None:
+    """Check the composed config of ``recipe`` (``train_rl``, ``evaluate``, ...) before
+    anything is built; raises ConfigError naming the key, its value and what is allowed."""
+    town = _is_town(cfg)
+    if recipe in ("collect_demos", "evaluate", "fuzz_env"):
+        check_group(cfg, recipe, "")
+    elif recipe == "train_il":
+        check_group(cfg.il, "il", "il.")
+    elif recipe == "train_rl":
+        check_group(cfg.rl, "rl", "rl.")
+        if cfg.init not in ("il", "scratch"):
+            raise ConfigError(f"init={cfg.init!r}: must be one of il, scratch")
+        if town:
+            _check_lists(cfg)
+    else:
+        raise ValueError(f"unknown recipe {recipe!r}; checked: {', '.join(RECIPE_CHECKS)}")
+    if town:
+        _check_town(cfg)
+    if "model" in cfg:
+        _check_model(cfg)
+    if "num_threads" in cfg and not POSITIVE.test(cfg.num_threads):
+        raise ConfigError(f"num_threads={cfg.num_threads!r}: must be {POSITIVE.text}")
+
+
+def recipe(name: str) -> Callable[[Callable[[DictConfig], Any]], Callable[[DictConfig], Any]]:
+    """Decorates a recipe's main (under ``@hydra.main``): its config is checked first, and a
+    user's mistake (a bad value, a damaged or foreign file, a run gone non-finite) exits
+    with one line naming it instead of a traceback; anything else propagates as a bug."""
+    from cirl_trl.data.demos import DatasetError
+    from cirl_trl.guards import NumericalError
+    from cirl_trl.imitation.checkpoint import CheckpointError
+
+    def decorate(main: Callable[[DictConfig], Any]) -> Callable[[DictConfig], Any]:
+        @functools.wraps(main)  # hydra unwraps it to find the recipe's file
+        def run(cfg: DictConfig) -> Any:
+            try:
+                if name in RECIPE_CHECKS:
+                    check_config(cfg, name)
+                return main(cfg)
+            except (ConfigError, DatasetError, CheckpointError, NumericalError) as err:
+                sys.exit(f"{name}: {err}")
+
+        return run
+
+    return decorate
