@@ -159,9 +159,9 @@ def test_a_discrete_action_space_is_refused():
 
 
 @pytest.mark.parametrize("override, message", [
-    ("rl.total_frames=0", "rl.total_frames must be a positive integer"),
-    ("rl.total_frames=-5", "rl.total_frames must be a positive integer"),
-    ("rl.loss.gamma=1.0", r"gamma must be in \[0, 1\)"),
+    ("rl.total_frames=0", "rl.total_frames=0: must be >= 1"),
+    ("rl.total_frames=-5", "rl.total_frames=-5: must be >= 1"),
+    ("rl.loss.gamma=1.0", r"rl.loss.gamma=1.0: must be in \[0.0, 1.0\)"),
     ("init=il", "init='il': a gymnasium env has no imitation actor"),
 ])
 def test_bad_budgets_and_settings_fail_before_training(tmp_path, override, message):

@@ -61,18 +61,24 @@ def _write_json(path: Path, data: Mapping[str, Any]) -> None:
                            "its last complete write") from err
 
 
-def _reserve(frames_dir: Path) -> None:
-    """Allocate every frame file's blocks now: a memmap written past a full disk would
-    kill the process (SIGBUS) instead of raising."""
-    for file in sorted(frames_dir.rglob("*.memmap")):
-        fd = os.open(file, os.O_RDWR)
-        try:
-            os.posix_fallocate(fd, 0, file.stat().st_size)
-        except OSError as err:
-            raise DatasetError(f"cannot allocate {file} ({file.stat().st_size} bytes): "
-                               f"{err}") from err
-        finally:
-            os.close(fd)
+def _allocate(layout: TensorDictBase, frames_dir: Path) -> TensorDictBase:
+    """Memmap files for ``layout`` under ``frames_dir``, their blocks allocated on disk now:
+    a memmap written past a full disk would kill the process (SIGBUS) instead of raising.
+    On failure the directory is removed and DatasetError names the file."""
+    try:
+        frames = layout.memmap_like(prefix=frames_dir)
+        for file in sorted(frames_dir.rglob("*.memmap")):
+            fd = os.open(file, os.O_RDWR)
+            try:
+                os.posix_fallocate(fd, 0, file.stat().st_size)
+            finally:
+                os.close(fd)
+    except (OSError, RuntimeError) as err:  # tensordict reports a failed resize as either
+        shutil.rmtree(frames_dir, ignore_errors=True)
+        reason = str(err).splitlines()[0]
+        raise DatasetError(f"cannot allocate {layout.shape[0]} frames in {frames_dir} "
+                           f"({reason}): the disk is full or the files are too large") from err
+    return frames
 
 
 def _sha256(file: Path) -> str:
@@ -140,14 +146,7 @@ class DemoWriter:
 
     def _create(self, example: TensorDictBase) -> None:
         self.path.mkdir(parents=True, exist_ok=True)
-        layout = example[0].expand(self.capacity)
-        self.frames_td = layout.memmap_like(prefix=self.path / FRAMES)
-        try:
-            _reserve(self.path / FRAMES)
-        except DatasetError:
-            self.frames_td = None
-            shutil.rmtree(self.path / FRAMES)  # nothing written yet: the directory stays empty
-            raise
+        self.frames_td = _allocate(example[0].expand(self.capacity), self.path / FRAMES)
         self.manifest = {
             "format_version": FORMAT_VERSION, "frames": 0, "capacity": self.capacity,
             "file_bytes": _file_sizes(self.path / FRAMES),
@@ -163,12 +162,7 @@ class DemoWriter:
         new_dir = self.path / (FRAMES + ".new")
         shutil.rmtree(new_dir, ignore_errors=True)
         shutil.rmtree(self.path / (FRAMES + ".old"), ignore_errors=True)
-        bigger = self.frames_td[0].expand(capacity).memmap_like(prefix=new_dir)
-        try:
-            _reserve(new_dir)
-        except DatasetError:
-            shutil.rmtree(new_dir)  # the data set stays as it was
-            raise
+        bigger = _allocate(self.frames_td[0].expand(capacity), new_dir)  # or the set stays
         chunk = 4096
         for start in range(0, self.frames, chunk):
             stop = min(start + chunk, self.frames)

@@ -68,10 +68,11 @@ def save_checkpoint(path: str | Path, payload: Mapping[str, Any],
     try:
         torch.save({**stamped, "sha256": checksum(stamped)}, tmp)
         os.replace(tmp, path)
-    except OSError as err:
+    except (OSError, RuntimeError) as err:  # torch's writer reports a full disk as either
         tmp.unlink(missing_ok=True)
-        raise CheckpointError(f"cannot write {path} ({err}); the previous {path.name}, if any, "
-                              "is intact") from err
+        reason = str(err).splitlines()[0]
+        raise CheckpointError(f"cannot write {path} ({reason}); the previous {path.name}, "
+                              "if any, is intact") from err
     return path
 
 

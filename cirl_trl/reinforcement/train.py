@@ -226,6 +226,9 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
         noise.load_state_dict(state["exploration"])
         frames, updates, history = state["frames"], state["updates"], state["history"]
         torch.set_rng_state(state["torch_rng"])
+    summary_path = run_dir / "eval.json"
+    if frames >= total and summary_path.exists():
+        return json.loads(summary_path.read_text())  # a finished run: its own figures stand
     logger = CSVLogger(exp_name="ddpg", log_dir=str(run_dir / "logs"))
     evaluator = _Evaluator(cfg, env_cfg, nets)
     batch_frames = rl["workers"] * rl["steps_per_batch"] * (
@@ -309,7 +312,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
         "updates_per_s": updates_this_run / timings["update_s"] if timings["update_s"] else None,
         **timings, "history": history,
     }
-    (run_dir / "eval.json").write_text(json.dumps(summary, indent=2))
+    summary_path.write_text(json.dumps(summary, indent=2))
     return summary
 
 
