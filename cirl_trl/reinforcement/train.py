@@ -228,7 +228,9 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
         torch.set_rng_state(state["torch_rng"])
     summary_path = run_dir / "eval.json"
     if frames >= total and summary_path.exists():
-        return json.loads(summary_path.read_text())  # a finished run: its own figures stand
+        # a finished run: the file keeps the figures of the runs that did the work
+        return {**json.loads(summary_path.read_text()), "frames_this_run": 0,
+                "updates_this_run": 0}
     logger = CSVLogger(exp_name="ddpg", log_dir=str(run_dir / "logs"))
     evaluator = _Evaluator(cfg, env_cfg, nets)
     batch_frames = rl["workers"] * rl["steps_per_batch"] * (
