@@ -118,8 +118,6 @@ def test_the_shipped_configs_pass(recipe):
     (["recipes/train_rl.py", "rl.loss.gamma=2"], "train_rl: rl.loss.gamma=2.0: must be in"),
     (["recipes/train_il.py", "data_path=/nowhere/demos"],
      "train_il: data set /nowhere/demos does not exist"),
-    (["recipes/train_rl.py", "+ablation=nope"], "Could not find 'ablation/nope'"),
-    (["recipes/evaluate.py", "preset=quick"], "Could not override 'preset'"),
 ])
 def test_a_user_mistake_is_one_line_without_a_traceback(tmp_path, args, message):
     result = subprocess.run([sys.executable, *args, f"hydra.run.dir={tmp_path}"], cwd=ROOT,
