@@ -265,6 +265,7 @@ class RLSchema:
     steps_per_batch: int = key(POSITIVE)
     seed: int = key()
     nonfinite: str = key(one_of(("stop", "skip")))
+    checkpoint_replay: bool = key()
     loss: LossSchema = group(LossSchema)
     target_net_updater: TargetUpdaterSchema = group(TargetUpdaterSchema)
     actor_optimizer: OptimizerSchema = group(OptimizerSchema)

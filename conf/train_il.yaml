@@ -3,6 +3,7 @@ defaults:
   - env: town               # its image transforms are the actor's preprocessing
   - model: cil_small
   - il: default
+  - logger: csv              # csv | tensorboard | wandb | mlflow (torchrl's loggers)
   - _self_
 
 data_path: data/demos       # a data set written by recipes/collect_demos.py (or elsewhere)

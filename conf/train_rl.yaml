@@ -4,6 +4,7 @@ defaults:
   - model: cil_small
   - rl: ddpg
   - exploration@rl.exploration: ${env}   # the OU noise that suits the env's actions
+  - logger: csv              # csv | tensorboard | wandb | mlflow (torchrl's loggers)
   - _self_
 
 init: il                    # il: the actor starts from il_checkpoint (CIRL) | scratch: RL baseline

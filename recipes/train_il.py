@@ -28,7 +28,8 @@ def main(cfg: DictConfig) -> None:
                   if cfg.env.transforms.get(name) is not None}
     summary, _ = train_imitation(hydra.utils.to_absolute_path(cfg.data_path), run_dir,
                               OmegaConf.to_container(cfg.model, resolve=True), transforms,
-                              OmegaConf.to_container(cfg.il, resolve=True))
+                              OmegaConf.to_container(cfg.il, resolve=True),
+                              logger_cfg=cfg.logger)
     print(json.dumps(summary, indent=2))
 
 

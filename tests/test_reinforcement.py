@@ -5,6 +5,12 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -32,6 +38,7 @@ from cirl_trl.reinforcement.envs import make_training_env
 from cirl_trl.reinforcement.networks import check_continuous
 from cirl_trl.reinforcement.train import STATE_KIND
 
+ROOT = Path(__file__).resolve().parents[1]
 SMALL = OmegaConf.to_container(OmegaConf.load("conf/model/cil_small.yaml"))
 ENV = OmegaConf.to_container(OmegaConf.load("conf/env/town.yaml"))
 
@@ -338,3 +345,45 @@ def test_the_encoder_mode_decides_what_ddpg_trains(tmp_path, encoder):
     assert not torch.equal(net.branches[0][0].weight, start.branches[0][0].weight)
     conv_moved = not torch.equal(net.image_conv[0].weight, start.image_conv[0].weight)
     assert conv_moved == (encoder == "finetune")
+
+
+def _replay_length(path) -> int:
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(300_000))
+    buffer.loads(path)
+    return len(buffer)
+
+
+@pytest.mark.slow
+def test_a_run_killed_with_sigkill_ends_like_one_never_killed(tmp_path):
+    """A subprocess killed after its first checkpoint, rerun in its directory: the same
+    frames, evaluations and replay buffer size as a run that was never killed."""
+    args = [sys.executable, "recipes/train_rl.py", *PENDULUM, "rl.total_frames=600",
+            "rl.warmup_frames=100", "rl.eval.every_frames=200", "rl.eval.episodes=1"]
+    killed, whole = tmp_path / "killed", tmp_path / "whole"
+    last = killed / "checkpoints" / "last.pt"
+    proc = subprocess.Popen([*args, f"hydra.run.dir={killed}"], cwd=ROOT,
+                            start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 180
+        while not last.exists():
+            assert proc.poll() is None, proc.stderr.read().decode()[-3000:]
+            assert time.monotonic() < deadline, "no checkpoint within 180 s"
+            time.sleep(0.02)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    killed_at = read_checkpoint(last, STATE_KIND)["frames"]
+    assert 200 <= killed_at < 600
+    for run in (killed, whole):
+        result = subprocess.run([*args, f"hydra.run.dir={run}"], cwd=ROOT, capture_output=True,
+                                text=True, timeout=300)
+        assert result.returncode == 0, result.stderr[-3000:]
+    resumed, never = (json.loads((run / "eval.json").read_text()) for run in (killed, whole))
+    assert resumed["frames"] == never["frames"] == 600
+    assert [h["frames"] for h in resumed["history"]] == [h["frames"] for h in never["history"]]
+    assert resumed["updates"] == never["updates"]
+    assert resumed["frames_this_run"] == 600 - killed_at  # it went on, not from zero
+    dumps = [sorted(run.glob("checkpoints/replay_*")) for run in (killed, whole)]
+    assert [d.name for d in dumps[0]] == [d.name for d in dumps[1]] == ["replay_600"]
+    assert _replay_length(dumps[0][0]) == _replay_length(dumps[1][0]) == 600

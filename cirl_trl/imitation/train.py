@@ -19,7 +19,6 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import Compose, Transform
-from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from cirl_trl.data.demos import DatasetError, episode_split, load_demos
@@ -27,6 +26,7 @@ from cirl_trl.envs.commands import COMMAND_NAMES, NUM_COMMANDS
 from cirl_trl.guards import FiniteGuard, gradient_norm
 from cirl_trl.imitation.augment import photometric_augment
 from cirl_trl.imitation.checkpoint import describe_transform, load_actor, save_checkpoint
+from cirl_trl.loggers import make_logger
 from cirl_trl.models import BranchedActorNet, build_actor
 
 ACTIONS = ("steer", "throttle", "brake")
@@ -83,12 +83,14 @@ def _validate(net: BranchedActorNet, frames: TensorDictBase, index: torch.Tensor
 
 def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mapping[str, Any],
                     transforms: Mapping[str, Transform], il: Mapping[str, Any],
-                    progress: bool = True) -> tuple[dict[str, Any], BranchedActorNet]:
+                    progress: bool = True, logger_cfg: Mapping[str, Any] | None = None
+                    ) -> tuple[dict[str, Any], BranchedActorNet]:
     """Train the branched actor on the data set at ``data_path``; a summary of the run and
     the trained actor (its last state, as in ``checkpoints/last.pt``).
 
     ``transforms`` are the env's image transforms (name -> torchrl transform), applied to
-    each batch; ``il`` holds the stage's settings (``conf/il/default.yaml``).
+    each batch; ``il`` holds the stage's settings (``conf/il/default.yaml``); ``logger_cfg``
+    a logger node (``conf/logger``; None: csv under ``run_dir/logs``).
     """
     run_dir = Path(run_dir)
     frames, manifest = load_demos(data_path)
@@ -120,7 +122,7 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
         scheduler.load_state_dict(resumed["scheduler"])
         step, best = resumed["step"], resumed["best_val_loss"]
         torch.set_rng_state(resumed["torch_rng"])
-    logger = CSVLogger(exp_name="imitation", log_dir=str(run_dir / "logs"))
+    logger = make_logger(logger_cfg, run_dir, "imitation")
     weights = dict(il["loss_weights"])
     rng = np.random.default_rng(il["seed"] + step)
     generator = torch.Generator().manual_seed(il["seed"] + step)
@@ -150,6 +152,7 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
         if step % il["eval_every_steps"] == 0 or step == total:
             metrics = _validate(net, frames, val_index, preprocess, weights,
                                 il["batch_size"]) if len(val_index) else {}
+            metrics["time/samples_per_s"] = trained / (time.perf_counter() - start_time)
             for key, value in metrics.items():
                 logger.log_scalar(key, value, step=step)
             val_loss = metrics.get("val/loss", loss.item())

@@ -11,6 +11,7 @@ sum tree in torchrl's C++ extension, which does not load beside the torch 2.13 C
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -64,6 +65,19 @@ class DemoKeepingWriter(RoundRobinWriter):
     def load_state_dict(self, state_dict: dict) -> None:
         super().load_state_dict(state_dict)
         self._written = state_dict["_written"]
+
+    def dumps(self, path: str | Path) -> None:
+        super().dumps(path)
+        (Path(path) / "demo_keeping.json").write_text(json.dumps({"written": self._written,
+                                                                  "kept": self.kept}))
+
+    def loads(self, path: str | Path) -> None:
+        super().loads(path)
+        saved = json.loads((Path(path) / "demo_keeping.json").read_text())
+        if saved["kept"] != self.kept:
+            raise ValueError(f"{path} keeps {saved['kept']} demonstrations, this run "
+                             f"{self.kept}")
+        self._written = saved["written"]
 
 
 class ProportionalSampler(Sampler):

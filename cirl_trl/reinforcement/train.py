@@ -7,14 +7,17 @@ torchrl's ``DDPGLoss`` (one-step TD with target networks, gamma 0.9) and the act
 -Q(o, pi(o)), each with its own Adam, both learning rates and the exploration rate falling
 linearly to zero over ``total_frames``; ``SoftUpdate`` moves the target networks. Every
 ``eval.every_frames`` the deterministic actor is scored on fixed training-town routes (or
-gym episodes) and logged against env frames; a checkpoint holds everything a resumed run
-needs except the replay buffer, which a resumed run refills.
+gym episodes) and logged against env frames, and a checkpoint is written: the networks,
+the optimisers, the schedules, the noise, the RNG and (``checkpoint_replay``) the replay
+buffer, so a run killed at any moment and rerun in its directory goes on from there.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -29,14 +32,14 @@ from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, Transform
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import DDPGLoss
-from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from cirl_trl.benchmark.episodes import INFRACTION_KINDS, run_episodes
-from cirl_trl.config import check_group
+from cirl_trl.config import ConfigError, check_group
 from cirl_trl.envs.torchrl_env import plain_config
 from cirl_trl.guards import FiniteActions, FiniteGuard, gradient_norm
 from cirl_trl.imitation.checkpoint import describe_transform, read_checkpoint, save_checkpoint
+from cirl_trl.loggers import make_logger
 from cirl_trl.reinforcement.envs import is_town, make_parallel_env, probe_specs, town_overrides
 from cirl_trl.reinforcement.exploration import ou_exploration
 from cirl_trl.reinforcement.networks import (
@@ -160,6 +163,16 @@ def _batch_metrics(batch: TensorDictBase) -> dict[str, float]:
     return metrics
 
 
+def _time_metrics(timings: Mapping[str, float], frames: int, updates: int) -> dict[str, float]:
+    """Where this run's time went, for the log's ``time/`` group."""
+    out = {f"time/{k}": v for k, v in timings.items()}
+    if timings["collect_s"]:
+        out["time/env_frames_per_s"] = frames / timings["collect_s"]
+    if timings["update_s"]:
+        out["time/updates_per_s"] = updates / timings["update_s"]
+    return out
+
+
 def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> dict[str, Any]:
     """Run the DDPG stage composed by ``cfg`` (``conf/train_rl.yaml``) in ``run_dir``.
 
@@ -226,12 +239,14 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
         noise.load_state_dict(state["exploration"])
         frames, updates, history = state["frames"], state["updates"], state["history"]
         torch.set_rng_state(state["torch_rng"])
+        if state.get("replay"):
+            buffer.loads(state_path.parent / state["replay"])
     summary_path = run_dir / "eval.json"
     if frames >= total and summary_path.exists():
         # a finished run: the file keeps the figures of the runs that did the work
         return {**json.loads(summary_path.read_text()), "frames_this_run": 0,
                 "updates_this_run": 0}
-    logger = CSVLogger(exp_name="ddpg", log_dir=str(run_dir / "logs"))
+    logger = make_logger(cfg.get("logger"), run_dir, "ddpg")
     evaluator = _Evaluator(cfg, env_cfg, nets)
     batch_frames = rl["workers"] * rl["steps_per_batch"] * (
         rl["envs_per_worker"] if overrides else 1)
@@ -287,13 +302,17 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                     metrics = evaluator(rl["seed"])
                     timings["eval_s"] += time.perf_counter() - tick
                     history.append({"frames": frames, "updates": updates, **metrics})
-                    for key, value in metrics.items():
+                    for key, value in {**metrics, **_time_metrics(timings, frames_this_run,
+                                                                   updates_this_run)}.items():
                         logger.log_scalar(key, value, step=frames)
                     bar.set_postfix({k.split("/")[-1]: round(v, 3) for k, v in metrics.items()
                                      if k in ("eval/success_rate", "eval/mean_return")})
                     next_eval += rl["eval"]["every_frames"]
+                    replay = _save_replay(state_path.parent, buffer, frames) if rl[
+                        "checkpoint_replay"] else None
                     _save_state(state_path, loss, actor_opt, critic_opt, schedulers, noise,
-                                frames, updates, history, cfg)
+                                frames, updates, history, cfg, replay)
+                    _drop_old_replays(state_path.parent, keep=replay)
                     _save_policy(run_dir, nets, cfg, frames)
                 if frames >= total:
                     break
@@ -374,17 +393,52 @@ def _resume_signature(cfg: DictConfig) -> dict[str, Any]:
             "env": OmegaConf.to_container(cfg.env, resolve=True)}
 
 
+def _first_difference(saved: Any, wanted: Any, key: str) -> tuple[str, Any, Any] | None:
+    """The first nested key where two settings differ, with both values."""
+    if isinstance(saved, Mapping) and isinstance(wanted, Mapping):
+        for k in sorted(set(saved) | set(wanted), key=str):
+            found = _first_difference(saved.get(k), wanted.get(k), f"{key}.{k}")
+            if found:
+                return found
+        return None
+    return None if saved == wanted else (key, saved, wanted)
+
+
 def _check_resume(state: Mapping[str, Any], cfg: DictConfig, path: Path) -> None:
     saved, wanted = state["signature"], _resume_signature(cfg)
     for key in wanted:
-        if saved.get(key) != wanted[key]:
-            raise ValueError(f"{path} was written by another run: {key}={saved.get(key)!r} "
-                             f"there, {wanted[key]!r} now; use a new run directory")
+        found = _first_difference(saved.get(key), wanted[key], key)
+        if found:
+            raise ConfigError(f"{path} was written by another run: {found[0]}={found[1]!r} "
+                              f"there, {found[2]!r} now; use a new run directory")
+
+
+def _save_replay(checkpoints: Path, buffer, frames: int) -> str:
+    """Dump the replay buffer into ``replay_<frames>/`` (written whole, then renamed); its
+    name, for the state checkpoint written after it."""
+    name = f"replay_{frames}"
+    tmp = checkpoints / f"{name}.tmp"
+    checkpoints.mkdir(parents=True, exist_ok=True)
+    shutil.rmtree(tmp, ignore_errors=True)
+    buffer.dumps(tmp)
+    shutil.rmtree(checkpoints / name, ignore_errors=True)
+    os.replace(tmp, checkpoints / name)
+    return name
+
+
+def _drop_old_replays(checkpoints: Path, keep: str | None) -> None:
+    """Remove the dumps the state checkpoint no longer names (only once it is written, so
+    a kill at any moment leaves the dump the last state names)."""
+    for old in checkpoints.glob("replay_*"):
+        if old.name != keep:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 def _save_state(path: Path, loss: DDPGLoss, actor_opt, critic_opt, schedulers, noise,
-                frames: int, updates: int, history: list, cfg: DictConfig) -> None:
+                frames: int, updates: int, history: list, cfg: DictConfig,
+                replay: str | None) -> None:
     save_checkpoint(path, {
+        "replay": replay,
         "loss": loss.state_dict(), "actor_optimizer": actor_opt.state_dict(),
         "critic_optimizer": critic_opt.state_dict(),
         "schedulers": [s.state_dict() for s in schedulers],

@@ -24,6 +24,8 @@ workers: 2                    # env processes (one per core)
 envs_per_worker: 8            # towns stepped together in each process
 steps_per_batch: 5            # env steps per env between two rounds of updates
 seed: 0
+checkpoint_replay: true       # the replay buffer is saved with every checkpoint, so a resumed run
+                              # goes on with it (frozen encoder: ~1.1 KB a transition)
 nonfinite: stop               # a NaN/Inf loss or gradient: stop naming the update | skip it
 
 loss:
