@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 from cirl_trl.benchmark import autopilot_policy, evaluate, results_markdown
 from cirl_trl.benchmark.videos import record_episode, video_episodes
 from cirl_trl.config import recipe
+from cirl_trl.data.demos import file_sha256
 from cirl_trl.imitation import CheckpointError, load_actor, preprocess_transforms
 from cirl_trl.models import make_actor
 
@@ -46,10 +47,14 @@ def main(cfg: DictConfig) -> None:
                           for k in ("image", "crop") if cfg.env.transforms.get(k) is not None]
     config = OmegaConf.to_container(cfg.env.base_env.config, resolve=True)
     weathers = None if cfg.weathers is None else list(cfg.weathers)
+    run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+    # a rerun in the same run directory drives only the episodes not journaled yet
+    identity = {"policy": "autopilot" if expert else file_sha256(
+        hydra.utils.to_absolute_path(cfg.policy)), "config": config}
     results = evaluate(policy, config, list(cfg.conditions), list(cfg.tasks), cfg.poses,
                        transforms, expert, cfg.nocrash, cfg.workers, cfg.envs_per_worker,
-                       cfg.seed, weathers=weathers)
-    run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+                       cfg.seed, weathers=weathers, journal=run_dir / "episodes.jsonl",
+                       identity=identity)
     (run_dir / "results.json").write_text(json.dumps({method: results}, indent=2))
     markdown = results_markdown({method: results}, cfg.nocrash)
     (run_dir / "results.md").write_text(markdown)

@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 import torch
@@ -155,3 +161,41 @@ def test_an_episode_video_shows_the_camera_and_the_overview(tmp_path):
     gif = Image.open(out["video"])
     assert out["success"] and gif.n_frames == out["steps"] // 10 + 2
     assert gif.size[0] > gif.size[1]
+
+
+ROOT = Path(__file__).resolve().parents[1]
+SCORING = [sys.executable, "recipes/evaluate.py", "policy=autopilot", "conditions=[training]",
+           "tasks=[straight]", "poses=4", "weathers=[ClearNoon]", "workers=1",
+           "envs_per_worker=1", "videos.per_condition=0"]
+
+
+@pytest.mark.slow
+def test_a_killed_scoring_goes_on_from_its_journal_to_the_same_results(tmp_path):
+    killed, whole = tmp_path / "killed", tmp_path / "whole"
+    journal = killed / "episodes.jsonl"
+    proc = subprocess.Popen([*SCORING, f"hydra.run.dir={killed}"], cwd=ROOT,
+                            start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 180
+        while not journal.exists() or len(journal.read_text().splitlines()) < 2:
+            assert proc.poll() is None, proc.stderr.read().decode()[-3000:]
+            assert time.monotonic() < deadline, "no episode journaled within 180 s"
+            time.sleep(0.02)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    journaled = len(journal.read_text().splitlines()) - 1
+    assert 1 <= journaled < 4 and not (killed / "results.json").exists()
+    for run in (killed, whole):
+        result = subprocess.run([*SCORING, f"hydra.run.dir={run}"], cwd=ROOT,
+                                capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stderr[-3000:]
+    resumed, never = (json.loads((run / "results.json").read_text()) for run in (killed, whole))
+    assert resumed == never and resumed["autopilot"]["training"]["straight"]["episodes"] == 4
+    assert len(journal.read_text().splitlines()) == 1 + 4
+
+    other = subprocess.run([*SCORING, "seed=7", f"hydra.run.dir={killed}"], cwd=ROOT,
+                           capture_output=True, text=True, timeout=300)
+    assert other.returncode != 0 and "Traceback" not in other.stderr
+    assert "holds the episodes of another scoring: seed=0 there, 7 now" in other.stderr

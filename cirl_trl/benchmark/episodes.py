@@ -9,10 +9,14 @@ towns still driving), so the workers never wait for each other.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import multiprocessing
+import os
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -74,14 +78,50 @@ def _drive_batch(episodes: Sequence[Mapping[str, Any]], seed: int) -> list[dict[
         env.close()
 
 
+def _journal_signature(episodes: Sequence[Mapping[str, Any]], seed: int, envs_per_worker: int,
+                       expert: bool, identity: Mapping[str, Any]) -> dict[str, Any]:
+    listed = json.dumps([dict(e) for e in episodes], sort_keys=True).encode()
+    return {"identity": dict(identity), "episodes": hashlib.sha256(listed).hexdigest(),
+            "seed": seed, "envs_per_worker": envs_per_worker, "expert": expert}
+
+
+def _read_journal(path: Path, signature: Mapping[str, Any]) -> dict[int, list[dict[str, Any]]]:
+    """The batches a stopped scoring finished, from its journal (a line per batch)."""
+    if not path.exists():
+        return {}
+    lines = path.read_text().splitlines()
+    if not lines:
+        return {}
+    from cirl_trl.config import ConfigError  # here: the config module imports the benchmark
+
+    saved = json.loads(lines[0])["signature"]
+    for key in signature:
+        if saved.get(key) != signature[key]:
+            raise ConfigError(f"{path} holds the episodes of another scoring: {key}="
+                             f"{saved.get(key)!r} there, {signature[key]!r} now; use a new "
+                             "run directory")
+    done = {}
+    for line in lines[1:]:
+        try:
+            entry = json.loads(line)
+        except json.JSONDecodeError:  # the last line, cut short by a kill
+            break
+        done[entry["start"]] = entry["results"]
+    return done
+
+
 def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
                  episodes: Sequence[Mapping[str, Any]], transforms: Sequence[Transform] = (),
                  envs_per_worker: int = 8, workers: int = 2, expert: bool = False,
-                 seed: int = 0, progress: bool = True) -> list[dict[str, Any]]:
+                 seed: int = 0, progress: bool = True, journal: str | Path | None = None,
+                 identity: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
     """Drive each of ``episodes`` (config overrides: town, weather, task, pose_index) once.
 
     Episode ``i`` is seeded with ``seed + i`` whatever the batching, so the results do
     not depend on ``workers`` or ``envs_per_worker``. ``workers=1`` drives in this process.
+    With ``journal`` (a file), each finished batch is appended to it, and a rerun with the
+    same episodes, seed, batching and ``identity`` (the policy, the env config) drives only
+    the batches not there yet.
 
     Returns one result per episode, in order: ``success``, ``steps``, ``distance_km``,
     and the number of infractions of each of ``INFRACTION_KINDS`` (onsets, as CoRL2017).
@@ -91,23 +131,48 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
     starts = range(0, len(episodes), envs_per_worker)
     batches = {start: list(episodes[start:start + envs_per_worker]) for start in starts}
     results: dict[int, list[dict[str, Any]]] = {}
-    bar = tqdm(total=len(episodes), unit="episode", desc="episodes", disable=not progress)
+    log = None
+    if journal is not None:
+        journal = Path(journal)
+        signature = _journal_signature(episodes, seed, envs_per_worker, expert, identity or {})
+        results = {s: r for s, r in _read_journal(journal, signature).items() if s in batches}
+        if not results:
+            journal.write_text(json.dumps({"signature": signature}) + "\n")
+        else:  # drop a last line cut short by a kill
+            kept = [json.dumps({"signature": signature})] + [
+                json.dumps({"start": s, "results": r}) for s, r in sorted(results.items())]
+            journal.write_text("\n".join(kept) + "\n")
+        log = journal.open("a")
+    todo = {start: batch for start, batch in batches.items() if start not in results}
+    bar = tqdm(total=len(episodes), initial=len(episodes) - sum(map(len, todo.values())),
+               unit="episode", desc="episodes", disable=not progress)
+
+    def finished(start: int, outcome: list[dict[str, Any]]) -> None:
+        results[start] = outcome
+        if log is not None:
+            log.write(json.dumps({"start": start, "results": outcome}) + "\n")
+            log.flush()
+            os.fsync(log.fileno())
+        bar.update(len(batches[start]))
+
     init = (policy, dict(config), list(transforms), expert)
-    if workers == 1 or len(batches) == 1:
-        _set_worker(*init)
-        for start, batch in batches.items():
-            results[start] = _drive_batch(batch, seed + start)
-            bar.update(len(batch))
-    else:
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(min(workers, len(batches)), context, _init_worker,
-                                 init) as pool:
-            futures = {pool.submit(_drive_batch, batch, seed + start): start
-                       for start, batch in batches.items()}
-            for future in as_completed(futures):
-                results[futures[future]] = future.result()
-                bar.update(len(batches[futures[future]]))
-    bar.close()
+    try:
+        if workers == 1 or len(todo) <= 1:
+            _set_worker(*init)
+            for start, batch in todo.items():
+                finished(start, _drive_batch(batch, seed + start))
+        else:
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(min(workers, len(todo)), context, _init_worker,
+                                     init) as pool:
+                futures = {pool.submit(_drive_batch, batch, seed + start): start
+                           for start, batch in todo.items()}
+                for future in as_completed(futures):
+                    finished(futures[future], future.result())
+    finally:
+        bar.close()
+        if log is not None:
+            log.close()
     return [r for start in sorted(results) for r in results[start]]
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from tensordict.nn import TensorDictModuleBase
@@ -100,7 +101,8 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
              conditions: Sequence[str], tasks: Sequence[str], poses: int = POSES_PER_TASK,
              transforms: Sequence[Transform] = (), expert: bool = False, nocrash: bool = False,
              workers: int = 2, envs_per_worker: int = 25, seed: int = 0,
-             progress: bool = True, weathers: Sequence[str] | None = None
+             progress: bool = True, weathers: Sequence[str] | None = None,
+             journal: str | Path | None = None, identity: Mapping[str, Any] | None = None
              ) -> dict[str, dict[str, dict[str, Any]]]:
     """Success rates and infractions of ``policy`` per condition and task.
 
@@ -108,10 +110,12 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
     CoRL2017 rate and the NoCrash rate are both kept (``corl2017_success_rate``,
     ``nocrash_success_rate``). ``km_per_infraction`` is the distance driven in the cell
     over the number of infractions of each kind, ``null`` where there were none.
+    ``journal`` and ``identity``: see ``run_episodes`` (a stopped scoring goes on).
     """
     cells = suite_episodes(conditions, tasks, poses, weathers)
     outcomes = run_episodes(policy, config, [e for _, _, e in cells], transforms,
-                            envs_per_worker, workers, expert, seed, progress)
+                            envs_per_worker, workers, expert, seed, progress, journal,
+                            identity)
     results: dict[str, dict[str, dict[str, Any]]] = {}
     for (condition, task, episode), outcome in zip(cells, outcomes, strict=True):
         cell = results.setdefault(condition, {}).setdefault(task, {

@@ -81,9 +81,10 @@ def _allocate(layout: TensorDictBase, frames_dir: Path) -> TensorDictBase:
     return frames
 
 
-def _sha256(file: Path) -> str:
+def file_sha256(file: str | Path) -> str:
+    """The SHA-256 of a file's bytes."""
     sha = hashlib.sha256()
-    with file.open("rb") as stream:
+    with Path(file).open("rb") as stream:
         for block in iter(lambda: stream.read(1 << 24), b""):
             sha.update(block)
     return sha.hexdigest()
@@ -208,7 +209,7 @@ class DemoWriter:
         if self.frames_td is not None:
             frames_dir = self.path / FRAMES
             self.manifest = {**self.manifest, "sha256": {
-                name: _sha256(frames_dir / name) for name in self.manifest["file_bytes"]}}
+                name: file_sha256(frames_dir / name) for name in self.manifest["file_bytes"]}}
             _write_json(self.path / MANIFEST, self.manifest)
         return self.manifest
 
@@ -282,7 +283,7 @@ def verify(path: str | Path, manifest: Mapping[str, Any]) -> bool:
         return False
     for name, digest in sealed.items():
         file = Path(path) / FRAMES / name
-        if _sha256(file) != digest:
+        if file_sha256(file) != digest:
             raise DatasetError(f"{file} is corrupted: its SHA-256 differs from the one the "
                                f"collection sealed it with")
     return True
