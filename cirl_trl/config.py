@@ -417,6 +417,24 @@ def _check_lists(cfg: DictConfig, prefix: str = "") -> None:
 RECIPE_CHECKS = ("collect_demos", "train_il", "train_rl", "evaluate", "fuzz_env")
 
 
+DEVICE = Allowed(lambda v: isinstance(v, str) and (v in ("auto", "cpu", "cuda") or (
+    v.startswith("cuda:") and v[5:].isdigit())), "auto, cpu, cuda or cuda:<index>")
+
+
+def resolve_device(name: str) -> Any:
+    """The torch device ``name`` means: ``auto`` is the GPU where there is one."""
+    import torch
+
+    if not DEVICE.test(name):
+        raise ConfigError(f"device={name!r}: must be {DEVICE.text}")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device={name!r}: no CUDA device is available here; use "
+                          "device=auto or device=cpu")
+    return torch.device(name)
+
+
 def check_config(cfg: DictConfig, recipe: str) -> None:
     """Check the composed config of ``recipe`` (``train_rl``, ``evaluate``, ...) before
     anything is built; raises ConfigError naming the key, its value and what is allowed."""
@@ -437,6 +455,8 @@ def check_config(cfg: DictConfig, recipe: str) -> None:
         _check_town(cfg)
     if "model" in cfg:
         _check_model(cfg)
+    if "device" in cfg:
+        resolve_device(cfg.device)
     if "num_threads" in cfg and not POSITIVE.test(cfg.num_threads):
         raise ConfigError(f"num_threads={cfg.num_threads!r}: must be {POSITIVE.text}")
 

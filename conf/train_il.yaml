@@ -7,6 +7,7 @@ defaults:
   - _self_
 
 data_path: data/demos       # a data set written by recipes/collect_demos.py (or elsewhere)
+device: auto                # auto (the GPU where there is one) | cpu | cuda | cuda:<index>
 num_threads: 2              # torch threads
 
 hydra:

@@ -9,6 +9,7 @@ defaults:
 
 init: il                    # il: the actor starts from il_checkpoint (CIRL) | scratch: RL baseline
 il_checkpoint: null         # an imitation checkpoint, e.g. runs/train_il/<run>/checkpoints/best.pt
+device: auto                # auto (the GPU where there is one) | cpu | cuda | cuda:<index>
 num_threads: 1              # torch threads of the learner: small nets update faster on one
 weathers: [ClearNoon, WetNoon, HardRainNoon, ClearSunset]   # towns: training weathers
 tasks: [straight, one_turn, navigation, navigation_dynamic]  # towns: random routes of each

@@ -15,7 +15,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from cirl_trl.config import recipe
+from cirl_trl.config import recipe, resolve_device
 from cirl_trl.imitation import train_imitation
 
 
@@ -29,7 +29,7 @@ def main(cfg: DictConfig) -> None:
     summary, _ = train_imitation(hydra.utils.to_absolute_path(cfg.data_path), run_dir,
                               OmegaConf.to_container(cfg.model, resolve=True), transforms,
                               OmegaConf.to_container(cfg.il, resolve=True),
-                              logger_cfg=cfg.logger)
+                              logger_cfg=cfg.logger, device=resolve_device(cfg.device))
     print(json.dumps(summary, indent=2))
 
 

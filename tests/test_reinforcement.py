@@ -387,3 +387,34 @@ def test_a_run_killed_with_sigkill_ends_like_one_never_killed(tmp_path):
     dumps = [sorted(run.glob("checkpoints/replay_*")) for run in (killed, whole)]
     assert [d.name for d in dumps[0]] == [d.name for d in dumps[1]] == ["replay_600"]
     assert _replay_length(dumps[0][0]) == _replay_length(dumps[1][0]) == 600
+
+
+def test_a_demo_replay_buffer_dumps_and_loads_whole(tmp_path):
+    """What a resumed demo-replay run reads back: the transitions, the kept demonstrations,
+    the writer's count and the priorities."""
+    def buffer():
+        return TensorDictReplayBuffer(
+            storage=LazyTensorStorage(100), writer=DemoKeepingWriter(30),
+            sampler=ProportionalSampler(100, alpha=0.6, beta=0.4), batch_size=16)
+
+    first = buffer()
+    first.extend(TensorDict({"x": torch.arange(30).float(), "demo": torch.ones(30, dtype=bool)},
+                            [30]))
+    for start in range(0, 200, 40):
+        first.extend(TensorDict({"x": torch.arange(start, start + 40).float() + 1000,
+                                 "demo": torch.zeros(40, dtype=bool)}, [40]))
+    first.update_priority(torch.arange(100), torch.linspace(0.1, 5.0, 100))
+    first.dumps(tmp_path / "replay")
+    second = buffer()
+    second.loads(tmp_path / "replay")
+    assert torch.equal(first[:].get("x"), second[:].get("x"))
+    assert second._writer._written == first._writer._written == 230
+    assert torch.equal(first._sampler.state_dict()["priority"],
+                       second._sampler.state_dict()["priority"])
+    torch.manual_seed(3)
+    a = first.sample().get("x")
+    torch.manual_seed(3)
+    assert torch.equal(a, second.sample().get("x"))
+    with pytest.raises(ValueError, match="keeps 30 demonstrations, this run 10"):
+        TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=DemoKeepingWriter(10),
+                               sampler=ProportionalSampler(100)).loads(tmp_path / "replay")

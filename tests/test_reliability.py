@@ -79,6 +79,7 @@ BAD_VALUES = [
     ("train_il", "il.lr_decay_factor=2", r"il\.lr_decay_factor=2\.0: must be in \(0, 1\]"),
     ("train_il", "il.augment.probability=1.5", r"il\.augment\.probability=1\.5"),
     ("train_il", "num_threads=0", r"num_threads=0: must be >= 1"),
+    ("train_il", "device=tpu", r"device='tpu': must be auto, cpu, cuda or cuda:<index>"),
     ("train_il", "model.image_shape=[3,88,200]", r"model\.image_shape=\[3, 88, 200\]: the "
      r"env's crop gives images of \[3, 64, 96\]"),
     ("train_il", "model.conv=[[16,5,3],[32,3,2],[64,3,2],[64,3,1],[64,3,1],[64,3,1]]",

@@ -58,6 +58,7 @@ def _preprocess(frames: TensorDictBase, index: torch.Tensor, transforms: Transfo
 def _validate(net: BranchedActorNet, frames: TensorDictBase, index: torch.Tensor,
               transforms: Transform, weights: Mapping[str, float], batch_size: int
               ) -> dict[str, float]:
+    device = next(net.parameters()).device
     net.eval()
     sums: dict[str, float] = {}
     per_branch = torch.zeros(NUM_COMMANDS)
@@ -65,7 +66,8 @@ def _validate(net: BranchedActorNet, frames: TensorDictBase, index: torch.Tensor
     with torch.no_grad():
         for start in range(0, len(index), batch_size):
             batch = _preprocess(frames, index[start:start + batch_size], transforms)
-            _, parts = imitation_loss(net, batch, weights)
+            _, parts = imitation_loss(net, batch.to(device), weights)
+            parts = {k: v.cpu() for k, v in parts.items()}
             for key in ("per_sample", "speed", *(f"abs_{n}" for n in ACTIONS)):
                 sums[key] = sums.get(key, 0.0) + float(parts[key].sum())
             command = batch.get("command").reshape(-1)
@@ -83,14 +85,15 @@ def _validate(net: BranchedActorNet, frames: TensorDictBase, index: torch.Tensor
 
 def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mapping[str, Any],
                     transforms: Mapping[str, Transform], il: Mapping[str, Any],
-                    progress: bool = True, logger_cfg: Mapping[str, Any] | None = None
-                    ) -> tuple[dict[str, Any], BranchedActorNet]:
+                    progress: bool = True, logger_cfg: Mapping[str, Any] | None = None,
+                    device: str = "cpu") -> tuple[dict[str, Any], BranchedActorNet]:
     """Train the branched actor on the data set at ``data_path``; a summary of the run and
     the trained actor (its last state, as in ``checkpoints/last.pt``).
 
     ``transforms`` are the env's image transforms (name -> torchrl transform), applied to
     each batch; ``il`` holds the stage's settings (``conf/il/default.yaml``); ``logger_cfg``
-    a logger node (``conf/logger``; None: csv under ``run_dir/logs``).
+    a logger node (``conf/logger``; None: csv under ``run_dir/logs``); ``device`` where the
+    network trains (batches are read and augmented on the CPU, then moved there).
     """
     run_dir = Path(run_dir)
     frames, manifest = load_demos(data_path)
@@ -100,6 +103,7 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
     # resume: a rerun in the same run directory continues from its last checkpoint
     net, resumed = load_actor(last, model_cfg) if last.exists() else (build_actor(model_cfg),
                                                                       None)
+    net.to(device)
     sample = _preprocess(frames, torch.arange(1), preprocess)
     if tuple(sample.get("image").shape[-3:]) != net.image_shape:
         raise DatasetError(
@@ -137,7 +141,7 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
         if il["augment"]["enabled"]:
             batch.set("image", photometric_augment(batch.get("image"), il["augment"],
                                                    generator))
-        loss, _ = imitation_loss(net, batch, weights)
+        loss, _ = imitation_loss(net, batch.to(device), weights)
         optimizer.zero_grad()
         loss.backward()
         if guard.ok(step + 1, {"loss": loss, "gradient": gradient_norm(net.parameters())}):
@@ -173,4 +177,4 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
                "samples_per_s": trained / seconds if trained else 0.0,
                "skipped_batches": guard.skipped,
                "best_checkpoint": str(run_dir / "checkpoints" / "best.pt")}
-    return summary, net.eval()
+    return summary, net.cpu().eval()

@@ -142,6 +142,7 @@ class ProportionalSampler(Sampler):
         self._max_priority = 1.0
 
     def dumps(self, path: str | Path) -> None:
+        Path(path).mkdir(parents=True, exist_ok=True)
         torch.save(self.state_dict(), Path(path) / "proportional_sampler.pt")
 
     def loads(self, path: str | Path) -> None:

@@ -14,6 +14,7 @@ buffer, so a run killed at any moment and rerun in its directory goes on from th
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -27,7 +28,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictSequential
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, Transform
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -35,7 +36,7 @@ from torchrl.objectives import DDPGLoss
 from tqdm import tqdm
 
 from cirl_trl.benchmark.episodes import INFRACTION_KINDS, run_episodes
-from cirl_trl.config import ConfigError, check_group
+from cirl_trl.config import ConfigError, check_group, resolve_device
 from cirl_trl.envs.torchrl_env import plain_config
 from cirl_trl.guards import FiniteActions, FiniteGuard, gradient_norm
 from cirl_trl.imitation.checkpoint import describe_transform, read_checkpoint, save_checkpoint
@@ -114,18 +115,22 @@ class _Evaluator:
 
     def __call__(self, seed: int) -> dict[str, float]:
         ev = self.cfg.rl.eval
+        # episodes run on the CPU, in worker processes: a copy there of a GPU actor
+        on_cpu = next(self.nets.critic.parameters()).device.type == "cpu"
+        actor = self.nets.actor if on_cpu else copy.deepcopy(self.nets.actor).cpu()
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             if self.town:
-                return self._town(ev, seed)
-            return self._gym(ev, seed)
+                return self._town(actor, ev, seed)
+            return self._gym(actor, ev, seed)
 
-    def _town(self, ev: DictConfig, seed: int) -> dict[str, float]:
+    def _town(self, actor: TensorDictModuleBase, ev: DictConfig, seed: int
+              ) -> dict[str, float]:
         config = {**plain_config(self.env_cfg["base_env"]["config"]), "town": "town1"}
         episodes = [{"task": t, "pose_index": p, "weather": ev.weather}
                     for t in ev.tasks for p in ev.poses]
         transforms = eval_transforms(self.env_cfg, self.nets)
         workers = self.cfg.rl.workers
-        results = run_episodes(self.nets.actor, config, episodes, transforms,
+        results = run_episodes(actor, config, episodes, transforms,
                                envs_per_worker=math.ceil(len(episodes) / workers),
                                workers=workers, seed=seed, progress=False)
         metrics = {"eval/success_rate": sum(r["success"] for r in results) / len(results)}
@@ -138,12 +143,13 @@ class _Evaluator:
             metrics[f"eval/{kind}_infractions"] = float(sum(r[kind] for r in results))
         return metrics
 
-    def _gym(self, ev: DictConfig, seed: int) -> dict[str, float]:
+    def _gym(self, actor: TensorDictModuleBase, ev: DictConfig, seed: int
+             ) -> dict[str, float]:
         env = probe_specs(self.env_cfg, {})
         env.set_seed(seed)
         returns = []
         for _ in range(ev.episodes):
-            rollout = env.rollout(100_000, self.nets.actor, break_when_any_done=True)
+            rollout = env.rollout(100_000, actor, break_when_any_done=True)
             returns.append(rollout.get(("next", "reward")).sum().item())
         env.close()
         return {"eval/mean_return": sum(returns) / len(returns)}
@@ -189,7 +195,10 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     # An all-zero reward (a car that never moves) sends the critic's gradients, squared in
     # Adam, below float32's normal range; denormal arithmetic is several times slower on a CPU.
     torch.set_flush_denormal(True)
+    device = resolve_device(cfg.get("device", "cpu"))
     nets, probe = _networks(cfg, env_cfg, overrides)
+    nets.actor.to(device)  # the learner and the collecting policy; envs stay on the CPU
+    nets.critic.to(device)
     total = budget_frames(rl)
     noise = ou_exploration(probe.action_spec_unbatched, total, **rl["exploration"])
     probe.close()
@@ -258,7 +267,8 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
         env = make_parallel_env(env_cfg, overrides, [nets.encoder] if nets.encoder else [],
                                 rl["workers"])
         env.set_seed(rl["seed"] + frames)
-        collector = Collector(env, policy, frames_per_batch=batch_frames,
+        collector = Collector(env, policy, policy_device=device, env_device="cpu",
+                              storing_device="cpu", frames_per_batch=batch_frames,
                               total_frames=math.ceil(remaining / batch_frames) * batch_frames)
         bar = tqdm(total=total, initial=frames, unit="frame", desc=f"ddpg ({cfg.init})",
                    disable=not progress)
@@ -283,7 +293,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                     owed += fresh * rl["updates_per_frame"]
                     losses = _update(loss, buffer, actor_opt, critic_opt, schedulers, updater,
                                      int(owed), frames - n >= rl["critic_warmup_frames"],
-                                     rl["demo_replay"], guard, updates)
+                                     rl["demo_replay"], guard, updates, device)
                     owed -= int(owed)
                     count = int(losses.pop("updates"))
                     updates += count
@@ -343,13 +353,13 @@ def _gradient_norm(optimiser: torch.optim.Optimizer) -> torch.Tensor:
 
 def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, count: int,
             train_actor: bool, demo_replay: Mapping[str, Any], guard: FiniteGuard,
-            done: int) -> dict[str, float]:
+            done: int, device: torch.device) -> dict[str, float]:
     """``count`` DDPG updates (the critic's only, without ``train_actor``); the losses of
     the last one and the count. ``schedulers``: the actor's, then the critic's; ``done``:
     the updates before these, for the guard's messages."""
     out: dict[str, float] = {"updates": count}
     for i in range(count):
-        sample = buffer.sample()
+        sample = buffer.sample().to(device)
         losses = loss(sample)
         # DDPGLoss detaches the critic inside the actor loss: one backward serves both
         critic_opt.zero_grad()
@@ -375,7 +385,7 @@ def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, 
             priority = sample.get("td_error").detach().abs().reshape(-1) + (
                 demo_replay["priority_eps"]
                 + demo_replay["demo_bonus"] * sample.get(DEMO_KEY).float().reshape(-1))
-            buffer.update_priority(sample.get("index"), priority)
+            buffer.update_priority(sample.get("index").cpu(), priority.cpu())
     if count:
         out["train/loss_critic"] = losses["loss_value"].item()
         out["train/loss_actor"] = losses["loss_actor"].item()
