@@ -12,6 +12,7 @@ import json
 
 import hydra
 import torch
+import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 

@@ -181,6 +181,8 @@ def test_the_pipeline_end_to_end_at_a_tiny_budget(tmp_path):
 
 @pytest.mark.slow
 def test_the_ablation_sweep_end_to_end_at_a_tiny_budget(tmp_path):
+    """Through the local parallel launcher: the two runs of the sweep at once."""
+    pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
     data, il = tmp_path / "demos", tmp_path / "il"
     for recipe, overrides in (
             ("collect_demos.py", [f"data.path={data}", "data.frames=300",
@@ -197,7 +199,8 @@ def test_the_ablation_sweep_end_to_end_at_a_tiny_budget(tmp_path):
         _listed("train_rl", "rl.total_frames=80", "rl.warmup_frames=40",
                 "rl.critic_warmup_frames=40", "rl.workers=1", "rl.envs_per_worker=2",
                 "rl.steps_per_batch=20", "rl.replay_buffer.batch_size=16",
-                "rl.eval.every_frames=80", "rl.eval.poses=[0]", "rl.eval.tasks=[one_turn]"),
+                "rl.eval.every_frames=80", "rl.eval.poses=[0]", "rl.eval.tasks=[one_turn]",
+                "hydra/launcher=local"),
         _listed("evaluate", "tasks=[one_turn]", "poses=1", "weathers=[ClearNoon]", "workers=1",
                 "videos.per_condition=0"),
         f"hydra.run.dir={tmp_path / 'ablations'}"], cwd=ROOT, capture_output=True, text=True,
@@ -209,6 +212,8 @@ def test_the_ablation_sweep_end_to_end_at_a_tiny_budget(tmp_path):
                                                                                "reward_x10"]
     summary = json.loads((out / "sweep" / "reward_x10" / "eval.json").read_text())
     assert summary["frames"] == 80
+    launched = (out / "sweep" / "none" / ".hydra" / "hydra.yaml").read_text()
+    assert "JoblibLauncher" in launched
     tables = (out / "ablations.md").read_text()
     assert "Table 5" in tables and "Table 7" in tables and "| rewards x10 |" in tables
     results = json.loads((out / "results.json").read_text())
