@@ -445,6 +445,10 @@ def check_config(cfg: DictConfig, recipe: str) -> None:
         check_group(cfg.il, "il", "il.")
     elif recipe == "train_rl":
         check_group(cfg.rl, "rl", "rl.")
+        backend = cfg.get("collector", {}).get("backend")
+        if backend not in ("local", "ray"):
+            raise ConfigError(f"collector.backend={backend!r}: must be one of local, ray "
+                              "(collector=local or collector=ray)")
         if cfg.init not in ("il", "scratch"):
             raise ConfigError(f"init={cfg.init!r}: must be one of il, scratch")
         if town:

@@ -4,6 +4,7 @@ defaults:
   - model: cil_small
   - rl: ddpg
   - exploration@rl.exploration: ${env}   # the OU noise that suits the env's actions
+  - collector: local          # local (ParallelEnv workers) | ray (torchrl's RayCollector)
   - logger: csv              # csv | tensorboard | wandb | mlflow (torchrl's loggers)
   - _self_
 

@@ -15,6 +15,7 @@ buffer, so a run killed at any moment and rerun in its directory goes on from th
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import math
 import os
@@ -29,7 +30,6 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
-from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, Transform
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import DDPGLoss
@@ -41,7 +41,14 @@ from cirl_trl.envs.torchrl_env import plain_config
 from cirl_trl.guards import FiniteActions, FiniteGuard, gradient_norm
 from cirl_trl.imitation.checkpoint import describe_transform, read_checkpoint, save_checkpoint
 from cirl_trl.loggers import make_logger
-from cirl_trl.reinforcement.envs import is_town, make_parallel_env, probe_specs, town_overrides
+from cirl_trl.reinforcement.collectors import make_collector
+from cirl_trl.reinforcement.envs import (
+    is_town,
+    make_parallel_env,
+    make_training_env,
+    probe_specs,
+    town_overrides,
+)
 from cirl_trl.reinforcement.exploration import ou_exploration
 from cirl_trl.reinforcement.networks import (
     DDPGNetworks,
@@ -264,12 +271,13 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     timings = {"collect_s": 0.0, "update_s": 0.0, "eval_s": 0.0}
     frames_this_run = updates_this_run = 0
     if remaining > 0:
-        env = make_parallel_env(env_cfg, overrides, [nets.encoder] if nets.encoder else [],
-                                rl["workers"])
-        env.set_seed(rl["seed"] + frames)
-        collector = Collector(env, policy, policy_device=device, env_device="cpu",
-                              storing_device="cpu", frames_per_batch=batch_frames,
-                              total_frames=math.ceil(remaining / batch_frames) * batch_frames)
+        extra = [nets.encoder] if nets.encoder else []
+        collector = make_collector(
+            cfg.get("collector") or {"backend": "local"},
+            functools.partial(make_training_env, env_cfg, overrides, extra),
+            functools.partial(make_parallel_env, env_cfg, overrides, extra, rl["workers"]),
+            policy, batch_frames, math.ceil(remaining / batch_frames) * batch_frames, device,
+            rl["seed"] + frames)
         bar = tqdm(total=total, initial=frames, unit="frame", desc=f"ddpg ({cfg.init})",
                    disable=not progress)
         next_eval = (frames // rl["eval"]["every_frames"] + 1) * rl["eval"]["every_frames"]

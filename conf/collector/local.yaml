@@ -1,0 +1,2 @@
+# The env workers in a ParallelEnv on this machine (rl.workers processes), one torchrl Collector.
+backend: local
