@@ -3,9 +3,11 @@ defaults:
   - env: town               # its image transforms are the actor's preprocessing
   - model: cil_small
   - il: default
+  - logger: csv              # csv | tensorboard | wandb | mlflow (torchrl's loggers)
   - _self_
 
 data_path: data/demos       # a data set written by recipes/collect_demos.py (or elsewhere)
+device: auto                # auto (the GPU where there is one) | cpu | cuda | cuda:<index>
 num_threads: 2              # torch threads
 
 hydra:

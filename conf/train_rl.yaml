@@ -4,10 +4,13 @@ defaults:
   - model: cil_small
   - rl: ddpg
   - exploration@rl.exploration: ${env}   # the OU noise that suits the env's actions
+  - collector: local          # local (ParallelEnv workers) | ray (torchrl's RayCollector)
+  - logger: csv              # csv | tensorboard | wandb | mlflow (torchrl's loggers)
   - _self_
 
 init: il                    # il: the actor starts from il_checkpoint (CIRL) | scratch: RL baseline
 il_checkpoint: null         # an imitation checkpoint, e.g. runs/train_il/<run>/checkpoints/best.pt
+device: auto                # auto (the GPU where there is one) | cpu | cuda | cuda:<index>
 num_threads: 1              # torch threads of the learner: small nets update faster on one
 weathers: [ClearNoon, WetNoon, HardRainNoon, ClearSunset]   # towns: training weathers
 tasks: [straight, one_turn, navigation, navigation_dynamic]  # towns: random routes of each

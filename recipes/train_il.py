@@ -12,10 +12,11 @@ import json
 
 import hydra
 import torch
+import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from cirl_trl.config import recipe
+from cirl_trl.config import recipe, resolve_device
 from cirl_trl.imitation import train_imitation
 
 
@@ -28,7 +29,8 @@ def main(cfg: DictConfig) -> None:
                   if cfg.env.transforms.get(name) is not None}
     summary, _ = train_imitation(hydra.utils.to_absolute_path(cfg.data_path), run_dir,
                               OmegaConf.to_container(cfg.model, resolve=True), transforms,
-                              OmegaConf.to_container(cfg.il, resolve=True))
+                              OmegaConf.to_container(cfg.il, resolve=True),
+                              logger_cfg=cfg.logger, device=resolve_device(cfg.device))
     print(json.dumps(summary, indent=2))
 
 

@@ -7,14 +7,19 @@ torchrl's ``DDPGLoss`` (one-step TD with target networks, gamma 0.9) and the act
 -Q(o, pi(o)), each with its own Adam, both learning rates and the exploration rate falling
 linearly to zero over ``total_frames``; ``SoftUpdate`` moves the target networks. Every
 ``eval.every_frames`` the deterministic actor is scored on fixed training-town routes (or
-gym episodes) and logged against env frames; a checkpoint holds everything a resumed run
-needs except the replay buffer, which a resumed run refills.
+gym episodes) and logged against env frames, and a checkpoint is written: the networks,
+the optimisers, the schedules, the noise, the RNG and (``checkpoint_replay``) the replay
+buffer, so a run killed at any moment and rerun in its directory goes on from there.
 """
 
 from __future__ import annotations
 
+import copy
+import functools
 import json
 import math
+import os
+import shutil
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -24,20 +29,26 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictSequential
-from torchrl.collectors import Collector
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.envs import EnvBase, Transform
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import DDPGLoss
-from torchrl.record.loggers.csv import CSVLogger
 from tqdm import tqdm
 
 from cirl_trl.benchmark.episodes import INFRACTION_KINDS, run_episodes
-from cirl_trl.config import check_group
+from cirl_trl.config import ConfigError, check_group, resolve_device
 from cirl_trl.envs.torchrl_env import plain_config
 from cirl_trl.guards import FiniteActions, FiniteGuard, gradient_norm
 from cirl_trl.imitation.checkpoint import describe_transform, read_checkpoint, save_checkpoint
-from cirl_trl.reinforcement.envs import is_town, make_parallel_env, probe_specs, town_overrides
+from cirl_trl.loggers import make_logger
+from cirl_trl.reinforcement.collectors import make_collector
+from cirl_trl.reinforcement.envs import (
+    is_town,
+    make_parallel_env,
+    make_training_env,
+    probe_specs,
+    town_overrides,
+)
 from cirl_trl.reinforcement.exploration import ou_exploration
 from cirl_trl.reinforcement.networks import (
     DDPGNetworks,
@@ -111,18 +122,22 @@ class _Evaluator:
 
     def __call__(self, seed: int) -> dict[str, float]:
         ev = self.cfg.rl.eval
+        # episodes run on the CPU, in worker processes: a copy there of a GPU actor
+        on_cpu = next(self.nets.critic.parameters()).device.type == "cpu"
+        actor = self.nets.actor if on_cpu else copy.deepcopy(self.nets.actor).cpu()
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             if self.town:
-                return self._town(ev, seed)
-            return self._gym(ev, seed)
+                return self._town(actor, ev, seed)
+            return self._gym(actor, ev, seed)
 
-    def _town(self, ev: DictConfig, seed: int) -> dict[str, float]:
+    def _town(self, actor: TensorDictModuleBase, ev: DictConfig, seed: int
+              ) -> dict[str, float]:
         config = {**plain_config(self.env_cfg["base_env"]["config"]), "town": "town1"}
         episodes = [{"task": t, "pose_index": p, "weather": ev.weather}
                     for t in ev.tasks for p in ev.poses]
         transforms = eval_transforms(self.env_cfg, self.nets)
         workers = self.cfg.rl.workers
-        results = run_episodes(self.nets.actor, config, episodes, transforms,
+        results = run_episodes(actor, config, episodes, transforms,
                                envs_per_worker=math.ceil(len(episodes) / workers),
                                workers=workers, seed=seed, progress=False)
         metrics = {"eval/success_rate": sum(r["success"] for r in results) / len(results)}
@@ -135,12 +150,13 @@ class _Evaluator:
             metrics[f"eval/{kind}_infractions"] = float(sum(r[kind] for r in results))
         return metrics
 
-    def _gym(self, ev: DictConfig, seed: int) -> dict[str, float]:
+    def _gym(self, actor: TensorDictModuleBase, ev: DictConfig, seed: int
+             ) -> dict[str, float]:
         env = probe_specs(self.env_cfg, {})
         env.set_seed(seed)
         returns = []
         for _ in range(ev.episodes):
-            rollout = env.rollout(100_000, self.nets.actor, break_when_any_done=True)
+            rollout = env.rollout(100_000, actor, break_when_any_done=True)
             returns.append(rollout.get(("next", "reward")).sum().item())
         env.close()
         return {"eval/mean_return": sum(returns) / len(returns)}
@@ -160,6 +176,16 @@ def _batch_metrics(batch: TensorDictBase) -> dict[str, float]:
     return metrics
 
 
+def _time_metrics(timings: Mapping[str, float], frames: int, updates: int) -> dict[str, float]:
+    """Where this run's time went, for the log's ``time/`` group."""
+    out = {f"time/{k}": v for k, v in timings.items()}
+    if timings["collect_s"]:
+        out["time/env_frames_per_s"] = frames / timings["collect_s"]
+    if timings["update_s"]:
+        out["time/updates_per_s"] = updates / timings["update_s"]
+    return out
+
+
 def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> dict[str, Any]:
     """Run the DDPG stage composed by ``cfg`` (``conf/train_rl.yaml``) in ``run_dir``.
 
@@ -176,7 +202,10 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     # An all-zero reward (a car that never moves) sends the critic's gradients, squared in
     # Adam, below float32's normal range; denormal arithmetic is several times slower on a CPU.
     torch.set_flush_denormal(True)
+    device = resolve_device(cfg.get("device", "cpu"))
     nets, probe = _networks(cfg, env_cfg, overrides)
+    nets.actor.to(device)  # the learner and the collecting policy; envs stay on the CPU
+    nets.critic.to(device)
     total = budget_frames(rl)
     noise = ou_exploration(probe.action_spec_unbatched, total, **rl["exploration"])
     probe.close()
@@ -226,12 +255,14 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
         noise.load_state_dict(state["exploration"])
         frames, updates, history = state["frames"], state["updates"], state["history"]
         torch.set_rng_state(state["torch_rng"])
+        if state.get("replay"):
+            buffer.loads(state_path.parent / state["replay"])
     summary_path = run_dir / "eval.json"
     if frames >= total and summary_path.exists():
         # a finished run: the file keeps the figures of the runs that did the work
         return {**json.loads(summary_path.read_text()), "frames_this_run": 0,
                 "updates_this_run": 0}
-    logger = CSVLogger(exp_name="ddpg", log_dir=str(run_dir / "logs"))
+    logger = make_logger(cfg.get("logger"), run_dir, "ddpg")
     evaluator = _Evaluator(cfg, env_cfg, nets)
     batch_frames = rl["workers"] * rl["steps_per_batch"] * (
         rl["envs_per_worker"] if overrides else 1)
@@ -240,11 +271,13 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     timings = {"collect_s": 0.0, "update_s": 0.0, "eval_s": 0.0}
     frames_this_run = updates_this_run = 0
     if remaining > 0:
-        env = make_parallel_env(env_cfg, overrides, [nets.encoder] if nets.encoder else [],
-                                rl["workers"])
-        env.set_seed(rl["seed"] + frames)
-        collector = Collector(env, policy, frames_per_batch=batch_frames,
-                              total_frames=math.ceil(remaining / batch_frames) * batch_frames)
+        extra = [nets.encoder] if nets.encoder else []
+        collector = make_collector(
+            cfg.get("collector") or {"backend": "local"},
+            functools.partial(make_training_env, env_cfg, overrides, extra),
+            functools.partial(make_parallel_env, env_cfg, overrides, extra, rl["workers"]),
+            policy, batch_frames, math.ceil(remaining / batch_frames) * batch_frames, device,
+            rl["seed"] + frames)
         bar = tqdm(total=total, initial=frames, unit="frame", desc=f"ddpg ({cfg.init})",
                    disable=not progress)
         next_eval = (frames // rl["eval"]["every_frames"] + 1) * rl["eval"]["every_frames"]
@@ -268,7 +301,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                     owed += fresh * rl["updates_per_frame"]
                     losses = _update(loss, buffer, actor_opt, critic_opt, schedulers, updater,
                                      int(owed), frames - n >= rl["critic_warmup_frames"],
-                                     rl["demo_replay"], guard, updates)
+                                     rl["demo_replay"], guard, updates, device)
                     owed -= int(owed)
                     count = int(losses.pop("updates"))
                     updates += count
@@ -287,13 +320,17 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                     metrics = evaluator(rl["seed"])
                     timings["eval_s"] += time.perf_counter() - tick
                     history.append({"frames": frames, "updates": updates, **metrics})
-                    for key, value in metrics.items():
+                    for key, value in {**metrics, **_time_metrics(timings, frames_this_run,
+                                                                   updates_this_run)}.items():
                         logger.log_scalar(key, value, step=frames)
                     bar.set_postfix({k.split("/")[-1]: round(v, 3) for k, v in metrics.items()
                                      if k in ("eval/success_rate", "eval/mean_return")})
                     next_eval += rl["eval"]["every_frames"]
+                    replay = _save_replay(state_path.parent, buffer, frames) if rl[
+                        "checkpoint_replay"] else None
                     _save_state(state_path, loss, actor_opt, critic_opt, schedulers, noise,
-                                frames, updates, history, cfg)
+                                frames, updates, history, cfg, replay)
+                    _drop_old_replays(state_path.parent, keep=replay)
                     _save_policy(run_dir, nets, cfg, frames)
                 if frames >= total:
                     break
@@ -324,13 +361,13 @@ def _gradient_norm(optimiser: torch.optim.Optimizer) -> torch.Tensor:
 
 def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, count: int,
             train_actor: bool, demo_replay: Mapping[str, Any], guard: FiniteGuard,
-            done: int) -> dict[str, float]:
+            done: int, device: torch.device) -> dict[str, float]:
     """``count`` DDPG updates (the critic's only, without ``train_actor``); the losses of
     the last one and the count. ``schedulers``: the actor's, then the critic's; ``done``:
     the updates before these, for the guard's messages."""
     out: dict[str, float] = {"updates": count}
     for i in range(count):
-        sample = buffer.sample()
+        sample = buffer.sample().to(device)
         losses = loss(sample)
         # DDPGLoss detaches the critic inside the actor loss: one backward serves both
         critic_opt.zero_grad()
@@ -356,7 +393,7 @@ def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, 
             priority = sample.get("td_error").detach().abs().reshape(-1) + (
                 demo_replay["priority_eps"]
                 + demo_replay["demo_bonus"] * sample.get(DEMO_KEY).float().reshape(-1))
-            buffer.update_priority(sample.get("index"), priority)
+            buffer.update_priority(sample.get("index").cpu(), priority.cpu())
     if count:
         out["train/loss_critic"] = losses["loss_value"].item()
         out["train/loss_actor"] = losses["loss_actor"].item()
@@ -374,17 +411,52 @@ def _resume_signature(cfg: DictConfig) -> dict[str, Any]:
             "env": OmegaConf.to_container(cfg.env, resolve=True)}
 
 
+def _first_difference(saved: Any, wanted: Any, key: str) -> tuple[str, Any, Any] | None:
+    """The first nested key where two settings differ, with both values."""
+    if isinstance(saved, Mapping) and isinstance(wanted, Mapping):
+        for k in sorted(set(saved) | set(wanted), key=str):
+            found = _first_difference(saved.get(k), wanted.get(k), f"{key}.{k}")
+            if found:
+                return found
+        return None
+    return None if saved == wanted else (key, saved, wanted)
+
+
 def _check_resume(state: Mapping[str, Any], cfg: DictConfig, path: Path) -> None:
     saved, wanted = state["signature"], _resume_signature(cfg)
     for key in wanted:
-        if saved.get(key) != wanted[key]:
-            raise ValueError(f"{path} was written by another run: {key}={saved.get(key)!r} "
-                             f"there, {wanted[key]!r} now; use a new run directory")
+        found = _first_difference(saved.get(key), wanted[key], key)
+        if found:
+            raise ConfigError(f"{path} was written by another run: {found[0]}={found[1]!r} "
+                              f"there, {found[2]!r} now; use a new run directory")
+
+
+def _save_replay(checkpoints: Path, buffer, frames: int) -> str:
+    """Dump the replay buffer into ``replay_<frames>/`` (written whole, then renamed); its
+    name, for the state checkpoint written after it."""
+    name = f"replay_{frames}"
+    tmp = checkpoints / f"{name}.tmp"
+    checkpoints.mkdir(parents=True, exist_ok=True)
+    shutil.rmtree(tmp, ignore_errors=True)
+    buffer.dumps(tmp)
+    shutil.rmtree(checkpoints / name, ignore_errors=True)
+    os.replace(tmp, checkpoints / name)
+    return name
+
+
+def _drop_old_replays(checkpoints: Path, keep: str | None) -> None:
+    """Remove the dumps the state checkpoint no longer names (only once it is written, so
+    a kill at any moment leaves the dump the last state names)."""
+    for old in checkpoints.glob("replay_*"):
+        if old.name != keep:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 def _save_state(path: Path, loss: DDPGLoss, actor_opt, critic_opt, schedulers, noise,
-                frames: int, updates: int, history: list, cfg: DictConfig) -> None:
+                frames: int, updates: int, history: list, cfg: DictConfig,
+                replay: str | None) -> None:
     save_checkpoint(path, {
+        "replay": replay,
         "loss": loss.state_dict(), "actor_optimizer": actor_opt.state_dict(),
         "critic_optimizer": critic_opt.state_dict(),
         "schedulers": [s.state_dict() for s in schedulers],
