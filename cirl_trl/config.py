@@ -247,6 +247,8 @@ class RLEvalSchema:
     tasks: list[str] = key(each_of(TASK_NAMES))
     weather: str = key(one_of(WEATHER_NAMES))
     episodes: int = key(POSITIVE)
+    video: bool = key()
+    video_frame_every: int = key(POSITIVE)
 
 
 @dataclass

@@ -1,4 +1,8 @@
 # python recipes/bench_env.py: the world's throughput table (BENCHMARKS.md quotes it).
+defaults:
+  - override hydra/help: cirl
+  - _self_
+
 camera:                  # the same camera size for every figure
   height_px: 80
   width_px: 96

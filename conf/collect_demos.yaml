@@ -2,6 +2,7 @@
 # Rerun it to resume a stopped collection; raise data.frames (or data.hours) to extend it.
 defaults:
   - env: town
+  - override hydra/help: cirl
   - _self_
 
 data:

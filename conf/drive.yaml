@@ -1,6 +1,7 @@
 # python recipes/drive.py: drive one TownBench episode and write its video.
 defaults:
   - env: town
+  - override hydra/help: cirl
   - _self_
 
 driver: autopilot         # autopilot (privileged route follower) | random

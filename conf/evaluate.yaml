@@ -1,6 +1,7 @@
 # python recipes/evaluate.py policy=...: a policy on the CoRL2017 suite (or part of it).
 defaults:
   - env: town               # the town settings; a checkpoint brings its own image transforms
+  - override hydra/help: cirl
   - _self_
 
 policy: autopilot           # autopilot, an imitation checkpoint (best.pt) or an RL actor.pt

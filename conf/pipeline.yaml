@@ -3,6 +3,7 @@
 # Rerun with the same hydra.run.dir to pick up a stopped run: finished stages are skipped.
 defaults:
   - preset: default
+  - override hydra/help: cirl
   - _self_
 
 hydra:

@@ -1,4 +1,8 @@
 # python recipes/render_sheets.py: the PNG sheets under docs/ (every weather, every town).
+defaults:
+  - override hydra/help: cirl
+  - _self_
+
 out_dir: docs
 weather_view:            # where the weather sheet's camera stands
   town: town1

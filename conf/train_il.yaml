@@ -4,6 +4,7 @@ defaults:
   - model: cil_small
   - il: default
   - logger: csv              # csv | tensorboard | wandb | mlflow (torchrl's loggers)
+  - override hydra/help: cirl
   - _self_
 
 data_path: data/demos       # a data set written by recipes/collect_demos.py (or elsewhere)

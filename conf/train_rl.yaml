@@ -6,6 +6,7 @@ defaults:
   - exploration@rl.exploration: ${env}   # the OU noise that suits the env's actions
   - collector: local          # local (ParallelEnv workers) | ray (torchrl's RayCollector)
   - logger: csv              # csv | tensorboard | wandb | mlflow (torchrl's loggers)
+  - override hydra/help: cirl
   - _self_
 
 init: il                    # il: the actor starts from il_checkpoint (CIRL) | scratch: RL baseline

@@ -78,3 +78,22 @@ def test_a_missing_backend_package_is_named(tmp_path, monkeypatch):
 def test_an_unknown_logger_lists_the_valid_ones():
     with pytest.raises(Exception, match=r"(?s)Could not find 'logger/sqlite'.*csv.*mlflow"):
         _logger_cfg("sqlite")
+
+
+def test_evaluation_videos_go_through_the_video_recorder_to_the_logger(tmp_path):
+    import torch
+
+    from cirl_trl.reinforcement import train_ddpg
+
+    with initialize(config_path="../conf", version_base="1.3"):
+        cfg = compose("train_rl", overrides=[
+            "init=scratch", "rl.total_frames=40", "rl.warmup_frames=20", "rl.workers=1",
+            "rl.envs_per_worker=2", "rl.steps_per_batch=20", "rl.replay_buffer.batch_size=16",
+            "rl.critic_warmup_frames=0", "rl.eval.every_frames=40", "rl.eval.poses=[0]",
+            "rl.eval.tasks=[straight]", "rl.eval.video=true", "rl.eval.video_frame_every=10",
+            "rl.checkpoint_replay=false"])
+    train_ddpg(cfg, tmp_path, progress=False)
+    (video,) = (tmp_path / "logs" / "ddpg" / "videos").rglob("*.pt")
+    frames = torch.load(video, weights_only=True)
+    assert frames.dim() == 5 and frames.shape[0] == 1 and frames.shape[2] == 3  # N T C H W
+    assert frames.shape[-2:] == (80, 96) and frames.shape[1] > 5  # the camera, many frames

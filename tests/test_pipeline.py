@@ -236,3 +236,23 @@ def test_every_stage_of_every_preset_composes_with_its_recipe(preset, tmp_path):
     assert [s.name for s in stages][:4] == ["collect_demos", "train_il", "train_cirl",
                                             "train_scratch"]
     assert ("score_cirl_extras" in [s.name for s in stages]) == (preset == "paper")
+
+
+@pytest.mark.parametrize("launcher, plugin, target", [
+    ("local", "hydra_plugins.hydra_joblib_launcher", "JoblibLauncher"),
+    ("slurm", "hydra_plugins.hydra_submitit_launcher", "SlurmLauncher"),
+    ("ray_cluster", "hydra_plugins.hydra_ray_launcher", "RayLauncher"),
+])
+def test_each_launcher_config_composes_with_its_plugin(launcher, plugin, target):
+    pytest.importorskip(plugin)
+    import torchrl.trainers.algorithms.configs  # noqa: F401  torchrl's config nodes
+    from hydra import compose, initialize
+
+    with initialize(config_path="../conf", version_base="1.3"):
+        cfg = compose("train_rl", overrides=[f"hydra/launcher={launcher}"],
+                      return_hydra_config=True)
+    assert cfg.hydra.launcher._target_.endswith(target)
+    if launcher == "slurm":
+        for key in ("partition", "timeout_min", "cpus_per_task", "gpus_per_node", "mem_gb",
+                    "array_parallelism"):
+            assert key in cfg.hydra.launcher, key

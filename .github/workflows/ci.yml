@@ -25,5 +25,5 @@ jobs:
           python-version: "3.11"
       # the CPU build of torch first, so the project's dependencies do not pull a CUDA one
       - run: pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
-      - run: pip install -e ".[test]"
+      - run: pip install -e ".[test,loggers,launchers,ray]"
       - run: python -m pytest -q

@@ -30,14 +30,16 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
-from torchrl.envs import EnvBase, Transform
+from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import DDPGLoss
+from torchrl.record import VideoRecorder
+from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
-from cirl_trl.benchmark.episodes import INFRACTION_KINDS, run_episodes
+from cirl_trl.benchmark.episodes import INFRACTION_KINDS, episode_steps, run_episodes
 from cirl_trl.config import ConfigError, check_group, resolve_device
-from cirl_trl.envs.torchrl_env import plain_config
+from cirl_trl.envs.torchrl_env import TownBatchEnv, plain_config
 from cirl_trl.guards import FiniteActions, FiniteGuard, gradient_norm
 from cirl_trl.imitation.checkpoint import describe_transform, read_checkpoint, save_checkpoint
 from cirl_trl.loggers import make_logger
@@ -129,6 +131,28 @@ class _Evaluator:
             if self.town:
                 return self._town(actor, ev, seed)
             return self._gym(actor, ev, seed)
+
+    def video(self, logger: Logger, frames: int, seed: int) -> None:
+        """One episode of the first evaluation route, through torchrl's ``VideoRecorder``
+        to ``logger`` (``eval/video`` at step ``frames``); towns only."""
+        if not self.town:
+            return
+        ev = self.cfg.rl.eval
+        on_cpu = next(self.nets.critic.parameters()).device.type == "cpu"
+        actor = self.nets.actor if on_cpu else copy.deepcopy(self.nets.actor).cpu()
+        config = {**plain_config(self.env_cfg["base_env"]["config"]), "town": "town1",
+                  "task": ev.tasks[0], "pose_index": ev.poses[0], "weather": ev.weather,
+                  "terminate_on_collision": False}
+        recorder = VideoRecorder(logger, tag="eval/video", in_keys=["image"],
+                                 skip=ev.video_frame_every)
+        env = TransformedEnv(TownBatchEnv(config, num_envs=1), Compose(
+            recorder, *eval_transforms(self.env_cfg, self.nets)))
+        env.set_seed(seed)
+        with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+            steps = episode_steps(env.reset())
+            env.rollout(steps, actor, break_when_any_done=True)
+        recorder.dump(step=frames)
+        env.close()
 
     def _town(self, actor: TensorDictModuleBase, ev: DictConfig, seed: int
               ) -> dict[str, float]:
@@ -323,6 +347,8 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                     for key, value in {**metrics, **_time_metrics(timings, frames_this_run,
                                                                    updates_this_run)}.items():
                         logger.log_scalar(key, value, step=frames)
+                    if rl["eval"]["video"]:
+                        evaluator.video(logger, frames, rl["seed"])
                     bar.set_postfix({k.split("/")[-1]: round(v, 3) for k, v in metrics.items()
                                      if k in ("eval/success_rate", "eval/mean_return")})
                     next_eval += rl["eval"]["every_frames"]

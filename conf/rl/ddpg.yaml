@@ -63,3 +63,6 @@ eval:
   tasks: [straight, one_turn]
   weather: ClearNoon
   episodes: 10                # gym envs: episodes per evaluation
+  video: false                # towns: one episode of the first route per evaluation, through
+                              # torchrl's VideoRecorder to the logger (eval/video)
+  video_frame_every: 2        # one frame in this many steps

@@ -1,5 +1,5 @@
 # @package hydra.launcher
-# Sweeps on a Ray cluster (hydra-ray-launcher): -m ... hydra/launcher=ray
+# Sweeps on a Ray cluster (hydra-ray-launcher): -m ... hydra/launcher=ray_cluster
 # ray.init.address: null starts a local cluster; "auto" joins the one this node belongs to.
 defaults:
   - ray
