@@ -79,3 +79,26 @@ def test_a_batch_the_collectors_cannot_share_is_refused():
     with pytest.raises(ConfigError, match="num_collectors=3 must divide the 40 frames"):
         make_collector({**RAY, "num_collectors": 3}, _make_env(), _make_env(), policy, 40, 120,
                        torch.device("cpu"), 0)
+
+
+@pytest.mark.slow
+def test_the_rl_stage_trains_through_ray_collectors(tmp_path):
+    ray = pytest.importorskip("ray")
+    import torchrl.trainers.algorithms.configs  # noqa: F401  torchrl's config nodes
+    from hydra import compose, initialize
+
+    from cirl_trl.reinforcement import train_ddpg
+
+    with initialize(config_path="../conf", version_base="1.3"):
+        cfg = compose("train_rl", overrides=[
+            "env=gymnasium", "env.id=Pendulum-v1", "model=mlp", "init=scratch",
+            "rl.workers=1", "rl.steps_per_batch=50", "rl.updates_per_frame=1",
+            "rl.replay_buffer.batch_size=64", "rl.critic_warmup_frames=0",
+            "rl.warmup_frames=100", "rl.total_frames=400", "rl.eval.every_frames=400",
+            "rl.eval.episodes=1", "collector=ray", "collector.num_collectors=2"])
+    try:
+        summary = train_ddpg(cfg, tmp_path, progress=False)
+    finally:
+        ray.shutdown()
+    assert summary["frames"] == 400 and summary["updates"] == 300
+    assert summary["history"][-1]["frames"] == 400
