@@ -256,3 +256,21 @@ def test_each_launcher_config_composes_with_its_plugin(launcher, plugin, target)
         for key in ("partition", "timeout_min", "cpus_per_task", "gpus_per_node", "mem_gb",
                     "array_parallelism"):
             assert key in cfg.hydra.launcher, key
+
+
+def test_an_unknown_launcher_lists_the_valid_ones():
+    import torchrl.trainers.algorithms.configs  # noqa: F401  torchrl's config nodes
+    from hydra import compose, initialize
+
+    with initialize(config_path="../conf", version_base="1.3"), pytest.raises(
+            Exception, match=r"(?s)Could not find 'hydra/launcher/pbs'.*local.*slurm"):
+        compose("train_rl", overrides=["hydra/launcher=pbs"], return_hydra_config=True)
+
+
+def test_help_shows_the_project_groups_and_the_config():
+    result = subprocess.run([sys.executable, "recipes/evaluate.py", "--help"], cwd=ROOT,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    for text in ("== The project's config groups", "logger", "collector", "hydra/launcher",
+                 "== This recipe's config ==", "conditions:"):
+        assert text in result.stdout, text
