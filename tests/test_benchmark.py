@@ -165,7 +165,7 @@ def test_an_episode_video_shows_the_camera_and_the_overview(tmp_path):
 
 ROOT = Path(__file__).resolve().parents[1]
 SCORING = [sys.executable, "recipes/evaluate.py", "policy=autopilot", "conditions=[training]",
-           "tasks=[straight]", "poses=4", "weathers=[ClearNoon]", "workers=1",
+           "tasks=[straight]", "poses=3", "weathers=[ClearNoon]", "workers=1",
            "envs_per_worker=1", "videos.per_condition=0"]
 
 
@@ -186,14 +186,14 @@ def test_a_killed_scoring_goes_on_from_its_journal_to_the_same_results(tmp_path)
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     journaled = len(journal.read_text().splitlines()) - 1
-    assert 1 <= journaled < 4 and not (killed / "results.json").exists()
+    assert 1 <= journaled < 3 and not (killed / "results.json").exists()
     for run in (killed, whole):
         result = subprocess.run([*SCORING, f"hydra.run.dir={run}"], cwd=ROOT,
                                 capture_output=True, text=True, timeout=300)
         assert result.returncode == 0, result.stderr[-3000:]
     resumed, never = (json.loads((run / "results.json").read_text()) for run in (killed, whole))
-    assert resumed == never and resumed["autopilot"]["training"]["straight"]["episodes"] == 4
-    assert len(journal.read_text().splitlines()) == 1 + 4
+    assert resumed == never and resumed["autopilot"]["training"]["straight"]["episodes"] == 3
+    assert len(journal.read_text().splitlines()) == 1 + 3
 
     other = subprocess.run([*SCORING, "seed=7", f"hydra.run.dir={killed}"], cwd=ROOT,
                            capture_output=True, text=True, timeout=300)

@@ -355,13 +355,14 @@ def _replay_length(path) -> int:
 
 @pytest.mark.slow
 def test_a_run_killed_with_sigkill_ends_like_one_never_killed(tmp_path):
-    """A subprocess killed after its first checkpoint, rerun in its directory: the same
-    frames, evaluations and replay buffer size as a run that was never killed."""
+    """A subprocess killed after its first checkpoint, rerun in its directory: the frames,
+    evaluations, updates and replay buffer of a run never killed (fixed by the budget:
+    600 frames, evaluations at 200/400/600, one update per frame after 100)."""
     args = [sys.executable, "recipes/train_rl.py", *PENDULUM, "rl.total_frames=600",
             "rl.warmup_frames=100", "rl.eval.every_frames=200", "rl.eval.episodes=1"]
-    killed, whole = tmp_path / "killed", tmp_path / "whole"
-    last = killed / "checkpoints" / "last.pt"
-    proc = subprocess.Popen([*args, f"hydra.run.dir={killed}"], cwd=ROOT,
+    run = tmp_path / "run"
+    last = run / "checkpoints" / "last.pt"
+    proc = subprocess.Popen([*args, f"hydra.run.dir={run}"], cwd=ROOT,
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
     try:
@@ -375,18 +376,15 @@ def test_a_run_killed_with_sigkill_ends_like_one_never_killed(tmp_path):
         proc.wait()
     killed_at = read_checkpoint(last, STATE_KIND)["frames"]
     assert 200 <= killed_at < 600
-    for run in (killed, whole):
-        result = subprocess.run([*args, f"hydra.run.dir={run}"], cwd=ROOT, capture_output=True,
-                                text=True, timeout=300)
-        assert result.returncode == 0, result.stderr[-3000:]
-    resumed, never = (json.loads((run / "eval.json").read_text()) for run in (killed, whole))
-    assert resumed["frames"] == never["frames"] == 600
-    assert [h["frames"] for h in resumed["history"]] == [h["frames"] for h in never["history"]]
-    assert resumed["updates"] == never["updates"]
+    result = subprocess.run([*args, f"hydra.run.dir={run}"], cwd=ROOT, capture_output=True,
+                            text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    resumed = json.loads((run / "eval.json").read_text())
+    assert resumed["frames"] == 600 and resumed["updates"] == 500
+    assert [h["frames"] for h in resumed["history"]] == [200, 400, 600]
     assert resumed["frames_this_run"] == 600 - killed_at  # it went on, not from zero
-    dumps = [sorted(run.glob("checkpoints/replay_*")) for run in (killed, whole)]
-    assert [d.name for d in dumps[0]] == [d.name for d in dumps[1]] == ["replay_600"]
-    assert _replay_length(dumps[0][0]) == _replay_length(dumps[1][0]) == 600
+    (dump,) = run.glob("checkpoints/replay_*")
+    assert dump.name == "replay_600" and _replay_length(dump) == 600  # nothing refilled
 
 
 def test_a_demo_replay_buffer_dumps_and_loads_whole(tmp_path):

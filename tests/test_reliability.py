@@ -379,12 +379,12 @@ def test_the_same_seed_scores_the_same_bit_for_bit():
     torch.manual_seed(0)
     policy = make_actor(build_actor(SMALL).eval())
     traffic = {"town": "town1", "vehicles": 10, "pedestrians": 20}  # the random parts
-    args = (policy, traffic, ["training"], ["straight", "one_turn"], 1,
+    args = (policy, traffic, ["training"], ["one_turn"], 2,
             [instantiate(ENV.transforms[k]) for k in ("image", "crop")], False, False, 2, 1, 3)
     first = evaluate(*args, weathers=["HardRainNoon"])
     second = evaluate(*args, weathers=["HardRainNoon"])
     assert json.dumps(first, sort_keys=True) == json.dumps(second, sort_keys=True)
-    assert first["training"]["straight"]["episodes"] == 1
+    assert first["training"]["one_turn"]["episodes"] == 2
 
 
 # --- kills ------------------------------------------------------------------------------------
