@@ -359,8 +359,9 @@ def check_group(values: Mapping[str, Any] | DictConfig, name: str, prefix: str) 
     schema = SCHEMAS[name]
     try:
         typed = OmegaConf.merge(OmegaConf.structured(schema), _pick(values, schema))
-        for missing in sorted(OmegaConf.missing_keys(typed)):
-            raise ConfigError(f"{prefix}{missing} is missing")
+        missing = sorted(OmegaConf.missing_keys(typed))
+        if missing:
+            raise ConfigError(f"{prefix}{missing[0]} is missing")
     except OmegaConfBaseException as err:
         value = getattr(err, "value", None)
         reason = str(err.msg).splitlines()[0] if getattr(err, "msg", None) else str(err)
@@ -407,13 +408,12 @@ def _is_town(cfg: DictConfig) -> bool:
     return env is not None and "town" in env.get("base_env", {}).get("config", {})
 
 
-def _check_lists(cfg: DictConfig, prefix: str = "") -> None:
+def _check_lists(cfg: DictConfig) -> None:
     """The top-level training weathers and tasks of the RL recipe."""
     for name, valid in (("weathers", WEATHER_NAMES), ("tasks", TASK_NAMES)):
         value = cfg.get(name)
         if value is not None and not each_of(valid).test(list(value)):
-            raise ConfigError(f"{prefix}{name}={list(value)!r}: must be "
-                              f"{each_of(valid).text}")
+            raise ConfigError(f"{name}={list(value)!r}: must be {each_of(valid).text}")
 
 
 RECIPE_CHECKS = ("collect_demos", "train_il", "train_rl", "evaluate", "fuzz_env")

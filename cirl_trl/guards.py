@@ -40,11 +40,14 @@ class FiniteGuard:
         self._in_a_row = 0
 
     def ok(self, step: int, terms: Mapping[str, torch.Tensor]) -> bool:
-        """True where every term is finite; False where this batch is to be skipped."""
-        bad = [name for name, value in terms.items() if not bool(torch.isfinite(value).all())]
-        if not bad:
+        """True where every term (a scalar tensor) is finite; False where this batch is to
+        be skipped."""
+        # one check of them all (each check waits for the value); names only on trouble
+        if bool(torch.isfinite(torch.stack([v.detach().reshape(()) for v in terms.values()]))
+                .all()):
             self._in_a_row = 0
             return True
+        bad = [name for name, value in terms.items() if not bool(torch.isfinite(value).all())]
         message = f"{self.stage} step {step}: {', '.join(bad)} is not finite"
         if self.policy == "stop":
             raise NumericalError(f"{message}; the run stopped (nonfinite=skip skips such "

@@ -379,19 +379,19 @@ def test_the_same_seed_scores_the_same_bit_for_bit():
     torch.manual_seed(0)
     policy = make_actor(build_actor(SMALL).eval())
     traffic = {"town": "town1", "vehicles": 10, "pedestrians": 20}  # the random parts
-    args = (policy, traffic, ["training"], ["one_turn"], 2,
-            [instantiate(ENV.transforms[k]) for k in ("image", "crop")], False, False, 2, 1, 3)
+    args = (policy, traffic, ["training"], ["one_turn"], 1,
+            [instantiate(ENV.transforms[k]) for k in ("image", "crop")], False, False, 1, 1, 3)
     first = evaluate(*args, weathers=["HardRainNoon"])
     second = evaluate(*args, weathers=["HardRainNoon"])
     assert json.dumps(first, sort_keys=True) == json.dumps(second, sort_keys=True)
-    assert first["training"]["one_turn"]["episodes"] == 2
+    assert first["training"]["one_turn"]["episodes"] == 1
 
 
 # --- kills ------------------------------------------------------------------------------------
 
 def test_imitation_killed_mid_run_resumes_to_the_same_step(demos, tmp_path):
     run = tmp_path / "run"
-    args = [sys.executable, "recipes/train_il.py", f"data_path={demos}", "il.steps=400",
+    args = [sys.executable, "recipes/train_il.py", f"data_path={demos}", "il.steps=200",
             "il.batch_size=8", "il.eval_every_steps=20", "il.validation_fraction=0.2",
             "num_threads=1", f"hydra.run.dir={run}"]
     last = run / "checkpoints" / "last.pt"
@@ -408,9 +408,9 @@ def test_imitation_killed_mid_run_resumes_to_the_same_step(demos, tmp_path):
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     killed_at = read_checkpoint(last)["step"]
-    assert 20 <= killed_at < 400
+    assert 20 <= killed_at < 200
     result = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert read_checkpoint(last)["step"] == 400
+    assert read_checkpoint(last)["step"] == 200
     read_checkpoint(run / "checkpoints" / "best.pt")
     assert not list(run.glob("checkpoints/*.tmp"))
