@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import torch
+from _kill import kill_when
 from PIL import Image
 from tensordict.nn import TensorDictModule
 
@@ -173,18 +171,9 @@ SCORING = [sys.executable, "recipes/evaluate.py", "policy=autopilot", "condition
 def test_a_killed_scoring_goes_on_from_its_journal_to_the_same_results(tmp_path):
     killed, whole = tmp_path / "killed", tmp_path / "whole"
     journal = killed / "episodes.jsonl"
-    proc = subprocess.Popen([*SCORING, f"hydra.run.dir={killed}"], cwd=ROOT,
-                            start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
-    try:
-        deadline = time.monotonic() + 180
-        while not journal.exists() or len(journal.read_text().splitlines()) < 2:
-            assert proc.poll() is None, proc.stderr.read().decode()[-3000:]
-            assert time.monotonic() < deadline, "no episode journaled within 180 s"
-            time.sleep(0.02)
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+    kill_when([*SCORING, f"hydra.run.dir={killed}"],
+              lambda: journal.exists() and len(journal.read_text().splitlines()) >= 2,
+              "journaled episode")
     journaled = len(journal.read_text().splitlines()) - 1
     assert 1 <= journaled < 3 and not (killed / "results.json").exists()
     for run in (killed, whole):

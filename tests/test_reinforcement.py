@@ -5,16 +5,14 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import torch
 import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
+from _kill import kill_when
 from hydra import compose, initialize
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
@@ -362,18 +360,7 @@ def test_a_run_killed_with_sigkill_ends_like_one_never_killed(tmp_path):
             "rl.warmup_frames=100", "rl.eval.every_frames=200", "rl.eval.episodes=1"]
     run = tmp_path / "run"
     last = run / "checkpoints" / "last.pt"
-    proc = subprocess.Popen([*args, f"hydra.run.dir={run}"], cwd=ROOT,
-                            start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
-    try:
-        deadline = time.monotonic() + 180
-        while not last.exists():
-            assert proc.poll() is None, proc.stderr.read().decode()[-3000:]
-            assert time.monotonic() < deadline, "no checkpoint within 180 s"
-            time.sleep(0.02)
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+    kill_when([*args, f"hydra.run.dir={run}"], last.exists, "checkpoint")
     killed_at = read_checkpoint(last, STATE_KIND)["frames"]
     assert 200 <= killed_at < 600
     result = subprocess.run([*args, f"hydra.run.dir={run}"], cwd=ROOT, capture_output=True,

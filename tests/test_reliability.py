@@ -12,13 +12,13 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
+from _kill import kill_when
 from hydra import compose, initialize
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
@@ -395,18 +395,7 @@ def test_imitation_killed_mid_run_resumes_to_the_same_step(demos, tmp_path):
             "il.batch_size=8", "il.eval_every_steps=20", "il.validation_fraction=0.2",
             "num_threads=1", f"hydra.run.dir={run}"]
     last = run / "checkpoints" / "last.pt"
-    proc = subprocess.Popen(args, cwd=ROOT, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
-    try:
-        deadline = time.monotonic() + 180
-        while not last.exists():
-            assert proc.poll() is None, proc.stderr.read().decode()[-3000:]
-            assert time.monotonic() < deadline, "no checkpoint within 180 s"
-            time.sleep(0.02)
-        time.sleep(0.3)  # well into the next writes
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+    kill_when(args, last.exists, "checkpoint", settle_s=0.3)  # well into the next writes
     killed_at = read_checkpoint(last)["step"]
     assert 20 <= killed_at < 200
     result = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=300)
