@@ -340,7 +340,9 @@ def test_the_encoder_mode_decides_what_ddpg_trains(tmp_path, encoder):
     assert payload["method"] == "rl_scratch"
     torch.manual_seed(cfg.rl.seed)  # the run's initial weights, drawn the same way
     start = town_networks(SMALL, "scratch", encoder, [64]).net
-    assert not torch.equal(net.branches[0][0].weight, start.branches[0][0].weight)
+    # only the branches of the commands the sampled batches held get gradients
+    assert any(not torch.equal(branch[0].weight, first[0].weight)
+               for branch, first in zip(net.branches, start.branches))
     conv_moved = not torch.equal(net.image_conv[0].weight, start.image_conv[0].weight)
     assert conv_moved == (encoder == "finetune")
 
