@@ -4,7 +4,8 @@ defaults:
   - override hydra/help: cirl
   - _self_
 
-policy: autopilot           # autopilot, an imitation checkpoint (best.pt) or an RL actor.pt
+policy: autopilot           # autopilot | mp_oracle (MP's rules on true labels) | a checkpoint:
+                            # train_il's best.pt, an RL actor.pt, train_perception's perception.pt (mp)
 conditions: [training, new_town, new_weather, new_town_weather]
                             # or the paper's extras: new_path, new_town_path2, new_weather2,
                             # new_town_weather2 (its Table 3), weathers_town1, weathers_town2 (Table 4)

@@ -4,6 +4,8 @@
     python recipes/evaluate.py policy=runs/train_il/<run>/checkpoints/best.pt \\
         conditions=[training] tasks=[straight,one_turn]
     python recipes/evaluate.py policy=runs/train_rl/<run>/checkpoints/actor.pt nocrash=true
+    python recipes/evaluate.py policy=runs/train_perception/<run>/checkpoints/perception.pt  # MP
+    python recipes/evaluate.py policy=mp_oracle     # MP's rules on the renderer's true labels
     python recipes/evaluate.py policy=... tasks=[navigation,navigation_dynamic] \\
         conditions=[new_town_path2,new_town_weather2,new_path,new_weather2]   # Table 3
 """
@@ -11,45 +13,36 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from cirl_trl.benchmark import autopilot_policy, evaluate, results_markdown
+from cirl_trl.benchmark import evaluate, results_markdown
+from cirl_trl.benchmark.policies import NAMED_POLICIES, load_policy
 from cirl_trl.benchmark.videos import record_episode, video_episodes
 from cirl_trl.config import recipe
 from cirl_trl.data.demos import file_sha256
-from cirl_trl.imitation import CheckpointError, load_actor, preprocess_transforms
-from cirl_trl.models import make_actor
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 @recipe("evaluate")
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(1)
-    expert = cfg.policy == "autopilot"
-    if expert:
-        policy, transforms, method = autopilot_policy(), [], "autopilot"
-    else:
-        try:
-            net, payload = load_actor(hydra.utils.to_absolute_path(cfg.policy))
-        except CheckpointError as err:
-            sys.exit(f"policy={cfg.policy}: {err}; valid: autopilot, an imitation checkpoint "
-                     f"(train_il's best.pt) or an RL stage actor.pt")
-        # imitation checkpoints are "il"; the RL stage's actor.pt says cirl or rl_scratch
-        policy, method = make_actor(net), payload.get("method", "il")
-        transforms = preprocess_transforms(payload)
-        if transforms is None:  # an actor.pt written before checkpoints recorded it
-            transforms = [hydra.utils.instantiate(cfg.env.transforms[k])
-                          for k in ("image", "crop") if cfg.env.transforms.get(k) is not None]
     config = OmegaConf.to_container(cfg.env.base_env.config, resolve=True)
+    # an actor.pt written before checkpoints recorded its preprocessing uses the env's
+    fallback = [hydra.utils.instantiate(cfg.env.transforms[k])
+                for k in ("image", "crop") if cfg.env.transforms.get(k) is not None]
+    loaded = load_policy(hydra.utils.to_absolute_path(cfg.policy)
+                         if cfg.policy not in NAMED_POLICIES else cfg.policy, config, fallback)
+    policy, transforms, method, expert = (loaded.module, loaded.transforms, loaded.method,
+                                          loaded.expert)
+    config.update(loaded.env_config)
     weathers = None if cfg.weathers is None else list(cfg.weathers)
     run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
     # a rerun in the same run directory drives only the episodes not journaled yet
-    identity = {"policy": "autopilot" if expert else file_sha256(
+    identity = {"policy": cfg.policy if cfg.policy in NAMED_POLICIES else file_sha256(
         hydra.utils.to_absolute_path(cfg.policy)), "config": config}
     results = evaluate(policy, config, list(cfg.conditions), list(cfg.tasks), cfg.poses,
                        transforms, expert, cfg.nocrash, cfg.workers, cfg.envs_per_worker,

@@ -342,7 +342,7 @@ def test_the_encoder_mode_decides_what_ddpg_trains(tmp_path, encoder):
     start = town_networks(SMALL, "scratch", encoder, [64]).net
     # only the branches of the commands the sampled batches held get gradients
     assert any(not torch.equal(branch[0].weight, first[0].weight)
-               for branch, first in zip(net.branches, start.branches))
+               for branch, first in zip(net.branches, start.branches, strict=True))
     conv_moved = not torch.equal(net.image_conv[0].weight, start.image_conv[0].weight)
     assert conv_moved == (encoder == "finetune")
 

@@ -178,15 +178,21 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
 
 def _act(policy: TensorDictModuleBase, td: TensorDictBase, running: torch.Tensor
          ) -> TensorDictBase:
-    """The policy's action for the envs still driving; ended episodes are frozen and
-    ignore theirs, so the network skips them (a batch waits for its longest episode)."""
+    """The policy's outputs for the envs still driving; ended episodes are frozen and
+    ignore theirs, so the network skips them (a batch waits for its longest episode).
+    Every output is written back (a stateful policy's state as well as the action)."""
     if running.all():
         return policy(td)
     index = running.nonzero(as_tuple=True)
-    action = torch.zeros((*td.batch_size, ACTION_DIM))
+    td.set("action", torch.zeros((*td.batch_size, ACTION_DIM)))
     if index[0].numel():
-        action[index] = policy(td[index]).get("action")
-    td.set("action", action)
+        out = policy(td[index])
+        for key in policy.out_keys:
+            value = out.get(key)
+            full = (td.get(key) if key in td.keys(include_nested=True)
+                    else value.new_zeros((*td.batch_size, *value.shape[1:])))
+            full[index] = value
+            td.set(key, full)
     return td
 
 

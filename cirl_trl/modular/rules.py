@@ -41,13 +41,17 @@ DRIVABLE[[SemanticClass.ROAD, SemanticClass.JUNCTION, SemanticClass.LANE_MARKING
 HAZARD = np.zeros(len(SemanticClass), dtype=bool)
 HAZARD[[SemanticClass.VEHICLE, SemanticClass.PEDESTRIAN]] = True
 
-STATE_FIELDS = ("manoeuvre", "junction_m", "x_m", "y_m", "heading_rad", "previous_speed_ms",
-                "manoeuvre_steps")
+STATE_FIELDS = ("manoeuvre", "junction_m", "manoeuvre_steps", "x_m", "y_m", "heading_rad",
+                "previous_speed_ms", "origin_x_m", "origin_y_m", "origin_heading_rad",
+                "lane_x_m", "lane_y_m", "lane_heading_rad", "lane_weight")
 """The per-env state: the manoeuvre under way (a ``Command`` value, 0 for none), the
-distance to the junction when it began, the odometry pose in its frame, the speed one step
-ago and the steps spent in the manoeuvre."""
+distance to its junction when it began and the steps spent in it; the odometry pose
+(from where the drive began) and the speed one step ago; the manoeuvre frame's origin and
+heading in odometry; and the lane estimate, a point of its centre line beside the car and
+its direction, averaged over ``lane_weight`` steps (0: none yet)."""
 STATE_SIZE = len(STATE_FIELDS)
-_M, _JUNCTION, _X, _Y, _HEADING, _SPEED, _STEPS = range(STATE_SIZE)
+(_M, _JUNCTION, _STEPS, _X, _Y, _HEADING, _SPEED, _OX, _OY, _OH, _LANE_X, _LANE_Y, _LANE_H,
+ _LANE_W) = range(STATE_SIZE)
 
 HALF_WHEELBASE_M = EgoCar.LENGTH / 2
 """highway-env's bicycle model turns about the car's centre with this lever [m]."""
@@ -90,6 +94,11 @@ class RuleSettings:
     stop_distance_m: float = 7.0
     """Hazards this far ahead of the bumper stop the car, plus 1 s at the current speed [m]."""
     min_hazard_pixels: int = 2
+    lane_memory_steps: int = 20
+    """The lane estimate averages the measurements of at most this many steps."""
+    new_lane_rad: float = 0.25
+    new_lane_m: float = 1.5
+    """A measured lane this far off the estimate (direction, side) starts a new estimate."""
 
 
 @dataclass(frozen=True)
@@ -188,27 +197,32 @@ class RuleDriver:
         or None where too few rows show it.
 
         A row counts where the road under the ego column is as wide as a two-lane road
-        (a junction square or a side road is wider); the lane centre lies a fixed distance
+        (a junction square or a side road is wider) and crosses no junction pixel (a
+        corner's curve can look as wide as a road); the lane centre lies a fixed distance
         left of its right edge. Rows behind the car count too: the longer the baseline, the
         better the lane's direction is known. Rows from ``before_m`` on (a junction ahead)
         are left out.
         """
         s, g = self.settings, self.geometry
-        drivable = DRIVABLE[labels[self._lane_rows]]  # (rows, cols)
-        ahead, centres = [], []
-        for k in range(len(self._lane_rows)):
-            row = drivable[k]
-            if not row[self._ego_col] or (
-                    before_m is not None and self._lane_rows_ahead_m[k] > before_m - 1.0):
-                continue
-            right = np.flatnonzero(~row[self._ego_col:])
-            left = np.flatnonzero(~row[:self._ego_col][::-1])
-            if not len(right) or not len(left):
-                continue
-            width_m = (right[0] + left[0]) * g.m_per_px
-            if abs(width_m - ROAD_WIDTH_M) <= s.road_width_tolerance_m:
-                ahead.append(self._lane_rows_ahead_m[k])
-                centres.append(right[0] * g.m_per_px - s.edge_to_lane_centre_m)
+        rows = labels[self._lane_rows]
+        drivable = DRIVABLE[rows]  # (rows, cols)
+        right_side = ~drivable[:, self._ego_col:]
+        left_side = ~drivable[:, :self._ego_col][:, ::-1]
+        # the first non-road pixel on each side; rows open to the image's border drop out
+        right_px, left_px = right_side.argmax(axis=1), left_side.argmax(axis=1)
+        width_m = (right_px + left_px) * g.m_per_px
+        # junction pixels on the row's road: it crosses a junction, not a plain road
+        junction = np.cumsum(rows == SemanticClass.JUNCTION, axis=1)
+        index = np.arange(len(rows))
+        first = np.clip(self._ego_col - left_px, 0, g.width_px - 1)
+        last = np.clip(self._ego_col + right_px - 1, 0, g.width_px - 1)
+        crossing = junction[index, last] - junction[index, first] > 0
+        keep = (drivable[:, self._ego_col] & right_side.any(axis=1) & left_side.any(axis=1)
+                & (np.abs(width_m - ROAD_WIDTH_M) <= s.road_width_tolerance_m) & ~crossing)
+        if before_m is not None:
+            keep &= self._lane_rows_ahead_m <= before_m - 1.0
+        ahead = self._lane_rows_ahead_m[keep]
+        centres = right_px[keep] * g.m_per_px - s.edge_to_lane_centre_m
         if len(ahead) < s.min_lane_rows:
             return None
         slope, offset = np.polyfit(ahead, centres, 1)
@@ -261,6 +275,52 @@ class RuleDriver:
         ok = g.inside(row, col)
         return int(HAZARD[labels[row[ok], col[ok]]].sum()) >= s.min_hazard_pixels
 
+    # -- the lane estimate ------------------------------------------------------------------
+    def _update_lane(self, state: np.ndarray, line: tuple[float, float] | None) -> None:
+        """Average the measured lane into the estimate, kept in the odometry frame where a
+        straight lane stays put: the noise of single label maps averages out."""
+        if line is None:
+            return
+        s = self.settings
+        offset, slope = line
+        x, y, heading = state[_X], state[_Y], state[_HEADING]
+        measured_h = heading + math.atan(slope)
+        # the lane's point beside the car, ``offset`` to its right
+        px, py = x - offset * math.sin(heading), y + offset * math.cos(heading)
+        if state[_LANE_W] > 0:
+            lane_h = state[_LANE_H]
+            right = np.array([-math.sin(lane_h), math.cos(lane_h)])
+            beside = self._foot(state)  # the estimate's point beside the car
+            side_m = float(np.dot(np.array([px, py]) - beside, right))
+            turned = abs(_wrap(measured_h - lane_h)) > s.new_lane_rad
+            if not turned and abs(side_m) <= s.new_lane_m:
+                weight = min(state[_LANE_W] + 1, s.lane_memory_steps)
+                state[_LANE_X], state[_LANE_Y] = beside + side_m / weight * right
+                state[_LANE_H] = lane_h + _wrap(measured_h - lane_h) / weight
+                state[_LANE_W] = weight
+                return
+        state[_LANE_X], state[_LANE_Y], state[_LANE_H], state[_LANE_W] = px, py, measured_h, 1
+
+    @staticmethod
+    def _foot(state: np.ndarray) -> np.ndarray:
+        """The point of the estimated lane nearest the car (odometry frame)."""
+        lane = np.array([state[_LANE_X], state[_LANE_Y]])
+        along = np.array([math.cos(state[_LANE_H]), math.sin(state[_LANE_H])])
+        return lane + np.dot(np.array([state[_X], state[_Y]]) - lane, along) * along
+
+    @classmethod
+    def _lane_in_car_frame(cls, state: np.ndarray) -> tuple[float, float] | None:
+        """The estimated lane as ``(offset, slope)`` in the car frame, None before any."""
+        if state[_LANE_W] == 0:
+            return None
+        lane_h = state[_LANE_H]
+        relative = _wrap(lane_h - state[_HEADING])
+        if abs(relative) >= math.pi / 3:  # the lane is across the car: no line to follow
+            return None
+        right = np.array([-math.sin(lane_h), math.cos(lane_h)])
+        side_m = float(np.dot(cls._foot(state) - np.array([state[_X], state[_Y]]), right))
+        return side_m / math.cos(relative), math.tan(relative)
+
     # -- one step ------------------------------------------------------------------------------
     def act(self, labels: np.ndarray, speed_kmh: float, command: int, last_steer: float,
             state: np.ndarray) -> np.ndarray:
@@ -270,7 +330,8 @@ class RuleDriver:
         _advance_odometry(state, last_steer, self.dt_s)
         state[_SPEED] = speed_ms
         junction = self.junction_distance(labels, None)
-        line = self.lane_line(labels, junction)
+        self._update_lane(state, self.lane_line(labels, junction))
+        line = self._lane_in_car_frame(state)
         if line is not None:
             junction = self.junction_distance(labels, line)
         if state[_M] == 0 and junction is not None and junction <= s.commit_m and line:
@@ -305,21 +366,22 @@ class RuleDriver:
             exits = self.exits(labels, junction_m, line)
             kind = next((k for k in (Command.STRAIGHT, Command.TURN_RIGHT, Command.TURN_LEFT)
                          if exits[k]), Command.STRAIGHT)
-        offset, slope = line
-        # the manoeuvre frame: on the lane centre beside the car, along the lane
-        heading = -math.atan(slope)
         state[_M], state[_JUNCTION], state[_STEPS] = kind, junction_m, 0
-        state[_X], state[_Y], state[_HEADING] = 0.0, -offset * math.cos(heading), heading
+        # the manoeuvre frame: on the lane centre beside the car, along the lane
+        state[_OX], state[_OY] = self._foot(state)
+        state[_OH] = state[_LANE_H]
 
     def _follow_manoeuvre(self, state: np.ndarray) -> tuple[float, np.ndarray, bool]:
-        """Pure pursuit along the manoeuvre's path: the steer, the path in the car frame,
-        and whether the manoeuvre is over."""
+        """Pure pursuit along the manoeuvre's path: the steer, the path ahead in the car
+        frame, and whether the manoeuvre is over."""
         s = self.settings
         kind = int(state[_M])
         path = manoeuvre_path(kind, float(state[_JUNCTION]))
-        x, y, heading = state[_X], state[_Y], state[_HEADING]
-        c, sn = math.cos(heading), math.sin(heading)
-        rel = path - np.array([x, y])
+        oc, osn = math.cos(state[_OH]), math.sin(state[_OH])
+        odometry = np.stack([state[_OX] + path[:, 0] * oc - path[:, 1] * osn,
+                             state[_OY] + path[:, 0] * osn + path[:, 1] * oc], axis=1)
+        c, sn = math.cos(state[_HEADING]), math.sin(state[_HEADING])
+        rel = odometry - np.array([state[_X], state[_Y]])
         path_car = np.stack([rel[:, 0] * c + rel[:, 1] * sn, -rel[:, 0] * sn + rel[:, 1] * c],
                             axis=1)
         nearest = int(np.argmin(np.linalg.norm(rel, axis=1)))
@@ -330,3 +392,7 @@ class RuleDriver:
         far = np.flatnonzero(np.linalg.norm(ahead, axis=1) >= s.lookahead_m)
         target = ahead[far[0]] if len(far) else ahead[-1]
         return _steer_towards(float(target[0]), float(target[1])), ahead, done
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi

@@ -1,0 +1,79 @@
+"""What ``policy=...`` names: the autopilot, the rules on true labels, or a checkpoint.
+
+A checkpoint says what it holds: an actor (imitation ``il``, or an RL stage's ``cirl``,
+``rl_scratch``, ``rl_a3c``) or a perception net (the modular pipeline, ``mp``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import Transform
+
+from cirl_trl.benchmark.episodes import autopilot_policy
+from cirl_trl.imitation.checkpoint import CheckpointError, load_actor, preprocess_transforms
+from cirl_trl.models import make_actor
+from cirl_trl.modular.policy import ModularPolicy
+from cirl_trl.modular.segmentation import PERCEPTION_KIND, load_perception
+
+NAMED_POLICIES = ("autopilot", "mp_oracle")
+"""Policies named by a word; any other ``policy=`` value is a checkpoint file."""
+
+
+@dataclass
+class LoadedPolicy:
+    """A policy ready for the suite, with what its episodes need."""
+
+    module: TensorDictModuleBase
+    method: str
+    """The row it scores as in results.json."""
+    transforms: list[Transform] = field(default_factory=list)
+    """The image preprocessing it was trained with."""
+    expert: bool = False
+    """The episodes run ``ExpertTownEnv`` (the autopilot acts with its expert action)."""
+    env_config: dict[str, Any] = field(default_factory=dict)
+    """Env config entries it needs (``labels`` for the rules on true labels)."""
+
+
+def _kind(path: Path) -> str | None:
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # read_checkpoint reports a damaged file properly
+        return None
+    return payload.get("kind") if isinstance(payload, dict) else None
+
+
+def load_policy(spec: str | Path, env_config: Mapping[str, Any],
+                fallback_transforms: list[Transform] | None = None) -> LoadedPolicy:
+    """The policy ``spec`` names, for towns of ``env_config`` (its camera).
+
+    ``fallback_transforms``: for an actor checkpoint written before checkpoints recorded
+    their preprocessing. Raises CheckpointError naming the file and what is valid.
+    """
+    camera = env_config["camera"]
+    if spec == "autopilot":
+        return LoadedPolicy(autopilot_policy(), "autopilot", expert=True)
+    if spec == "mp_oracle":
+        return LoadedPolicy(ModularPolicy(camera), "mp_oracle", env_config={"labels": True})
+    path = Path(spec)
+    valid = (f"valid: {', '.join(NAMED_POLICIES)}, an imitation checkpoint (train_il's "
+             "best.pt), an RL actor.pt (train_rl, train_a2c) or a perception.pt "
+             "(train_perception)")
+    if not path.is_file():
+        raise CheckpointError(f"policy={spec}: no such file; {valid}")
+    try:
+        if _kind(path) == PERCEPTION_KIND:
+            net, _ = load_perception(path)
+            return LoadedPolicy(ModularPolicy(camera, net), "mp")
+        net, payload = load_actor(path)
+    except CheckpointError as err:
+        raise CheckpointError(f"policy={spec}: {err}; {valid}") from None
+    transforms = preprocess_transforms(payload)
+    # imitation checkpoints are "il"; the RL stages' actor.pt say which row they are
+    return LoadedPolicy(make_actor(net), payload.get("method", "il"),
+                        transforms if transforms is not None else list(fallback_transforms or []))

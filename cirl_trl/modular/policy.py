@@ -1,0 +1,65 @@
+"""The modular pipeline as a torchrl policy: segmentation, then the rules.
+
+``ModularPolicy`` reads what the other policies read (the camera ``image``, ``speed`` and
+``command``) plus ``steer``, the steering it applied last step (the car's own odometry),
+and carries the rules' state in ``mp_state`` from step to step. With a segmentation net
+the labels are predicted from the image (the MP baseline, ``method=mp``); without one it
+reads the renderer's ``labels`` (an env with ``labels: true``): the rules on perfect
+perception, which tells the rules' failures from perception's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from cirl_trl.modular.rules import (
+    CameraGeometry,
+    RuleDriver,
+    RuleSettings,
+    initial_state,
+)
+from cirl_trl.modular.segmentation import SegmentationNet, predict_labels
+
+STATE_KEY = "mp_state"
+
+
+class ModularPolicy(TensorDictModuleBase):
+    """Perception (``net``, or the renderer's labels if None) followed by ``RuleDriver``."""
+
+    def __init__(self, camera: Mapping[str, Any], net: SegmentationNet | None = None,
+                 settings: RuleSettings | None = None, dt_s: float = 0.1) -> None:
+        super().__init__()
+        geometry = CameraGeometry(int(camera["height_px"]), int(camera["width_px"]),
+                                  float(camera["m_per_px"]), float(camera["ego_row_fraction"]))
+        self.driver = RuleDriver(geometry, settings, dt_s)
+        self.net = net
+        self.in_keys = ["image" if net is not None else "labels", "speed", "command", "steer"]
+        self.out_keys = ["action", STATE_KEY]
+
+    def labels(self, td: TensorDictBase) -> np.ndarray:
+        """The label map of every env: (n, H, W) ints."""
+        if self.net is None:
+            return td.get("labels").cpu().numpy()
+        return predict_labels(self.net, td.get("image").cpu()).numpy()
+
+    @torch.no_grad()
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        n = td.batch_size[0] if td.batch_dims else 1
+        flat = td.reshape(n)
+        labels = self.labels(flat)
+        state = (flat.get(STATE_KEY).cpu().numpy().copy() if STATE_KEY in flat
+                 else initial_state(n))
+        speed = flat.get("speed").reshape(n).cpu().numpy()
+        command = flat.get("command").reshape(n).cpu().numpy()
+        steer = flat.get("steer").reshape(n).cpu().numpy()
+        actions = np.stack([self.driver.act(labels[k], float(speed[k]), int(command[k]),
+                                            float(steer[k]), state[k]) for k in range(n)])
+        td.set("action", torch.from_numpy(actions).reshape(*td.batch_size, 3))
+        td.set(STATE_KEY, torch.from_numpy(state).reshape(*td.batch_size, -1))
+        return td
