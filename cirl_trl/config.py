@@ -115,6 +115,7 @@ class TownSchema:
     terminate_on_collision: bool = key()
     vehicles: int | None = key(optional(COUNT))
     pedestrians: int | None = key(optional(COUNT))
+    labels: bool = key()
     camera: CameraSchema = group(CameraSchema)
 
 
@@ -278,6 +279,71 @@ class RLSchema:
     eval: RLEvalSchema = group(RLEvalSchema)
 
 
+@dataclass
+class ValueEstimatorSchema:
+    gamma: float = key(PROBABILITY)
+    lmbda: float = key(within(0.0, 1.0))
+
+
+@dataclass
+class A2CLossSchema:
+    entropy_coeff: float = key(COUNT)
+    critic_coeff: float = key(above(0.0))
+
+
+@dataclass
+class A2CSchema:
+    """``a2c``: the A2C ("RL (A3C)") baseline (torchrl's nodes checked for the keys used)."""
+
+    total_frames: int = key(POSITIVE)
+    workers: int = key(POSITIVE)
+    envs_per_worker: int = key(POSITIVE)
+    steps_per_batch: int = key(POSITIVE)
+    seed: int = key()
+    init_std: list[float] = key(each(above(0.0)))
+    min_std: float = key(above(0.0))
+    value_cells: list[int] = key(each(POSITIVE))
+    max_grad_norm: float = key(above(0.0))
+    lr_decay: str = key(one_of(("linear", "none")))
+    nonfinite: str = key(one_of(("stop", "skip")))
+    loss: A2CLossSchema = group(A2CLossSchema)
+    value_estimator: ValueEstimatorSchema = group(ValueEstimatorSchema)
+    optimizer: OptimizerSchema = group(OptimizerSchema)
+    eval: RLEvalSchema = group(RLEvalSchema)
+
+
+# -- modular pipeline (MP) -------------------------------------------------------------
+@dataclass
+class SegmentationModelSchema:
+    channels: list[int] = key(Allowed(lambda v: len(v) >= 2 and all(POSITIVE.test(c) for c in v),
+                                      "a list of at least two widths >= 1"))
+
+
+@dataclass
+class PerceptionSchema:
+    """``conf/train_perception.yaml``."""
+
+    frames: int = key(POSITIVE)
+    every_k: int = key(POSITIVE)
+    tasks: list[str] = key(each_of(TASK_NAMES))
+    eval_frames: int = key(POSITIVE)
+    workers: int = key(POSITIVE)
+    envs_per_worker: int = key(POSITIVE)
+    perturbation: PerturbationSchema = group(PerturbationSchema)
+    model: SegmentationModelSchema = group(SegmentationModelSchema)
+    steps: int = key(POSITIVE)
+    batch_size: int = key(POSITIVE)
+    lr: float = key(above(0.0))
+    warmup_steps: int = key(POSITIVE)
+    weight_decay: float = key(COUNT)
+    class_weight_power: float = key(within(0.0, 2.0))
+    augment: AugmentSchema = group(AugmentSchema)
+    eval_every_steps: int = key(POSITIVE)
+    log_every_steps: int = key(POSITIVE)
+    nonfinite: str = key(one_of(("stop", "skip")))
+    seed: int = key()
+
+
 # -- benchmark ---------------------------------------------------------------------------
 @dataclass
 class VideosSchema:
@@ -317,7 +383,8 @@ class FuzzSchema:
 
 SCHEMAS: dict[str, type] = {
     "town": TownSchema, "crop": CropSchema, "collect_demos": CollectDemosSchema,
-    "il": ILSchema, "rl": RLSchema, "evaluate": EvaluateSchema, "fuzz_env": FuzzSchema,
+    "il": ILSchema, "rl": RLSchema, "a2c": A2CSchema, "evaluate": EvaluateSchema,
+    "fuzz_env": FuzzSchema, "train_perception": PerceptionSchema,
 }
 for _name, _schema in SCHEMAS.items():
     ConfigStore.instance().store(group="schema", name=_name, node=_schema)
@@ -416,7 +483,15 @@ def _check_lists(cfg: DictConfig) -> None:
             raise ConfigError(f"{name}={list(value)!r}: must be {each_of(valid).text}")
 
 
-RECIPE_CHECKS = ("collect_demos", "train_il", "train_rl", "evaluate", "fuzz_env")
+def _check_collector(cfg: DictConfig) -> None:
+    backend = cfg.get("collector", {}).get("backend")
+    if backend not in ("local", "ray"):
+        raise ConfigError(f"collector.backend={backend!r}: must be one of local, ray "
+                          "(collector=local or collector=ray)")
+
+
+RECIPE_CHECKS = ("collect_demos", "train_il", "train_rl", "train_a2c", "evaluate", "fuzz_env",
+                 "train_perception")
 
 
 DEVICE = Allowed(lambda v: isinstance(v, str) and (v in ("auto", "cpu", "cuda") or (
@@ -441,18 +516,20 @@ def check_config(cfg: DictConfig, recipe: str) -> None:
     """Check the composed config of ``recipe`` (``train_rl``, ``evaluate``, ...) before
     anything is built; raises ConfigError naming the key, its value and what is allowed."""
     town = _is_town(cfg)
-    if recipe in ("collect_demos", "evaluate", "fuzz_env"):
+    if recipe in ("collect_demos", "evaluate", "fuzz_env", "train_perception"):
         check_group(cfg, recipe, "")
     elif recipe == "train_il":
         check_group(cfg.il, "il", "il.")
     elif recipe == "train_rl":
         check_group(cfg.rl, "rl", "rl.")
-        backend = cfg.get("collector", {}).get("backend")
-        if backend not in ("local", "ray"):
-            raise ConfigError(f"collector.backend={backend!r}: must be one of local, ray "
-                              "(collector=local or collector=ray)")
+        _check_collector(cfg)
         if cfg.init not in ("il", "scratch"):
             raise ConfigError(f"init={cfg.init!r}: must be one of il, scratch")
+        if town:
+            _check_lists(cfg)
+    elif recipe == "train_a2c":
+        check_group(cfg.a2c, "a2c", "a2c.")
+        _check_collector(cfg)
         if town:
             _check_lists(cfg)
     else:

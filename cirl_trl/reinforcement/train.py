@@ -116,14 +116,19 @@ def _linear_to_zero(total: int):
 
 
 class _Evaluator:
-    """Scores the deterministic actor: towns on fixed routes, gym envs by mean return."""
+    """Scores the deterministic actor: towns on fixed routes, gym envs by mean return.
 
-    def __init__(self, cfg: DictConfig, env_cfg: dict, nets: DDPGNetworks) -> None:
+    ``rl``: the stage's settings with ``eval`` and ``workers`` (default ``cfg.rl``; the A2C
+    stage passes ``cfg.a2c``)."""
+
+    def __init__(self, cfg: DictConfig, env_cfg: dict, nets: DDPGNetworks,
+                 rl: DictConfig | None = None) -> None:
         self.cfg, self.env_cfg, self.nets = cfg, env_cfg, nets
+        self.rl = cfg.rl if rl is None else rl
         self.town = is_town(env_cfg)
 
     def __call__(self, seed: int) -> dict[str, float]:
-        ev = self.cfg.rl.eval
+        ev = self.rl.eval
         # episodes run on the CPU, in worker processes: a copy there of a GPU actor
         on_cpu = next(self.nets.critic.parameters()).device.type == "cpu"
         actor = self.nets.actor if on_cpu else copy.deepcopy(self.nets.actor).cpu()
@@ -137,7 +142,7 @@ class _Evaluator:
         to ``logger`` (``eval/video`` at step ``frames``); towns only."""
         if not self.town:
             return
-        ev = self.cfg.rl.eval
+        ev = self.rl.eval
         on_cpu = next(self.nets.critic.parameters()).device.type == "cpu"
         actor = self.nets.actor if on_cpu else copy.deepcopy(self.nets.actor).cpu()
         config = {**plain_config(self.env_cfg["base_env"]["config"]), "town": "town1",
@@ -160,7 +165,7 @@ class _Evaluator:
         episodes = [{"task": t, "pose_index": p, "weather": ev.weather}
                     for t in ev.tasks for p in ev.poses]
         transforms = eval_transforms(self.env_cfg, self.nets)
-        workers = self.cfg.rl.workers
+        workers = self.rl.workers
         results = run_episodes(actor, config, episodes, transforms,
                                envs_per_worker=math.ceil(len(episodes) / workers),
                                workers=workers, seed=seed, progress=False)
@@ -491,15 +496,18 @@ def _save_state(path: Path, loss: DDPGLoss, actor_opt, critic_opt, schedulers, n
         "signature": _resume_signature(cfg)}, kind=STATE_KIND)
 
 
-def _save_policy(run_dir: Path, nets: DDPGNetworks, cfg: DictConfig, frames: int) -> None:
-    """The town actor as an actor checkpoint: ``recipes/evaluate.py policy=...`` scores it."""
+def _save_policy(run_dir: Path, nets: DDPGNetworks, cfg: DictConfig, frames: int,
+                 method: str | None = None) -> None:
+    """The town actor as an actor checkpoint: ``recipes/evaluate.py policy=...`` scores it
+    and labels its results ``method`` (default: ``cirl`` or ``rl_scratch`` by ``cfg.init``)."""
     if nets.net is None:
         return
     preprocess = {k: describe_transform(instantiate(cfg.env.transforms[k]))
                   for k in ("image", "crop") if cfg.env.transforms.get(k) is not None}
     save_checkpoint(run_dir / "checkpoints" / "actor.pt", {
         "model_config": nets.net.config, "state_dict": nets.net.state_dict(),
-        "preprocess": preprocess, "method": "cirl" if cfg.init == "il" else "rl_scratch",
+        "preprocess": preprocess,
+        "method": method or ("cirl" if cfg.init == "il" else "rl_scratch"),
         "frames": frames})
 
 

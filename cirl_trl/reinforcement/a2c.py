@@ -1,0 +1,393 @@
+"""The paper's "RL (A3C)" baseline: advantage actor-critic from scratch, from torchrl's parts.
+
+CIRL's Table 1 compares it with A3C (Mnih et al. 2016) trained for 10M steps on the same
+observations. Here it is A3C's synchronous form (A2C): a torchrl ``Collector`` drives the
+Gaussian policy in a ``ParallelEnv`` of training envs (``workers`` processes of
+``envs_per_worker`` towns each); every ``steps_per_batch`` steps of every env the batch's
+advantages come from torchrl's ``GAE`` (gamma 0.9, lambda 0.95, standardised per batch) and
+one Adam step on torchrl's ``A2CLoss`` (policy gradient + 0.5 x smooth-L1 value loss - 0.01 x
+entropy), its gradient clipped, trains the whole network, the image encoder included. No
+replay: the batch is dropped after its update.
+
+- **Policy**: the branched network of ``conf/model`` (``BranchedActorNet``, from fresh
+  weights) gives the mean of an ``IndependentNormal`` whose std is a learned
+  state-independent parameter per action (steer, throttle, brake). The net already bounds
+  its output (tanh, sigmoids), so the mean is always a valid action, and ``deterministic``
+  exploration acts with the net's own output: the saved net is the evaluated policy.
+  The sample is kept unclipped in ``raw_action``, whose exact Gaussian log-probability the
+  loss uses, and clipped into the action spec for the env (a ``TruncatedNormal`` would keep
+  samples in bounds too, but its deterministic action is its mean, not the net's output).
+- **Critic**: a value head per command (gated like the actor's branches) on the same joint
+  image + speed features; the encoder is shared with the policy (as A3C shares its torso),
+  so each update runs the encoder once for each and the value loss trains it too.
+- **Reward**: CIRL's (``CIRLReward`` in ``conf/env/town.yaml``), not the CARLA paper's
+  five-term A3C reward, and CIRL's discount 0.9: the rows differ only in the algorithm.
+- **Batch norm and dropout** stay in eval mode throughout, as in the DDPG stage: an
+  on-policy loss must score the actions with the policy that drew them, and per-batch
+  statistics would change it between collection and update.
+
+Before the first update and every ``eval.every_frames`` the deterministic policy is scored
+on the DDPG stage's fixed training-town routes (or gym episodes); then ``checkpoints/actor.pt``
+is written (``method`` ``rl_a3c``, read by ``recipes/evaluate.py``) and
+``checkpoints/last.pt`` (networks, optimiser, schedule, frames, RNG), so a rerun in the run
+directory goes on from there, and a rerun with a larger ``a2c.total_frames`` extends it.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from torch import nn
+from torchrl.data import TensorSpec
+from torchrl.envs import EnvBase
+from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, TanhModule, ValueOperator
+from tqdm import tqdm
+
+from cirl_trl.config import ConfigError, check_group, resolve_device
+from cirl_trl.envs.commands import NUM_COMMANDS
+from cirl_trl.guards import FiniteActions, FiniteGuard
+from cirl_trl.imitation.checkpoint import read_checkpoint, save_checkpoint
+from cirl_trl.loggers import make_logger
+from cirl_trl.models import BranchedActorNet, FeatureEncoder, build_actor, make_actor
+from cirl_trl.reinforcement.collectors import make_collector
+from cirl_trl.reinforcement.envs import (
+    is_town,
+    make_parallel_env,
+    make_training_env,
+    probe_specs,
+    town_overrides,
+)
+from cirl_trl.reinforcement.networks import DDPGNetworks, check_continuous
+from cirl_trl.reinforcement.train import (
+    _batch_metrics,
+    _Evaluator,
+    _first_difference,
+    _linear_to_zero,
+    _save_policy,
+    _time_metrics,
+)
+
+METHOD = "rl_a3c"
+"""The name of this row in the benchmark's tables (the paper's "RL (A3C)")."""
+STATE_KIND = "cirl_trl/a2c-state"
+"""Kind stamped on the A2C stage's resumable checkpoint (``checkpoints/last.pt``)."""
+RAW_ACTION = "raw_action"
+"""Where the policy writes its unclipped Gaussian sample, the action the loss scores."""
+
+
+class CommandValueHeads(nn.Module):
+    """One value MLP per command on the joint features; the command picks the sample's head
+    (the critic's analogue of the actor's gated branches)."""
+
+    def __init__(self, feature_dim: int, cells: Sequence[int]) -> None:
+        super().__init__()
+        self.heads = nn.ModuleList(
+            MLP(in_features=feature_dim, out_features=1, num_cells=list(cells),
+                activation_class=nn.ReLU) for _ in range(NUM_COMMANDS))
+
+    def forward(self, features: torch.Tensor, command: torch.Tensor) -> torch.Tensor:
+        lead = features.shape[:-1]
+        flat = features.reshape(-1, features.shape[-1])
+        values = torch.cat([head(flat) for head in self.heads], dim=-1)
+        picked = values.gather(-1, command.reshape(-1, 1).long())
+        return picked.reshape(*lead, 1)
+
+
+class StateIndependentScale(nn.Module):
+    """The policy's std: a learned log-std per action dimension, whatever the observation,
+    broadcast to the mean's shape and floored at ``min_std``."""
+
+    def __init__(self, init_std: Sequence[float], min_std: float) -> None:
+        super().__init__()
+        self.log_std = nn.Parameter(torch.tensor(list(init_std), dtype=torch.float32).log())
+        self.min_std = min_std
+
+    def forward(self, loc: torch.Tensor) -> torch.Tensor:
+        return self.log_std.exp().clamp_min(self.min_std).expand_as(loc)
+
+
+class ClipToSpec(nn.Module):
+    """Clips an action into the [low, high] box of the env's action spec."""
+
+    def __init__(self, action_spec: TensorSpec) -> None:
+        super().__init__()
+        self.register_buffer("low", action_spec.space.low.clone().float())
+        self.register_buffer("high", action_spec.space.high.clone().float())
+
+    def forward(self, action: torch.Tensor) -> torch.Tensor:
+        return torch.clamp(action, self.low, self.high)
+
+
+@dataclass
+class A2CNetworks:
+    """What the A2C stage trains.
+
+    Attributes:
+        policy: the Gaussian policy, writes ``raw_action`` (the loss's actor).
+        value: writes ``state_value`` (the loss's critic).
+        clip: ``raw_action`` -> ``action`` in the env's bounds.
+        actor: the deterministic policy for scoring (towns: the branched net itself).
+        net: the branched network (towns only), saved as ``actor.pt``.
+    """
+
+    policy: ProbabilisticActor
+    value: TensorDictModuleBase
+    clip: TensorDictModule
+    actor: TensorDictModuleBase
+    net: BranchedActorNet | None = None
+
+    @property
+    def std(self) -> torch.Tensor:
+        """The policy's std per action dimension now."""
+        scale = self.policy.module[0][-1].module  # (loc, scale) -> distribution
+        return scale.log_std.detach().exp().clamp_min(scale.min_std)
+
+
+def _gaussian_policy(loc: TensorDictModuleBase, a2c: Mapping[str, Any]) -> ProbabilisticActor:
+    scale = TensorDictModule(StateIndependentScale(a2c["init_std"], a2c["min_std"]),
+                             in_keys=["loc"], out_keys=["scale"])
+    return ProbabilisticActor(TensorDictSequential(loc, scale), in_keys=["loc", "scale"],
+                              out_keys=[RAW_ACTION], distribution_class=IndependentNormal)
+
+
+def town_a2c_networks(model_config: Mapping[str, Any], a2c: Mapping[str, Any],
+                      action_spec: TensorSpec) -> A2CNetworks:
+    """The branched policy and the per-command critic on one shared encoder, fresh weights."""
+    net = build_actor(model_config).eval()
+    encoder = TensorDictModule(FeatureEncoder(net), in_keys=["image", "speed"],
+                               out_keys=["features"])
+    loc = TensorDictModule(net.branches, in_keys=["features", "command"], out_keys=["loc"])
+    policy = _gaussian_policy(TensorDictSequential(encoder, loc), a2c)
+    value = TensorDictSequential(encoder, ValueOperator(
+        CommandValueHeads(net.feature_dim, a2c["value_cells"]), in_keys=["features", "command"]))
+    clip = TensorDictModule(ClipToSpec(action_spec), in_keys=[RAW_ACTION], out_keys=["action"])
+    return A2CNetworks(policy, value, clip, make_actor(net), net)
+
+
+def mlp_a2c_networks(model_config: Mapping[str, Any], a2c: Mapping[str, Any],
+                     observation_spec: Any, action_spec: TensorSpec) -> A2CNetworks:
+    """An MLP policy (its mean tanh-squashed into the action bounds) and MLP critic, for
+    gym envs."""
+    if "observation" not in observation_spec:
+        raise ValueError(f"model=mlp reads one flat 'observation' entry; this env observes "
+                         f"{sorted(map(str, observation_spec.keys()))}")
+    obs_dim, act_dim = observation_spec["observation"].shape[-1], action_spec.shape[-1]
+    cells = list(model_config.get("num_cells", [256, 256]))
+    loc = TensorDictSequential(
+        TensorDictModule(MLP(in_features=obs_dim, out_features=act_dim, num_cells=cells,
+                             activation_class=nn.Tanh),
+                         in_keys=["observation"], out_keys=["loc_param"]),
+        TanhModule(in_keys=["loc_param"], out_keys=["loc"], spec=action_spec.clone()))
+    policy = _gaussian_policy(loc, a2c)
+    value = ValueOperator(MLP(in_features=obs_dim, out_features=1, num_cells=cells,
+                              activation_class=nn.Tanh), in_keys=["observation"])
+    clip = TensorDictModule(ClipToSpec(action_spec), in_keys=[RAW_ACTION], out_keys=["action"])
+    return A2CNetworks(policy, value, clip, TensorDictSequential(policy, clip))
+
+
+def _networks(cfg: DictConfig, env_cfg: dict, overrides: dict, a2c: Mapping[str, Any]
+              ) -> A2CNetworks:
+    model = OmegaConf.to_container(cfg.model, resolve=True)
+    town = is_town(env_cfg)
+    if town != ("image_shape" in model):
+        raise ValueError("the town env needs a branched model (model=cil_small or cil_paper); "
+                         "model=mlp is for env=gymnasium")
+    probe: EnvBase = probe_specs(env_cfg, overrides)
+    check_continuous(probe.action_spec)
+    spec = probe.action_spec_unbatched
+    if len(a2c["init_std"]) != spec.shape[-1]:
+        probe.close()
+        raise ConfigError(f"a2c.init_std={a2c['init_std']!r}: give one std per action "
+                          f"dimension ({spec.shape[-1]})")
+    nets = (town_a2c_networks(model, a2c, spec) if town
+            else mlp_a2c_networks(model, a2c, probe.observation_spec, spec))
+    probe.close()
+    return nets
+
+
+def _resume_signature(cfg: DictConfig) -> dict[str, Any]:
+    """The settings a resumed run must share with the run it continues (not the budget: a
+    rerun with a larger ``a2c.total_frames`` extends a run, its learning rate following the
+    new budget's schedule)."""
+    return {"model": OmegaConf.to_container(cfg.model, resolve=True),
+            "env": OmegaConf.to_container(cfg.env, resolve=True)}
+
+
+def _check_resume(state: Mapping[str, Any], cfg: DictConfig, path: Path) -> None:
+    found = _first_difference(state["signature"], _resume_signature(cfg), "")
+    if found:
+        raise ConfigError(f"{path} was written by another run: {found[0][1:]}={found[1]!r} "
+                          f"there, {found[2]!r} now; use a new run directory")
+
+
+def train_a2c(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> dict[str, Any]:
+    """Run the A2C stage composed by ``cfg`` (``conf/train_a2c.yaml``) in ``run_dir``.
+
+    A rerun in the same ``run_dir`` resumes from ``checkpoints/last.pt``. Returns the
+    summary also written to ``run_dir/eval.json``.
+    """
+    run_dir = Path(run_dir)
+    a2c = OmegaConf.to_container(cfg.a2c, resolve=True)
+    check_group(a2c, "a2c", "a2c.")
+    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    overrides = town_overrides(env_cfg, a2c["envs_per_worker"], list(cfg.get("weathers") or []),
+                               list(cfg.get("tasks") or []))
+    torch.manual_seed(a2c["seed"])
+    torch.set_flush_denormal(True)  # as the DDPG stage: denormals are slow on a CPU
+    device = resolve_device(cfg.get("device", "cpu"))
+    nets = _networks(cfg, env_cfg, overrides, a2c)
+    for module in (nets.policy, nets.value, nets.clip):
+        module.to(device)
+    finite_actions = FiniteActions()
+    collecting = TensorDictSequential(nets.policy, nets.clip, finite_actions)
+    guard = FiniteGuard(a2c["nonfinite"], "a2c update")
+    loss = instantiate(cfg.a2c.loss, actor_network=nets.policy, critic_network=nets.value)
+    loss.set_keys(action=RAW_ACTION)
+    advantage = instantiate(cfg.a2c.value_estimator, value_network=nets.value)
+    parameters = list(loss.parameters())  # the shared encoder once
+    optimiser = instantiate(cfg.a2c.optimizer)(parameters)
+    total = a2c["total_frames"]
+    batch_frames = a2c["workers"] * a2c["steps_per_batch"] * (
+        a2c["envs_per_worker"] if overrides else 1)
+    total_updates = math.ceil(total / batch_frames)
+    decay = _linear_to_zero(total_updates) if a2c["lr_decay"] == "linear" else (lambda _: 1.0)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimiser, decay)
+
+    state_path = run_dir / "checkpoints" / "last.pt"
+    frames = updates = 0
+    history: list[dict[str, Any]] = []
+    if state_path.exists():
+        state = read_checkpoint(state_path, STATE_KIND)
+        _check_resume(state, cfg, state_path)
+        loss.load_state_dict(state["loss"])
+        optimiser.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        frames, updates, history = state["frames"], state["updates"], state["history"]
+        torch.set_rng_state(state["torch_rng"])
+    summary_path = run_dir / "eval.json"
+    if frames >= total and summary_path.exists():
+        # a finished run: the file keeps the figures of the runs that did the work
+        return {**json.loads(summary_path.read_text()), "frames_this_run": 0,
+                "updates_this_run": 0}
+    logger = make_logger(cfg.get("logger"), run_dir, "a2c")
+    # the evaluator reads .actor (acts), .critic (its device) and .encoder (none here)
+    evaluator = _Evaluator(cfg, env_cfg, DDPGNetworks(nets.actor, nets.value, None, nets.net),
+                           rl=cfg.a2c)
+    started = time.perf_counter()
+    timings = {"collect_s": 0.0, "update_s": 0.0, "eval_s": 0.0}
+    frames_this_run = updates_this_run = 0
+    if not history:
+        # the untrained policy first: a from-scratch curve starts where learning starts
+        history.append({"frames": 0, "updates": 0, **evaluator(a2c["seed"])})
+        timings["eval_s"] = time.perf_counter() - started
+        for key, value in history[0].items():
+            if key.startswith("eval/"):
+                logger.log_scalar(key, value, step=0)
+    remaining = total - frames
+    if remaining > 0:
+        collector = make_collector(
+            cfg.get("collector") or {"backend": "local"},
+            functools.partial(make_training_env, env_cfg, overrides),
+            functools.partial(make_parallel_env, env_cfg, overrides, [], a2c["workers"]),
+            collecting, batch_frames, math.ceil(remaining / batch_frames) * batch_frames,
+            device, a2c["seed"] + frames)
+        bar = tqdm(total=total, initial=frames, unit="frame", desc="a2c (rl_a3c)",
+                   disable=not progress)
+        every = a2c["eval"]["every_frames"]
+        next_eval = (frames // every + 1) * every
+        tick = time.perf_counter()
+        try:
+            for batch in collector:
+                timings["collect_s"] += time.perf_counter() - tick
+                n = batch.numel()
+                frames += n
+                frames_this_run += n
+                finite_actions.frames = frames
+                tick = time.perf_counter()
+                losses = _update(loss, advantage, batch.to(device), optimiser, scheduler,
+                                 parameters, a2c["max_grad_norm"], guard, updates + 1)
+                updates += 1
+                updates_this_run += 1
+                timings["update_s"] += time.perf_counter() - tick
+                metrics = {**losses, **_batch_metrics(batch),
+                           "train/lr": optimiser.param_groups[0]["lr"],
+                           "train/policy_std": nets.std.mean().item()}
+                for key, value in metrics.items():
+                    logger.log_scalar(key, value, step=frames)
+                collector.update_policy_weights_()
+                bar.update(n)
+                if frames >= next_eval or frames >= total:
+                    tick = time.perf_counter()
+                    scores = evaluator(a2c["seed"])
+                    timings["eval_s"] += time.perf_counter() - tick
+                    history.append({"frames": frames, "updates": updates, **scores})
+                    for key, value in {**scores, **_time_metrics(
+                            timings, frames_this_run, updates_this_run)}.items():
+                        logger.log_scalar(key, value, step=frames)
+                    if a2c["eval"]["video"]:
+                        evaluator.video(logger, frames, a2c["seed"])
+                    bar.set_postfix({k.split("/")[-1]: round(v, 3) for k, v in scores.items()
+                                     if k in ("eval/success_rate", "eval/mean_return")})
+                    next_eval += every
+                    save_checkpoint(state_path, {
+                        "loss": loss.state_dict(), "optimizer": optimiser.state_dict(),
+                        "scheduler": scheduler.state_dict(), "frames": frames,
+                        "updates": updates, "history": history,
+                        "torch_rng": torch.get_rng_state(),
+                        "signature": _resume_signature(cfg)}, kind=STATE_KIND)
+                    _save_policy(run_dir, evaluator.nets, cfg, frames, METHOD)
+                if frames >= total:
+                    break
+                tick = time.perf_counter()
+        finally:
+            bar.close()
+            collector.shutdown()
+    wall_s = time.perf_counter() - started
+    final = history[-1] if history else {}
+    summary = {
+        "method": METHOD,
+        "metric": "success_rate" if is_town(env_cfg) else "mean_return",
+        "value": final.get("eval/success_rate", final.get("eval/mean_return")),
+        "frames": frames, "updates": updates, "wall_time_s": wall_s,
+        "frames_this_run": frames_this_run, "updates_this_run": updates_this_run,
+        "frames_per_s": frames_this_run / wall_s if frames_this_run else None,
+        "env_frames_per_s": frames_this_run / timings["collect_s"] if timings["collect_s"]
+        else None,
+        "updates_per_s": updates_this_run / timings["update_s"] if timings["update_s"] else None,
+        **timings, "history": history,
+    }
+    summary_path.write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _update(loss, advantage, batch, optimiser: torch.optim.Optimizer, scheduler,
+            parameters: list[nn.Parameter], max_grad_norm: float, guard: FiniteGuard,
+            step: int) -> dict[str, float]:
+    """One A2C step on a collected batch (time last); its losses for the log."""
+    with torch.no_grad():
+        advantage(batch)
+    losses = loss(batch)
+    # loss_entropy is there only with a bonus (loss.entropy_coeff > 0)
+    terms = {k: v for k, v in losses.items() if k.startswith("loss_")}
+    optimiser.zero_grad()
+    sum(terms.values()).backward()
+    norm = nn.utils.clip_grad_norm_(parameters, max_grad_norm)
+    if guard.ok(step, {**terms, "gradient": norm}):
+        optimiser.step()
+    scheduler.step()
+    return {**{f"train/{k}": v.item() for k, v in terms.items()},
+            "train/gradient_norm": norm.item(),
+            "train/value": batch.get("state_value").mean().item(),
+            "train/advantage_abs": batch.get("advantage").abs().mean().item(),
+            "train/skipped_updates": guard.skipped}

@@ -1,0 +1,148 @@
+"""The A2C ("RL (A3C)") baseline for real: torchrl's A2CLoss, GAE and collectors on the town."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
+from hydra import compose, initialize
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from tensordict.nn import TensorDictSequential
+from torchrl.data import Bounded
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from cirl_trl.benchmark import evaluate
+from cirl_trl.config import ConfigError, check_config
+from cirl_trl.imitation import load_actor, preprocess_transforms
+from cirl_trl.imitation.checkpoint import read_checkpoint
+from cirl_trl.models import make_actor
+from cirl_trl.reinforcement import train_a2c
+from cirl_trl.reinforcement.a2c import STATE_KIND, town_a2c_networks
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = OmegaConf.to_container(OmegaConf.load("conf/model/cil_small.yaml"))
+
+# one process of towns on random straight routes; evaluated on one fixed route
+TINY_TOWN = ("a2c.workers=1", "a2c.envs_per_worker=4", "a2c.steps_per_batch=16",
+             "a2c.eval.poses=[0]", "a2c.eval.tasks=[straight]", "tasks=[straight]",
+             "weathers=[ClearNoon]", "a2c.value_cells=[64]")
+
+
+def _cfg(*overrides: str):
+    with initialize(config_path="../conf", version_base="1.3"):
+        return compose("train_a2c", overrides=list(overrides))
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """As the recipe: scoring runs in this process, where two threads on two busy cores
+    make a step of the small net ~100 x slower."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def _logged(run_dir: Path, name: str) -> list[tuple[int, float]]:
+    path = run_dir / "logs" / "a2c" / "scalars" / "train" / f"{name}.csv"
+    return [(int(f), float(v)) for f, v in (line.split(",") for line in
+                                            path.read_text().splitlines())]
+
+
+@pytest.mark.slow
+def test_a2c_learns_to_drive_for_the_speed_reward(tmp_path):
+    """The untrained branched policy (throttle ~0.5, brake ~0.5) hardly moves; with CIRL's
+    speed term as the only reward, A2C must learn to drive from the camera and speed."""
+    only_speed = [f"env.transforms.reward.enabled.{t}=false"
+                  for t in ("steer", "offroad", "opposite_lane", "collision")]
+    cfg = _cfg(*TINY_TOWN, "a2c.envs_per_worker=8", *only_speed, "a2c.optimizer.lr=1e-3",
+               "a2c.lr_decay=none", "a2c.total_frames=3072", "a2c.eval.every_frames=3072")
+    summary = train_a2c(cfg, tmp_path, progress=False)
+    assert summary["frames"] == 3072 and summary["updates"] == 24
+    rewards = [r for _, r in _logged(tmp_path, "reward")]  # km/h, up to 25 (Follow)
+    untrained, trained = sum(rewards[:3]) / 3, sum(rewards[12:]) / len(rewards[12:])
+    assert untrained < 0.5 and trained > 2.0, rewards
+
+
+def test_in_deterministic_mode_the_policy_acts_with_the_branched_net():
+    spec = Bounded(torch.tensor([-1.0, 0.0, 0.0]), torch.ones(3), (3,))
+    nets = town_a2c_networks(SMALL, {"init_std": [0.3, 0.2, 0.2], "min_std": 0.02,
+                                     "value_cells": [64]}, spec)
+    td = TensorDict({"image": torch.rand(6, 3, 64, 96), "speed": 30 * torch.rand(6, 1),
+                     "command": torch.arange(6) % 4}, [6])
+    policy = TensorDictSequential(nets.policy, nets.clip)
+    with torch.no_grad():
+        expected, _ = nets.net(td["image"], td["speed"], td["command"])
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            acted = policy(td.clone()).get("action")
+        with set_exploration_type(ExplorationType.RANDOM):  # as the collector drives it
+            explored = policy(td.clone())
+    assert torch.allclose(acted, expected, atol=1e-6)
+    assert not torch.allclose(explored["raw_action"], expected)  # the Gaussian's sample
+    assert (explored["action"] >= spec.space.low).all()
+    assert (explored["action"] <= spec.space.high).all()
+    value = nets.value(td.clone()).get("state_value")
+    assert value.shape == (6, 1)
+
+
+@pytest.mark.slow
+def test_a_town_run_writes_an_rl_a3c_actor_the_suite_scores_and_resumes(tmp_path):
+    cfg = _cfg(*TINY_TOWN, "a2c.total_frames=128", "a2c.eval.every_frames=128")
+    summary = train_a2c(cfg, tmp_path, progress=False)
+    assert summary["frames"] == 128 and summary["updates"] == 2
+    assert summary["method"] == "rl_a3c" and summary["metric"] == "success_rate"
+    written = json.loads((tmp_path / "eval.json").read_text())
+    assert [h["frames"] for h in written["history"]] == [0, 128]
+    net, payload = load_actor(tmp_path / "checkpoints" / "actor.pt")
+    assert payload["method"] == "rl_a3c" and payload["frames"] == 128
+    results = evaluate(make_actor(net), {}, ["training"], ["straight"], poses=1,
+                       transforms=preprocess_transforms(payload), workers=1,
+                       envs_per_worker=1, progress=False, weathers=["ClearNoon"])
+    assert results["training"]["straight"]["episodes"] == 1
+    state = read_checkpoint(tmp_path / "checkpoints" / "last.pt", STATE_KIND)
+    assert state["frames"] == 128 and state["updates"] == 2
+    # a rerun of a finished run does nothing; a larger budget goes on from the checkpoint
+    again = train_a2c(cfg, tmp_path, progress=False)
+    assert again["frames"] == 128 and again["frames_this_run"] == 0
+    more = train_a2c(_cfg(*TINY_TOWN, "a2c.total_frames=256", "a2c.eval.every_frames=128"),
+                     tmp_path, progress=False)
+    assert more["frames"] == 256 and more["frames_this_run"] == 128 and more["updates"] == 4
+    assert [h["frames"] for h in more["history"]] == [0, 128, 256]
+    resumed = read_checkpoint(tmp_path / "checkpoints" / "last.pt", STATE_KIND)
+    assert resumed["scheduler"]["last_epoch"] == 4
+    # the whole network trains, the image encoder too
+    (first_conv,) = [k for k in state["loss"] if k.startswith("actor_network")
+                     and k.endswith("image_conv.0.weight")]
+    assert not torch.equal(resumed["loss"][first_conv], state["loss"][first_conv])
+    with pytest.raises(ConfigError, match=r"written by another run: model\.image_fc"):
+        train_a2c(_cfg(*TINY_TOWN, "a2c.total_frames=384", "model.image_fc=[128]"), tmp_path,
+                  progress=False)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("a2c.total_frames=-5", "a2c.total_frames=-5: must be >= 1"),
+    ("a2c.value_estimator.gamma=1.0", r"a2c.value_estimator.gamma=1.0: must be in \[0.0, 1.0\)"),
+    ("a2c.init_std=[0.3,-0.1,0.2]", r"a2c.init_std=\[0.3, -0.1, 0.2\]: must be a non-empty"),
+    ("a2c.optimizer.lr=0", "a2c.optimizer.lr=0.0: must be > 0.0"),
+])
+def test_bad_a2c_settings_are_refused_naming_the_key(tmp_path, override, message):
+    cfg = _cfg(override)
+    with pytest.raises(ConfigError, match=message):
+        check_config(cfg, "train_a2c")
+    with pytest.raises(ConfigError, match=message):
+        train_a2c(cfg, tmp_path, progress=False)
+    assert not (tmp_path / "checkpoints").exists()
+
+
+def test_the_recipe_exits_with_one_line_on_a_bad_value(tmp_path):
+    result = subprocess.run([sys.executable, "recipes/train_a2c.py", "a2c.workers=0",
+                             f"hydra.run.dir={tmp_path}"], cwd=ROOT, capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines()[-1] == "train_a2c: a2c.workers=0: must be >= 1"
