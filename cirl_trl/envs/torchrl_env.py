@@ -20,6 +20,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
 
 from cirl_trl.envs.commands import NUM_COMMANDS
+from cirl_trl.envs.raster import SemanticClass
 from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.town_env import INFO_KEYS, MAX_SPEED_KMH, TownEnv
 from cirl_trl.envs.towns import TOWN_NAMES
@@ -39,7 +40,8 @@ class TownBatchEnv(EnvBase):
     Observation entries: ``image`` (uint8, H x W x 3), ``speed`` (km/h, (1,)), ``command``
     (int64), every key of ``town_env.INFO_KEYS``, and the condition of each env:
     ``town_id`` (index in ``TOWN_NAMES``), ``weather_id`` (CARLA's id) and ``task_id``
-    (index in ``TASK_NAMES``). The reward is the env's route progress [m]; ``CIRLReward``
+    (index in ``TASK_NAMES``); with the config's ``labels``, also ``labels`` (uint8, H x W,
+    the camera's semantic classes). The reward is the env's route progress [m]; ``CIRLReward``
     replaces it with the paper's.
     """
 
@@ -75,6 +77,9 @@ class TownBatchEnv(EnvBase):
                for key in self._conditions},
             shape=(n,), device=device,
         )
+        if self.config["labels"]:
+            self.observation_spec["labels"] = Bounded(0, len(SemanticClass) - 1, (n, h, w),
+                                                      dtype=torch.uint8, device=device)
         self.action_spec = Bounded(torch.tensor([-1.0, 0.0, 0.0]).expand(n, 3),
                                    torch.tensor([1.0, 1.0, 1.0]).expand(n, 3), (n, 3),
                                    device=device)
@@ -106,6 +111,8 @@ class TownBatchEnv(EnvBase):
             **{k: v.copy() for k, v in self._conditions.items()},
             **self.extra_observations(),
         }
+        if self.config["labels"]:
+            obs["labels"] = np.stack([o["labels"] for o, _ in results])
         for key in INFO_KEYS:
             obs[key] = np.array([i[key] for _, i in results])
         obs.update(extra)

@@ -7,8 +7,9 @@ Configured highway-env style::
 
 Observation (a ``Dict``): ``image`` (uint8 RGB, H x W x 3, ego-centred and turned with the
 car), ``speed`` (km/h, shape (1,)) and ``command`` (see ``commands.Command``: 0 Follow,
-1 Straight, 2 TurnLeft, 3 TurnRight). Action ``Box(3)``: steer in [-1, 1] (positive turns
-right), throttle in [0, 1], brake in [0, 1], at 10 policy steps per simulated second.
+1 Straight, 2 TurnLeft, 3 TurnRight); with ``labels: True`` also ``labels`` (uint8 H x W,
+the ``SemanticClass`` of every camera pixel). Action ``Box(3)``: steer in [-1, 1] (positive
+turns right), throttle in [0, 1], brake in [0, 1], at 10 policy steps per simulated second.
 
 The env's own reward is the route progress of the step [m]; the paper's reward is the
 ``CIRLReward`` transform, computed from the measurements in ``info``.
@@ -35,7 +36,7 @@ from cirl_trl.envs.measurements import (
 )
 from cirl_trl.envs.planner import Pose, Route, random_pose
 from cirl_trl.envs.pose_pairs import pose_pair
-from cirl_trl.envs.raster import town_raster
+from cirl_trl.envs.raster import SemanticClass, town_raster
 from cirl_trl.envs.tasks import DYNAMIC_TRAFFIC, get_task
 from cirl_trl.envs.towns import LANE_WIDTH_M, load_town
 from cirl_trl.envs.traffic import Traffic
@@ -138,6 +139,9 @@ class TownEnv(gym.Env):
             "speed": spaces.Box(0.0, MAX_SPEED_KMH, (1,), np.float32),
             "command": spaces.Discrete(NUM_COMMANDS),
         })
+        if cfg["labels"]:
+            self.observation_space["labels"] = spaces.Box(0, len(SemanticClass) - 1, (h, w),
+                                                          np.uint8)
         self.action_space = spaces.Box(np.array([-1.0, 0.0, 0.0], np.float32),
                                        np.array([1.0, 1.0, 1.0], np.float32))
         self.ego: EgoCar | None = None
@@ -164,6 +168,7 @@ class TownEnv(gym.Env):
             "pedestrians": None,  # None: the task's traffic (Nav. dynamic: 50)
             "command_distance_m": 20.0,  # [m] before an intersection
             "success_distance_m": 2.0,  # [m] from the goal
+            "labels": False,  # True: also observe the camera's semantic labels (perception)
         }
 
     def configure(self, config: dict) -> None:
@@ -324,11 +329,15 @@ class TownEnv(gym.Env):
     def _observe(self) -> dict:
         ego = self.ego
         image = self.camera.render(self.raster, ego.position, ego.heading, *self._agents)
-        return {
+        obs = {
             "image": self.weather.apply(image, self.frame),
             "speed": np.array([ego.speed * 3.6], dtype=np.float32),
             "command": int(self.command()),
         }
+        if self.config["labels"]:  # the classes of exactly the pixels of the image
+            obs["labels"] = self.camera.render(self.raster, ego.position, ego.heading,
+                                               *self._agents, semantic=True)
+        return obs
 
     def _info(self) -> dict[str, Any]:
         m, a = self.measurements, self._action

@@ -12,6 +12,7 @@ base_env:
     terminate_on_collision: true    # the paper's training; CoRL2017 scoring sets false
     vehicles: null                  # null: the task's traffic
     pedestrians: null
+    labels: false                   # true: also observe the camera's semantic labels (H x W uint8)
     camera:
       height_px: 80
       width_px: 96
