@@ -125,15 +125,19 @@ def run_stages(stages: Sequence[Stage], run_dir: Path, recipes_dir: str | Path, 
 
 
 def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stage]:
-    """Demonstrations, imitation, CIRL, the scratch baseline and the four scorings."""
+    """Demonstrations, imitation, CIRL, the two RL baselines, MP's perception, then the
+    scorings of the autopilot and the five methods, in the paper's Table 1 order."""
     run_dir = shown_path(run_dir)
     demos = run_dir / "demos"
     il_checkpoint = run_dir / "train_il" / "checkpoints" / "best.pt"
     model = list(preset["model"])
     rl = [*model, *preset["train_rl"], f"rl.demo_replay.data_path={demos}"]
     score = list(preset["evaluate"])
-    policies = {"autopilot": "autopilot", "il": il_checkpoint,
+    policies = {"autopilot": "autopilot",
+                "mp": run_dir / "train_perception" / "checkpoints" / "perception.pt",
+                "il": il_checkpoint,
                 "rl_scratch": run_dir / "train_scratch" / "checkpoints" / "actor.pt",
+                "rl_a3c": run_dir / "train_a2c" / "checkpoints" / "actor.pt",
                 "cirl": run_dir / "train_cirl" / "checkpoints" / "actor.pt"}
     stages = [
         Stage("collect_demos", "collect_demos", "collect_demos",
@@ -143,6 +147,9 @@ def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stag
         Stage("train_cirl", "train_rl", "train_cirl", ["init=il", f"il_checkpoint={il_checkpoint}",
                                                         *rl]),
         Stage("train_scratch", "train_rl", "train_scratch", ["init=scratch", *rl]),
+        Stage("train_a2c", "train_a2c", "train_a2c", [*model, *preset["train_a2c"]]),
+        Stage("train_perception", "train_perception", "train_perception",
+              list(preset["train_perception"])),
         *(Stage(f"score_{m}", "evaluate", f"score/{m}", [f"policy={p}", *score])
           for m, p in policies.items()),
     ]
@@ -172,10 +179,13 @@ def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: st
     _atomic_json(run_dir / "results.json", results)
     (run_dir / "results.md").write_text(results_markdown(results))
     curves = plot_learning_curves({"CIRL": run_dir / "train_cirl",
-                                   "RL from scratch": run_dir / "train_scratch"},
+                                   "RL from scratch (DDPG)": run_dir / "train_scratch",
+                                   "RL (A3C-style A2C)": run_dir / "train_a2c"},
                                   run_dir / "rl_curves.png")
     videos = sorted(p for d in score_dirs for p in (d / "videos").glob("*.gif"))
-    report = write_report(run_dir, preset, command, records, results, curves.name, videos)
+    perception = json.loads((run_dir / "train_perception" / "iou.json").read_text())
+    report = write_report(run_dir, preset, command, records, results, curves.name, videos,
+                          perception)
     print(f"[pipeline] written {report}")
     return report
 

@@ -1,5 +1,6 @@
 # python recipes/pipeline.py preset=quick|default|paper: demonstrations -> imitation ->
-# CIRL and the scratch baseline -> the suite for autopilot, il, rl_scratch, cirl -> report.md.
+# CIRL, the DDPG-from-scratch and A2C baselines, MP's perception -> the suite for autopilot,
+# mp, il, rl_scratch, rl_a3c, cirl -> report.md.
 # Rerun with the same hydra.run.dir to pick up a stopped run: finished stages are skipped.
 defaults:
   - preset: default

@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from cirl_trl.benchmark import evaluate, results_markdown
 from cirl_trl.benchmark.policies import NAMED_POLICIES, load_policy
+from cirl_trl.benchmark.tables import perception_table
 from cirl_trl.benchmark.videos import record_episode, video_episodes
 from cirl_trl.config import recipe
 from cirl_trl.data.demos import file_sha256
@@ -50,6 +51,12 @@ def main(cfg: DictConfig) -> None:
                        identity=identity)
     (run_dir / "results.json").write_text(json.dumps({method: results}, indent=2))
     markdown = results_markdown({method: results}, cfg.nocrash)
+    if method == "mp":  # perception quality beside success, where its run measured it
+        iou = Path(hydra.utils.to_absolute_path(cfg.policy)).parent.parent / "iou.json"
+        if iou.is_file():
+            markdown += ("\n\n## MP: mean IoU of its segmentation beside success\n\n"
+                         + perception_table(json.loads(iou.read_text()), {method: results})
+                         + "\n")
     (run_dir / "results.md").write_text(markdown)
     videos = run_dir / "videos"
     for condition, episode in video_episodes(list(cfg.conditions), list(cfg.tasks),

@@ -155,6 +155,12 @@ def test_the_pipeline_end_to_end_at_a_tiny_budget(tmp_path):
                 "rl.critic_warmup_frames=80", "rl.workers=1", "rl.envs_per_worker=2",
                 "rl.steps_per_batch=20", "rl.replay_buffer.batch_size=16",
                 "rl.eval.every_frames=120", "rl.eval.poses=[0]", "rl.eval.tasks=[straight]"),
+        _listed("preset.train_a2c", "a2c.total_frames=64", "a2c.workers=1",
+                "a2c.envs_per_worker=2", "a2c.eval.every_frames=64", "a2c.eval.poses=[0]",
+                "a2c.eval.tasks=[straight]", "a2c.value_cells=[64]"),
+        _listed("preset.train_perception", "frames=48", "eval_frames=8", "every_k=3",
+                "workers=1", "envs_per_worker=2", "steps=4", "batch_size=8",
+                "eval_every_steps=4", "warmup_steps=1"),
         _listed("preset.evaluate", "conditions=[training,new_town]", "tasks=[straight]",
                 "poses=1", "weathers=[ClearNoon]", "workers=1", "videos.per_condition=1",
                 "videos.frame_every=20"),
@@ -163,19 +169,20 @@ def test_the_pipeline_end_to_end_at_a_tiny_budget(tmp_path):
                             capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
     results = json.loads((tmp_path / "results.json").read_text())
-    assert list(results) == ["autopilot", "il", "rl_scratch", "cirl"]
+    assert list(results) == ["autopilot", "mp", "il", "rl_scratch", "rl_a3c", "cirl"]
     assert all(results[m]["new_town"]["straight"]["episodes"] == 1 for m in results)
     report = (tmp_path / "report.md").read_text()
     assert "preset `quick`" in report and "smoke test" in report
     assert "| Straight |" in report and "Against the paper's ordering" in report
     assert "![learning curves](rl_curves.png)" in report
+    assert "MP: perception quality beside success" in report
     assert Image.open(tmp_path / "success_bars.png").size[0] > 400
     stages = [json.loads(p.read_text()) for p in tmp_path.glob("**/stage.json")]
-    assert len(stages) == 8 and all(s["wall_s"] > 0 for s in stages)
+    assert len(stages) == 12 and all(s["wall_s"] > 0 for s in stages)
     # a rerun in the same directory redoes nothing and writes the same tables
     again = subprocess.run([sys.executable, "recipes/pipeline.py", *overrides], cwd=ROOT,
                            capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0 and again.stdout.count("skipped") == 8
+    assert again.returncode == 0 and again.stdout.count("skipped") == 12
     assert json.loads((tmp_path / "results.json").read_text()) == results
 
 
@@ -231,10 +238,10 @@ def test_every_stage_of_every_preset_composes_with_its_recipe(preset, tmp_path):
         stages = pipeline_stages(OmegaConf.to_container(chosen), tmp_path)
         for stage in stages:  # an override of a key the recipe lacks fails here
             cfg = compose(stage.recipe, overrides=list(stage.overrides))
-            if preset == "paper" and stage.recipe in ("train_il", "train_rl"):
+            if preset == "paper" and stage.recipe in ("train_il", "train_rl", "train_a2c"):
                 assert cfg.model.image_shape == [3, 88, 200]
-    assert [s.name for s in stages][:4] == ["collect_demos", "train_il", "train_cirl",
-                                            "train_scratch"]
+    assert [s.name for s in stages][:6] == ["collect_demos", "train_il", "train_cirl",
+                                            "train_scratch", "train_a2c", "train_perception"]
     assert ("score_cirl_extras" in [s.name for s in stages]) == (preset == "paper")
 
 

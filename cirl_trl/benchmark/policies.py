@@ -65,7 +65,7 @@ def load_policy(spec: str | Path, env_config: Mapping[str, Any],
              "best.pt), an RL actor.pt (train_rl, train_a2c) or a perception.pt "
              "(train_perception)")
     if not path.is_file():
-        raise CheckpointError(f"policy={spec}: no such file; {valid}")
+        raise CheckpointError(f"policy={spec}: {path} does not exist; {valid}")
     try:
         if _kind(path) == PERCEPTION_KIND:
             net, _ = load_perception(path)

@@ -26,6 +26,7 @@ from cirl_trl.benchmark.tables import (
     paper_table1,
     paper_table3,
     paper_table4,
+    perception_table,
     table1,
     table3,
     table4,
@@ -75,7 +76,8 @@ def ordering_findings(results: Results) -> list[str]:
     """The paper's claims checked on these results: CIRL above IL above RL in each cell,
     and the learned policies' drop from the training town to the new town."""
     findings = []
-    pairs = [("cirl", "il"), ("il", "rl_scratch"), ("cirl", "rl_scratch")]
+    pairs = [("cirl", "il"), ("il", "rl_scratch"), ("cirl", "rl_scratch"), ("cirl", "mp"),
+             ("cirl", "rl_a3c"), ("il", "rl_a3c"), ("il", "mp")]
     for better, worse in pairs:
         if better not in results or worse not in results:
             continue
@@ -93,7 +95,7 @@ def ordering_findings(results: Results) -> list[str]:
             f"{method_title(better)} above {method_title(worse)}: in {above} of {len(cells)} "
             f"cells ({ties} ties); the paper: {better.upper()} above "
             f"{method_title(paper_worse)} in {paper_above} of {len(cells)}.")
-    for method in ("il", "cirl"):
+    for method in ("mp", "il", "cirl"):
         train, new = (_mean_rate(results, method, c) for c in ("training", "new_town"))
         if train is None or new is None:
             continue
@@ -114,8 +116,10 @@ def _duration(seconds: float) -> str:
 
 def write_report(run_dir: str | Path, preset: Mapping[str, Any], command: str,
                  stages: Sequence[Mapping[str, Any]], results: Results,
-                 curves: str | None = None, videos: Sequence[Path] = ()) -> Path:
-    """``report.md`` in ``run_dir``: how it was made, the tables, the plots, the videos."""
+                 curves: str | None = None, videos: Sequence[Path] = (),
+                 perception: Mapping[str, Mapping[str, Any]] | None = None) -> Path:
+    """``report.md`` in ``run_dir``: how it was made, the tables, the plots, the videos;
+    ``perception``: MP's ``iou.json``, shown beside its success rates."""
     run_dir = Path(run_dir)
     bars = plot_success_bars(results, run_dir / "success_bars.png")
     total_s = sum(s["wall_s"] for s in stages)
@@ -134,10 +138,16 @@ def write_report(run_dir: str | Path, preset: Mapping[str, Any], command: str,
         "", "## Success rate (%), CoRL2017 conditions", "",
         "TownBench, this run:", "", table1(results), "",
         "The paper's Table 1 (its RL row is A3C trained for 10M steps; TownBench's "
-        "`rl_scratch` is DDPG from scratch at CIRL's budget):", "", paper_table1(), "",
+        "`rl_a3c` is an A2C at the budget in the stage's command, `rl_scratch` DDPG from "
+        "scratch at CIRL's budget):", "", paper_table1(), "",
         f"![success per condition]({bars.name})", "",
         "## Against the paper's ordering", "", *(f"- {f}" for f in ordering_findings(results)),
     ]
+    if perception:
+        lines += ["", "## MP: perception quality beside success", "",
+                  "Mean IoU of the segmentation net on held-out frames of each condition (it "
+                  "is trained in the training town under the training weathers):", "",
+                  perception_table(perception, results)]
     if any(c in r for r in results.values() for c in TABLE3_CONDITIONS):
         lines += ["", "## New paths and New weather2 (the paper's Table 3)", "", table3(results),
                   "", "The paper:", "", paper_table3()]
@@ -145,7 +155,7 @@ def write_report(run_dir: str | Path, preset: Mapping[str, Any], command: str,
         lines += ["", "## Navigation per weather (the paper's Table 4)", "", table4(results),
                   "", "The paper:", "", paper_table4()]
     if curves:
-        lines += ["", "## Learning curves: CIRL against RL from scratch", "",
+        lines += ["", "## Learning curves: CIRL against the RL baselines", "",
                   f"![learning curves]({curves})"]
     if videos:
         lines += ["", "## Videos (camera view | overview, with the command)", "",

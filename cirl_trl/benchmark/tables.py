@@ -19,8 +19,8 @@ from cirl_trl.benchmark.suite import ALL_CONDITIONS, CONDITIONS
 Results = Mapping[str, Mapping[str, Mapping[str, Mapping[str, Any]]]]
 """``{method: {condition: {task: cell}}}``, the layout of ``results.json``."""
 
-METHOD_TITLES = {"autopilot": "Autopilot", "mp": "MP", "il": "IL", "rl_scratch": "RL (scratch)",
-                 "rl_a3c": "RL (A3C)", "cirl": "CIRL"}
+METHOD_TITLES = {"autopilot": "Autopilot", "mp": "MP", "mp_oracle": "MP (true labels)",
+                 "il": "IL", "rl_scratch": "RL (scratch)", "rl_a3c": "RL (A3C)", "cirl": "CIRL"}
 TABLE3_CONDITIONS = ("new_town_path2", "new_town_weather2", "new_path", "new_weather2")
 TABLE4_CONDITIONS = ("weathers_town1", "weathers_town2")
 
@@ -191,3 +191,17 @@ __all__ = [
     "table3",
     "table4",
 ]
+
+
+def perception_table(iou: Mapping[str, Mapping[str, Any]], results: Results,
+                     method: str = "mp") -> str:
+    """MP's segmentation quality (mean IoU on held-out frames) beside its success per task,
+    for each condition both were measured in."""
+    scored = results.get(method, {})
+    tasks = [t for t in TASK_TITLES if any(t in scored.get(c, {}) for c in iou)]
+    header = ["Condition", "mean IoU", "frames", *(f"{TASK_TITLES[t]} (%)" for t in tasks)]
+    rows = [[ALL_CONDITIONS[c].title if c in ALL_CONDITIONS else c, f"{iou[c]['mean_iou']:.3f}",
+             str(iou[c]["frames"]),
+             *(_pct(scored.get(c, {}).get(t, {}).get("success_rate")) for t in tasks)]
+            for c in iou]
+    return _markdown(header, rows)

@@ -6,5 +6,7 @@ model: []
 collect_demos: []
 train_il: []
 train_rl: []
+train_a2c: []              # the A2C row's budget: the recipe's default (120k frames)
+train_perception: []
 evaluate: []
 extras: null
