@@ -1,0 +1,114 @@
+"""The modular pipeline: its rules on true labels drive fixed routes, its policy loads from a
+perception checkpoint and scores through the suite."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from cirl_trl.benchmark import run_episodes
+from cirl_trl.benchmark.policies import load_policy
+from cirl_trl.envs.commands import Command
+from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.imitation import CheckpointError
+from cirl_trl.modular.policy import ModularPolicy
+from cirl_trl.modular.rules import (
+    LEFT_TURN_RADIUS_M,
+    RIGHT_TURN_RADIUS_M,
+    manoeuvre_path,
+)
+from cirl_trl.modular.segmentation import SegmentationNet, save_perception
+
+ROOT = Path(__file__).resolve().parents[1]
+CAMERA = TownEnv.default_config()["camera"]
+SCORING = {"terminate_on_collision": False, "labels": True}
+
+
+@pytest.mark.parametrize("kind, end, radius", [
+    (Command.TURN_RIGHT, (7.0 + RIGHT_TURN_RADIUS_M, RIGHT_TURN_RADIUS_M), RIGHT_TURN_RADIUS_M),
+    (Command.TURN_LEFT, (7.0 + LEFT_TURN_RADIUS_M, -LEFT_TURN_RADIUS_M), LEFT_TURN_RADIUS_M),
+])
+def test_a_turn_is_a_quarter_circle_from_the_junction_onto_the_exit_lane(kind, end, radius):
+    path = manoeuvre_path(kind, junction_m=7.0)
+    arc = path[(path[:, 0] > 7.0) & (np.abs(path[:, 1]) < radius - 1e-6)]
+    centre = np.array([7.0, math.copysign(radius, end[1])])
+    assert np.allclose(np.linalg.norm(arc - centre, axis=1), radius, atol=1e-6)
+    # the exit run leaves at right angles from the arc's end
+    exit_run = path[np.isclose(path[:, 0], end[0]) & (np.abs(path[:, 1]) >= radius)]
+    assert len(exit_run) > 10 and np.allclose(exit_run[0], end, atol=0.3)
+
+
+@pytest.mark.parametrize("town, task, poses", [
+    ("town1", "one_turn", [0, 1, 2]),
+    ("town2", "navigation", [0, 1]),
+])
+def test_the_rules_on_true_labels_complete_fixed_routes(town, task, poses):
+    episodes = [{"town": town, "task": task, "pose_index": p, "weather": "ClearNoon"}
+                for p in poses]
+    outcomes = run_episodes(ModularPolicy(CAMERA), SCORING, episodes, envs_per_worker=len(poses),
+                            workers=1, progress=False)
+    assert [o["success"] for o in outcomes] == [True] * len(poses)
+    assert all(o["collision_static"] == 0 and o["offroad"] == 0 for o in outcomes)
+
+
+def test_episodes_of_a_stateful_policy_do_not_depend_on_their_batch():
+    """The episode loop hands each env its own rules' state back, also once some envs of the
+    batch have finished (the short route ends long before the long one)."""
+    episodes = [{"town": "town1", "task": "straight", "pose_index": 0},
+                {"town": "town1", "task": "one_turn", "pose_index": 4}]
+    together = run_episodes(ModularPolicy(CAMERA), SCORING, episodes, envs_per_worker=2,
+                            workers=1, progress=False)
+    alone = run_episodes(ModularPolicy(CAMERA), SCORING, episodes, envs_per_worker=1, workers=1,
+                         progress=False)
+    assert together == alone and together[0]["steps"] < together[1]["steps"]
+
+
+@pytest.fixture
+def perception_checkpoint(tmp_path) -> Path:
+    """A segmentation net (untrained) saved as train_perception saves it, with an iou.json
+    beside it as its run writes one."""
+    torch.manual_seed(0)
+    path = save_perception(tmp_path / "checkpoints" / "perception.pt",
+                           SegmentationNet([4, 8]).eval(), {"trained_on": "test"})
+    iou = {"training": {"mean_iou": 0.25, "per_class": {}, "frames": 8}}
+    (tmp_path / "iou.json").write_text(json.dumps(iou))
+    return path
+
+
+def test_a_perception_checkpoint_loads_as_the_mp_policy(perception_checkpoint):
+    loaded = load_policy(perception_checkpoint, TownEnv.default_config())
+    assert loaded.method == "mp" and isinstance(loaded.module, ModularPolicy)
+    assert loaded.module.in_keys[0] == "image" and loaded.env_config == {}
+    oracle = load_policy("mp_oracle", TownEnv.default_config())
+    assert oracle.module.in_keys[0] == "labels" and oracle.env_config == {"labels": True}
+
+
+def test_the_evaluate_recipe_scores_mp_through_the_suite_and_shows_its_iou(
+        perception_checkpoint, tmp_path):
+    out = tmp_path / "score"
+    result = subprocess.run(
+        [sys.executable, "recipes/evaluate.py", f"policy={perception_checkpoint}",
+         "conditions=[training]", "tasks=[straight]", "poses=1", "weathers=[ClearNoon]",
+         "workers=1", "videos.per_condition=0", f"hydra.run.dir={out}"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert list(json.loads((out / "results.json").read_text())) == ["mp"]
+    markdown = (out / "results.md").read_text()
+    assert "mean IoU" in markdown and "| Training | 0.250 | 8 |" in markdown
+
+
+def test_a_file_that_is_no_policy_is_refused_naming_what_is_valid(tmp_path):
+    stray = tmp_path / "notes.pt"
+    torch.save({"kind": "something else"}, stray)
+    for spec, reason in ((tmp_path / "missing.pt", "does not exist"),
+                         (stray, "is not a cirl_trl/imitation-actor checkpoint")):
+        with pytest.raises(CheckpointError, match=reason) as err:
+            load_policy(spec, TownEnv.default_config())
+        assert "mp_oracle" in str(err.value) and "perception.pt" in str(err.value)
