@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import hydra
@@ -45,11 +46,18 @@ def main(cfg: DictConfig) -> None:
     # a rerun in the same run directory drives only the episodes not journaled yet
     identity = {"policy": cfg.policy if cfg.policy in NAMED_POLICIES else file_sha256(
         hydra.utils.to_absolute_path(cfg.policy)), "config": config}
+    start = time.perf_counter()
     results = evaluate(policy, config, list(cfg.conditions), list(cfg.tasks), cfg.poses,
                        transforms, expert, cfg.nocrash, cfg.workers, cfg.envs_per_worker,
                        cfg.seed, weathers=weathers, journal=run_dir / "episodes.jsonl",
                        identity=identity)
+    wall_s = time.perf_counter() - start
     (run_dir / "results.json").write_text(json.dumps({method: results}, indent=2))
+    # env steps driven over the scoring's wall time (a resumed scoring counts them all)
+    steps = sum(cell["steps"] for cells in results.values() for cell in cells.values())
+    speed = {"steps": steps, "wall_s": round(wall_s, 1), "steps_per_s": round(steps / wall_s, 1),
+             "workers": cfg.workers, "envs_per_worker": cfg.envs_per_worker}
+    (run_dir / "scoring.json").write_text(json.dumps(speed, indent=2) + "\n")
     markdown = results_markdown({method: results}, cfg.nocrash)
     if method == "mp":  # perception quality beside success, where its run measured it
         iou = Path(hydra.utils.to_absolute_path(cfg.policy)).parent.parent / "iou.json"
@@ -68,7 +76,8 @@ def main(cfg: DictConfig) -> None:
                                  cfg.seed, cfg.videos.frame_every)
         print(f"video {videos / name}: {'success' if outcome['success'] else 'failure'}, "
               f"{outcome['steps']} steps")
-    print(f"{markdown}\nwritten {run_dir / 'results.json'} and results.md")
+    print(f"{markdown}\n{steps} env steps in {wall_s:.0f} s: {steps / wall_s:.0f} steps/s over "
+          f"{cfg.workers} workers\nwritten {run_dir / 'results.json'}, results.md, scoring.json")
 
 
 if __name__ == "__main__":

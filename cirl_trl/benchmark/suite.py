@@ -120,7 +120,7 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
     for (condition, task, episode), outcome in zip(cells, outcomes, strict=True):
         cell = results.setdefault(condition, {}).setdefault(task, {
             "episodes": 0, "corl2017_successes": 0, "nocrash_successes": 0,
-            "distance_km": 0.0, "infractions": dict.fromkeys(INFRACTION_KINDS, 0),
+            "distance_km": 0.0, "steps": 0, "infractions": dict.fromkeys(INFRACTION_KINDS, 0),
             "by_weather": {}})
         collided = any(outcome[k] for k in COLLISION_KEYS)
         weather = cell["by_weather"].setdefault(episode["weather"],
@@ -130,6 +130,7 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
         cell["corl2017_successes"] += outcome["success"]
         cell["nocrash_successes"] += outcome["success"] and not collided
         cell["distance_km"] += outcome["distance_km"]
+        cell["steps"] += outcome["steps"]
         weather["episodes"] += 1
         weather["successes"] += success
         for kind in INFRACTION_KINDS:
