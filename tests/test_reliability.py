@@ -25,7 +25,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from cirl_trl.benchmark import evaluate
-from cirl_trl.config import ConfigError, check_config
+from cirl_trl.config import RECIPE_CHECKS, ConfigError, check_config
 from cirl_trl.data.collect import collect_demos
 from cirl_trl.data.demos import MANIFEST, DatasetError, DemoWriter, load_demos
 from cirl_trl.envs.fuzz import DRIVERS, check_step, fuzz
@@ -109,8 +109,7 @@ def test_a_bad_value_is_named_with_what_is_allowed(recipe, override, message):
         check_config(_compose(recipe, override), recipe)
 
 
-@pytest.mark.parametrize("recipe", ["train_rl", "train_il", "evaluate", "collect_demos",
-                                    "fuzz_env"])
+@pytest.mark.parametrize("recipe", RECIPE_CHECKS)
 def test_the_shipped_configs_pass(recipe):
     check_config(_compose(recipe), recipe)
 

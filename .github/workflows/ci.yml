@@ -26,4 +26,4 @@ jobs:
       # the CPU build of torch first, so the project's dependencies do not pull a CUDA one
       - run: pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
       - run: pip install -e ".[test,loggers,launchers,ray]"
-      - run: python -m pytest -q
+      - run: python -m pytest -q -n 2 --dist loadfile
