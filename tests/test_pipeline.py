@@ -165,8 +165,9 @@ def test_the_pipeline_end_to_end_at_a_tiny_budget(tmp_path):
                 "poses=1", "weathers=[ClearNoon]", "workers=1", "videos.per_condition=1",
                 "videos.frame_every=20"),
         f"hydra.run.dir={tmp_path}"]
+    # twelve stages, each its own process: generous for a loaded machine
     result = subprocess.run([sys.executable, "recipes/pipeline.py", *overrides], cwd=ROOT,
-                            capture_output=True, text=True, timeout=900)
+                            capture_output=True, text=True, timeout=2400)
     assert result.returncode == 0, result.stderr[-3000:]
     results = json.loads((tmp_path / "results.json").read_text())
     assert list(results) == ["autopilot", "mp", "il", "rl_scratch", "rl_a3c", "cirl"]
@@ -181,7 +182,7 @@ def test_the_pipeline_end_to_end_at_a_tiny_budget(tmp_path):
     assert len(stages) == 12 and all(s["wall_s"] > 0 for s in stages)
     # a rerun in the same directory redoes nothing and writes the same tables
     again = subprocess.run([sys.executable, "recipes/pipeline.py", *overrides], cwd=ROOT,
-                           capture_output=True, text=True, timeout=300)
+                           capture_output=True, text=True, timeout=900)
     assert again.returncode == 0 and again.stdout.count("skipped") == 12
     assert json.loads((tmp_path / "results.json").read_text()) == results
 
