@@ -71,8 +71,8 @@ from cirl_trl.reinforcement.envs import (
 from cirl_trl.reinforcement.networks import DDPGNetworks, check_continuous
 from cirl_trl.reinforcement.train import (
     _batch_metrics,
+    _check_resume,
     _Evaluator,
-    _first_difference,
     _linear_to_zero,
     _save_policy,
     _time_metrics,
@@ -224,13 +224,6 @@ def _resume_signature(cfg: DictConfig) -> dict[str, Any]:
             "env": OmegaConf.to_container(cfg.env, resolve=True)}
 
 
-def _check_resume(state: Mapping[str, Any], cfg: DictConfig, path: Path) -> None:
-    found = _first_difference(state["signature"], _resume_signature(cfg), "")
-    if found:
-        raise ConfigError(f"{path} was written by another run: {found[0][1:]}={found[1]!r} "
-                          f"there, {found[2]!r} now; use a new run directory")
-
-
 def train_a2c(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> dict[str, Any]:
     """Run the A2C stage composed by ``cfg`` (``conf/train_a2c.yaml``) in ``run_dir``.
 
@@ -269,7 +262,7 @@ def train_a2c(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> di
     history: list[dict[str, Any]] = []
     if state_path.exists():
         state = read_checkpoint(state_path, STATE_KIND)
-        _check_resume(state, cfg, state_path)
+        _check_resume(state, _resume_signature(cfg), state_path)
         loss.load_state_dict(state["loss"])
         optimiser.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])

@@ -275,7 +275,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     history: list[dict[str, Any]] = []
     if state_path.exists():
         state = read_checkpoint(state_path, STATE_KIND)
-        _check_resume(state, cfg, state_path)
+        _check_resume(state, _resume_signature(cfg), state_path)
         loss.load_state_dict(state["loss"])
         actor_opt.load_state_dict(state["actor_optimizer"])
         critic_opt.load_state_dict(state["critic_optimizer"])
@@ -453,8 +453,9 @@ def _first_difference(saved: Any, wanted: Any, key: str) -> tuple[str, Any, Any]
     return None if saved == wanted else (key, saved, wanted)
 
 
-def _check_resume(state: Mapping[str, Any], cfg: DictConfig, path: Path) -> None:
-    saved, wanted = state["signature"], _resume_signature(cfg)
+def _check_resume(state: Mapping[str, Any], wanted: Mapping[str, Any], path: Path) -> None:
+    """A checkpoint's run signature must be ``wanted``: else name the first difference."""
+    saved = state["signature"]
     for key in wanted:
         found = _first_difference(saved.get(key), wanted[key], key)
         if found:
