@@ -357,6 +357,7 @@ def test_fuzzing_every_driver_breaks_no_invariant():
     assert report["steps"] == 2 * len(DRIVERS) * 150
     assert set(report["counts"]["driver"]) == set(DRIVERS)
     assert set(report["counts"]["town"]) == {"town1", "town2"}
+    assert set(report["counts"]["labels"]) == {"on", "off"}  # label rendering fuzzed too
 
 
 def test_the_invariant_checks_catch_a_car_off_the_map():
@@ -370,6 +371,16 @@ def test_the_invariant_checks_catch_a_car_off_the_map():
                                                        0.1))
     assert any("time budget" in b for b in check_step(env, obs, reward, info, env.budget_s + 5,
                                                       0.1))
+
+
+def test_the_invariant_checks_catch_labels_that_do_not_fit_the_image():
+    env = TownEnv({"town": "town2", "task": "one_turn", "pose_index": 3, "labels": True})
+    env.reset(seed=0)
+    obs, reward, _, _, info = env.step(np.array([0.0, 0.5, 0.0]))
+    assert check_step(env, obs, reward, info, env.budget_s, 0.1) == []
+    for bad in (obs["labels"][1:], obs["labels"] + 200):
+        broken = check_step(env, {**obs, "labels": bad}, reward, info, env.budget_s, 0.1)
+        assert any(b.startswith("labels ") for b in broken), broken
 
 
 # --- 6. determinism ---------------------------------------------------------------------------

@@ -18,6 +18,7 @@ import numpy as np
 
 from cirl_trl.envs.commands import NUM_COMMANDS, Command
 from cirl_trl.envs.pose_pairs import POSES_PER_TASK
+from cirl_trl.envs.raster import SemanticClass
 from cirl_trl.envs.town_env import MAX_SPEED_KMH, TownEnv
 
 DRIVERS = ("random", "full_lock_left", "full_lock_right", "zigzag", "stop_at_intersections",
@@ -52,6 +53,11 @@ def check_step(env: TownEnv, obs: dict, reward: float, info: dict, time_left_bef
     image = obs["image"]
     if image.shape != env.observation_space["image"].shape or image.dtype != np.uint8:
         broken.append(f"image {image.shape} {image.dtype}")
+    labels = obs.get("labels")
+    if labels is not None and (labels.shape != image.shape[:2] or labels.dtype != np.uint8
+                               or int(labels.max()) >= len(SemanticClass)):
+        broken.append(f"labels {labels.shape} {labels.dtype} max {int(labels.max())}, for an "
+                      f"image {image.shape[:2]} and {len(SemanticClass)} classes")
     speed = float(obs["speed"][0])
     if not (np.isfinite(speed) and 0.0 <= speed <= MAX_SPEED_KMH + 1e-3):
         broken.append(f"speed {speed} km/h outside [0, {MAX_SPEED_KMH}]")
@@ -88,17 +94,20 @@ def fuzz(steps: int, seed: int, towns: Sequence[str], tasks: Sequence[str],
     combos = [(town, task, weather) for town in towns for task in tasks for weather in weathers]
     order = rng.permutation(len(combos))
     counts: dict[str, Counter] = {k: Counter() for k in ("town", "task", "weather", "driver",
-                                                         "ending")}
+                                                         "labels", "ending")}
     violations: list[dict[str, Any]] = []
     violation_count = exceptions = done_steps = episode = 0
     while done_steps < steps:
         town, task, weather = combos[order[episode % len(combos)]]
         driver = DRIVERS[(episode // len(combos) + episode) % len(DRIVERS)]
         pose = None if rng.random() < 0.5 else int(rng.integers(POSES_PER_TASK))
+        # half the episodes also observe the semantic labels (the perception stage's input)
+        labels = bool(rng.random() < 0.5)
         where = {"town": town, "task": task, "weather": weather, "driver": driver,
-                 "pose_index": pose, "episode": episode}
+                 "labels": labels, "pose_index": pose, "episode": episode}
         try:
             env = TownEnv({"town": town, "task": task, "weather": weather, "pose_index": pose,
+                           "labels": labels,
                            "terminate_on_collision": bool(rng.random() < 0.5)})
             obs, info = env.reset(seed=int(rng.integers(2**31)))
             dt_s = 1.0 / env.config["policy_frequency"]
@@ -128,6 +137,7 @@ def fuzz(steps: int, seed: int, towns: Sequence[str], tasks: Sequence[str],
                 violations.append({**where, "exception": traceback.format_exc()})
         for key in ("town", "task", "weather", "driver"):
             counts[key][where[key]] += 1
+        counts["labels"]["on" if labels else "off"] += 1
         episode += 1
     return {"steps": done_steps, "episodes": episode, "exceptions": exceptions,
             "violations": violation_count, "examples": violations,

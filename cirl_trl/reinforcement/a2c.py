@@ -36,7 +36,6 @@ directory goes on from there, and a rerun with a larger ``a2c.total_frames`` ext
 from __future__ import annotations
 
 import functools
-import json
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -54,28 +53,24 @@ from torchrl.envs import EnvBase
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, TanhModule, ValueOperator
 from tqdm import tqdm
 
-from cirl_trl.config import ConfigError, check_group, resolve_device
+from cirl_trl.config import ConfigError
 from cirl_trl.envs.commands import NUM_COMMANDS
 from cirl_trl.guards import FiniteActions, FiniteGuard
 from cirl_trl.imitation.checkpoint import read_checkpoint, save_checkpoint
 from cirl_trl.loggers import make_logger
 from cirl_trl.models import BranchedActorNet, FeatureEncoder, build_actor, make_actor
 from cirl_trl.reinforcement.collectors import make_collector
-from cirl_trl.reinforcement.envs import (
-    is_town,
-    make_parallel_env,
-    make_training_env,
-    probe_specs,
-    town_overrides,
-)
+from cirl_trl.reinforcement.envs import is_town, make_parallel_env, make_training_env, probe_specs
 from cirl_trl.reinforcement.networks import DDPGNetworks, check_continuous
-from cirl_trl.reinforcement.train import (
-    _batch_metrics,
-    _check_resume,
-    _Evaluator,
-    _linear_to_zero,
-    _save_policy,
-    _time_metrics,
+from cirl_trl.reinforcement.stage import (
+    Evaluator,
+    StageProgress,
+    batch_metrics,
+    check_resume,
+    finished_summary,
+    linear_to_zero,
+    save_policy,
+    setup_stage,
 )
 
 METHOD = "rl_a3c"
@@ -231,14 +226,8 @@ def train_a2c(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> di
     summary also written to ``run_dir/eval.json``.
     """
     run_dir = Path(run_dir)
-    a2c = OmegaConf.to_container(cfg.a2c, resolve=True)
-    check_group(a2c, "a2c", "a2c.")
-    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
-    overrides = town_overrides(env_cfg, a2c["envs_per_worker"], list(cfg.get("weathers") or []),
-                               list(cfg.get("tasks") or []))
-    torch.manual_seed(a2c["seed"])
-    torch.set_flush_denormal(True)  # as the DDPG stage: denormals are slow on a CPU
-    device = resolve_device(cfg.get("device", "cpu"))
+    setup = setup_stage(cfg, "a2c")
+    a2c, env_cfg, overrides, device = setup.settings, setup.env_cfg, setup.overrides, setup.device
     nets = _networks(cfg, env_cfg, overrides, a2c)
     for module in (nets.policy, nets.value, nets.clip):
         module.to(device)
@@ -251,117 +240,76 @@ def train_a2c(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> di
     parameters = list(loss.parameters())  # the shared encoder once
     optimiser = instantiate(cfg.a2c.optimizer)(parameters)
     total = a2c["total_frames"]
-    batch_frames = a2c["workers"] * a2c["steps_per_batch"] * (
-        a2c["envs_per_worker"] if overrides else 1)
+    batch_frames = setup.batch_frames
     total_updates = math.ceil(total / batch_frames)
-    decay = _linear_to_zero(total_updates) if a2c["lr_decay"] == "linear" else (lambda _: 1.0)
+    decay = linear_to_zero(total_updates) if a2c["lr_decay"] == "linear" else (lambda _: 1.0)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimiser, decay)
 
     state_path = run_dir / "checkpoints" / "last.pt"
-    frames = updates = 0
-    history: list[dict[str, Any]] = []
+    run = StageProgress()
     if state_path.exists():
         state = read_checkpoint(state_path, STATE_KIND)
-        _check_resume(state, _resume_signature(cfg), state_path)
+        check_resume(state, _resume_signature(cfg), state_path)
         loss.load_state_dict(state["loss"])
         optimiser.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
-        frames, updates, history = state["frames"], state["updates"], state["history"]
-        torch.set_rng_state(state["torch_rng"])
-    summary_path = run_dir / "eval.json"
-    if frames >= total and summary_path.exists():
-        # a finished run: the file keeps the figures of the runs that did the work
-        return {**json.loads(summary_path.read_text()), "frames_this_run": 0,
-                "updates_this_run": 0}
+        run.restore(state)
+    finished = finished_summary(run_dir, run.frames, total)
+    if finished is not None:
+        return finished
     logger = make_logger(cfg.get("logger"), run_dir, "a2c")
     # the evaluator reads .actor (acts), .critic (its device) and .encoder (none here)
-    evaluator = _Evaluator(cfg, env_cfg, DDPGNetworks(nets.actor, nets.value, None, nets.net),
-                           rl=cfg.a2c)
-    started = time.perf_counter()
-    timings = {"collect_s": 0.0, "update_s": 0.0, "eval_s": 0.0}
-    frames_this_run = updates_this_run = 0
-    if not history:
+    scoring = DDPGNetworks(nets.actor, nets.value, None, nets.net)
+    evaluator = Evaluator(env_cfg, scoring, a2c)
+    if not run.history:
         # the untrained policy first: a from-scratch curve starts where learning starts
-        history.append({"frames": 0, "updates": 0, **evaluator(a2c["seed"])})
-        timings["eval_s"] = time.perf_counter() - started
-        for key, value in history[0].items():
-            if key.startswith("eval/"):
-                logger.log_scalar(key, value, step=0)
-    remaining = total - frames
+        run.evaluate(evaluator, logger, a2c)
+    remaining = total - run.frames
     if remaining > 0:
         collector = make_collector(
             cfg.get("collector") or {"backend": "local"},
             functools.partial(make_training_env, env_cfg, overrides),
             functools.partial(make_parallel_env, env_cfg, overrides, [], a2c["workers"]),
             collecting, batch_frames, math.ceil(remaining / batch_frames) * batch_frames,
-            device, a2c["seed"] + frames)
-        bar = tqdm(total=total, initial=frames, unit="frame", desc="a2c (rl_a3c)",
+            device, a2c["seed"] + run.frames)
+        bar = tqdm(total=total, initial=run.frames, unit="frame", desc=f"a2c ({METHOD})",
                    disable=not progress)
         every = a2c["eval"]["every_frames"]
-        next_eval = (frames // every + 1) * every
+        next_eval = (run.frames // every + 1) * every
         tick = time.perf_counter()
         try:
             for batch in collector:
-                timings["collect_s"] += time.perf_counter() - tick
+                run.timings["collect_s"] += time.perf_counter() - tick
                 n = batch.numel()
-                frames += n
-                frames_this_run += n
-                finite_actions.frames = frames
+                run.collected(n)
+                finite_actions.frames = run.frames
                 tick = time.perf_counter()
                 losses = _update(loss, advantage, batch.to(device), optimiser, scheduler,
-                                 parameters, a2c["max_grad_norm"], guard, updates + 1)
-                updates += 1
-                updates_this_run += 1
-                timings["update_s"] += time.perf_counter() - tick
-                metrics = {**losses, **_batch_metrics(batch),
+                                 parameters, a2c["max_grad_norm"], guard, run.updates + 1)
+                run.updated(1)
+                run.timings["update_s"] += time.perf_counter() - tick
+                metrics = {**losses, **batch_metrics(batch),
                            "train/lr": optimiser.param_groups[0]["lr"],
                            "train/policy_std": nets.std.mean().item()}
                 for key, value in metrics.items():
-                    logger.log_scalar(key, value, step=frames)
+                    logger.log_scalar(key, value, step=run.frames)
                 collector.update_policy_weights_()
                 bar.update(n)
-                if frames >= next_eval or frames >= total:
-                    tick = time.perf_counter()
-                    scores = evaluator(a2c["seed"])
-                    timings["eval_s"] += time.perf_counter() - tick
-                    history.append({"frames": frames, "updates": updates, **scores})
-                    for key, value in {**scores, **_time_metrics(
-                            timings, frames_this_run, updates_this_run)}.items():
-                        logger.log_scalar(key, value, step=frames)
-                    if a2c["eval"]["video"]:
-                        evaluator.video(logger, frames, a2c["seed"])
-                    bar.set_postfix({k.split("/")[-1]: round(v, 3) for k, v in scores.items()
-                                     if k in ("eval/success_rate", "eval/mean_return")})
+                if run.frames >= next_eval or run.frames >= total:
+                    run.evaluate(evaluator, logger, a2c, bar)
                     next_eval += every
                     save_checkpoint(state_path, {
                         "loss": loss.state_dict(), "optimizer": optimiser.state_dict(),
-                        "scheduler": scheduler.state_dict(), "frames": frames,
-                        "updates": updates, "history": history,
-                        "torch_rng": torch.get_rng_state(),
+                        "scheduler": scheduler.state_dict(), **run.state(),
                         "signature": _resume_signature(cfg)}, kind=STATE_KIND)
-                    _save_policy(run_dir, evaluator.nets, cfg, frames, METHOD)
-                if frames >= total:
+                    save_policy(run_dir, scoring, cfg, run.frames, METHOD)
+                if run.frames >= total:
                     break
                 tick = time.perf_counter()
         finally:
             bar.close()
             collector.shutdown()
-    wall_s = time.perf_counter() - started
-    final = history[-1] if history else {}
-    summary = {
-        "method": METHOD,
-        "metric": "success_rate" if is_town(env_cfg) else "mean_return",
-        "value": final.get("eval/success_rate", final.get("eval/mean_return")),
-        "frames": frames, "updates": updates, "wall_time_s": wall_s,
-        "frames_this_run": frames_this_run, "updates_this_run": updates_this_run,
-        "frames_per_s": frames_this_run / wall_s if frames_this_run else None,
-        "env_frames_per_s": frames_this_run / timings["collect_s"] if timings["collect_s"]
-        else None,
-        "updates_per_s": updates_this_run / timings["update_s"] if timings["update_s"] else None,
-        **timings, "history": history,
-    }
-    summary_path.write_text(json.dumps(summary, indent=2))
-    return summary
+    return run.write_summary(run_dir, METHOD, is_town(env_cfg))
 
 
 def _update(loss, advantage, batch, optimiser: torch.optim.Optimizer, scheduler,

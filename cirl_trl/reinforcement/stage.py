@@ -1,0 +1,284 @@
+"""What the two RL stages (imitative DDPG and the A2C baseline) share: their set-up, the
+evaluator of the deterministic policy, the bookkeeping of frames, updates and time with its
+evaluation step, the resume check, the saved actor and the summary in ``eval.json``."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import Compose, Transform, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.record import VideoRecorder
+from torchrl.record.loggers import Logger
+from tqdm import tqdm
+
+from cirl_trl.benchmark.episodes import INFRACTION_KINDS, episode_steps, run_episodes
+from cirl_trl.config import ConfigError, check_group, resolve_device
+from cirl_trl.envs.torchrl_env import TownBatchEnv, plain_config
+from cirl_trl.imitation.checkpoint import describe_transform, save_checkpoint
+from cirl_trl.reinforcement.envs import is_town, probe_specs, town_overrides
+from cirl_trl.reinforcement.networks import DDPGNetworks
+from cirl_trl.transforms import REWARD_TERMS
+
+
+@dataclass
+class StageSetup:
+    """A stage's resolved settings (``cfg.<group>``), env config, town overrides (empty for a
+    gym env) and device."""
+
+    settings: dict[str, Any]
+    env_cfg: dict[str, Any]
+    overrides: dict[str, Any]
+    device: torch.device
+
+    @property
+    def batch_frames(self) -> int:
+        """Env frames per collected batch: every worker's towns, ``steps_per_batch`` each."""
+        towns = self.settings["envs_per_worker"] if self.overrides else 1
+        return self.settings["workers"] * self.settings["steps_per_batch"] * towns
+
+
+def setup_stage(cfg: DictConfig, group: str) -> StageSetup:
+    """Check ``cfg.<group>`` against its schema, seed torch and pick the device."""
+    settings = OmegaConf.to_container(cfg[group], resolve=True)
+    check_group(settings, group, f"{group}.")
+    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    overrides = town_overrides(env_cfg, settings["envs_per_worker"],
+                               list(cfg.get("weathers") or []), list(cfg.get("tasks") or []))
+    torch.manual_seed(settings["seed"])
+    # An all-zero reward (a car that never moves) sends gradients, squared in Adam, below
+    # float32's normal range; denormal arithmetic is several times slower on a CPU.
+    torch.set_flush_denormal(True)
+    return StageSetup(settings, env_cfg, overrides, resolve_device(cfg.get("device", "cpu")))
+
+
+def linear_to_zero(total: int) -> Callable[[int], float]:
+    """A ``LambdaLR`` factor falling linearly from 1 to 0 over ``total`` steps."""
+    return lambda step: max(0.0, 1.0 - step / max(total, 1))
+
+
+def eval_transforms(env_cfg: Mapping[str, Any], nets: DDPGNetworks,
+                    names: tuple[str, ...] = ("image", "crop")) -> list[Transform]:
+    """The configured transforms ``names`` plus the frozen encoder: the observations the
+    networks read, on a scoring env or on stored demonstrations."""
+    transforms = [instantiate(env_cfg["transforms"][k]) for k in names
+                  if env_cfg["transforms"].get(k) is not None]
+    return transforms + ([nets.encoder] if nets.encoder is not None else [])
+
+
+class Evaluator:
+    """Scores the deterministic actor: towns on fixed routes, gym envs by mean return.
+
+    ``settings``: the stage's group with ``eval`` and ``workers`` (``cfg.rl`` or ``cfg.a2c``);
+    ``nets``: reads ``.actor`` (acts), ``.critic`` (its device) and ``.encoder``."""
+
+    def __init__(self, env_cfg: dict, nets: DDPGNetworks, settings: Mapping[str, Any]) -> None:
+        self.env_cfg, self.nets, self.settings = env_cfg, nets, settings
+        self.town = is_town(env_cfg)
+
+    def _cpu_actor(self) -> TensorDictModuleBase:
+        # episodes run on the CPU, in worker processes: a copy there of a GPU actor
+        on_cpu = next(self.nets.critic.parameters()).device.type == "cpu"
+        return self.nets.actor if on_cpu else copy.deepcopy(self.nets.actor).cpu()
+
+    def __call__(self, seed: int) -> dict[str, float]:
+        actor = self._cpu_actor()
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return self._town(actor, seed) if self.town else self._gym(actor, seed)
+
+    def video(self, logger: Logger, frames: int, seed: int) -> None:
+        """One episode of the first evaluation route, through torchrl's ``VideoRecorder``
+        to ``logger`` (``eval/video`` at step ``frames``); towns only."""
+        if not self.town:
+            return
+        ev = self.settings["eval"]
+        config = {**plain_config(self.env_cfg["base_env"]["config"]), "town": "town1",
+                  "task": ev["tasks"][0], "pose_index": ev["poses"][0],
+                  "weather": ev["weather"], "terminate_on_collision": False}
+        recorder = VideoRecorder(logger, tag="eval/video", in_keys=["image"],
+                                 skip=ev["video_frame_every"])
+        env = TransformedEnv(TownBatchEnv(config, num_envs=1), Compose(
+            recorder, *eval_transforms(self.env_cfg, self.nets)))
+        env.set_seed(seed)
+        with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+            steps = episode_steps(env.reset())
+            env.rollout(steps, self._cpu_actor(), break_when_any_done=True)
+        recorder.dump(step=frames)
+        env.close()
+
+    def _town(self, actor: TensorDictModuleBase, seed: int) -> dict[str, float]:
+        ev = self.settings["eval"]
+        config = {**plain_config(self.env_cfg["base_env"]["config"]), "town": "town1"}
+        episodes = [{"task": t, "pose_index": p, "weather": ev["weather"]}
+                    for t in ev["tasks"] for p in ev["poses"]]
+        workers = self.settings["workers"]
+        results = run_episodes(actor, config, episodes, eval_transforms(self.env_cfg, self.nets),
+                               envs_per_worker=math.ceil(len(episodes) / workers),
+                               workers=workers, seed=seed, progress=False)
+        metrics = {"eval/success_rate": sum(r["success"] for r in results) / len(results)}
+        for task in ev["tasks"]:
+            mine = [r for r, e in zip(results, episodes, strict=True) if e["task"] == task]
+            metrics[f"eval/success_rate/{task}"] = sum(r["success"] for r in mine) / len(mine)
+        metrics["eval/distance_km"] = sum(r["distance_km"] for r in results)
+        for kind in INFRACTION_KINDS:
+            metrics[f"eval/{kind}_infractions"] = float(sum(r[kind] for r in results))
+        return metrics
+
+    def _gym(self, actor: TensorDictModuleBase, seed: int) -> dict[str, float]:
+        env = probe_specs(self.env_cfg, {})
+        env.set_seed(seed)
+        returns = []
+        for _ in range(self.settings["eval"]["episodes"]):
+            rollout = env.rollout(100_000, actor, break_when_any_done=True)
+            returns.append(rollout.get(("next", "reward")).sum().item())
+        env.close()
+        return {"eval/mean_return": sum(returns) / len(returns)}
+
+
+def batch_metrics(batch: TensorDictBase) -> dict[str, float]:
+    """Reward terms and episode ends of a collected batch, for the log."""
+    metrics = {"train/reward": batch.get(("next", "reward")).mean().item()}
+    terms = batch.get(("next", "reward_terms"), None)
+    if terms is not None:
+        for name in REWARD_TERMS:
+            metrics[f"reward/{name}"] = terms.get(name).mean().item()
+    done = batch.get(("next", "done")).reshape(-1)
+    success = batch.get(("next", "success"), None)
+    if success is not None and done.any():
+        metrics["train/episode_success"] = success.reshape(-1)[done].float().mean().item()
+    return metrics
+
+
+@dataclass
+class StageProgress:
+    """A stage's frames, updates and evaluation history (all runs in the run directory),
+    and this run's share of them and where its time went."""
+
+    frames: int = 0
+    updates: int = 0
+    history: list[dict[str, Any]] = field(default_factory=list)
+    frames_this_run: int = 0
+    updates_this_run: int = 0
+    timings: dict[str, float] = field(
+        default_factory=lambda: {"collect_s": 0.0, "update_s": 0.0, "eval_s": 0.0})
+    started: float = field(default_factory=time.perf_counter)
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        """Go on from a resumable checkpoint written with ``state()`` (the RNG too)."""
+        self.frames, self.updates = state["frames"], state["updates"]
+        self.history = state["history"]
+        torch.set_rng_state(state["torch_rng"])
+
+    def state(self) -> dict[str, Any]:
+        """The entries of a resumable checkpoint that ``restore`` reads."""
+        return {"frames": self.frames, "updates": self.updates, "history": self.history,
+                "torch_rng": torch.get_rng_state()}
+
+    def collected(self, frames: int) -> None:
+        self.frames += frames
+        self.frames_this_run += frames
+
+    def updated(self, count: int) -> None:
+        self.updates += count
+        self.updates_this_run += count
+
+    def time_metrics(self) -> dict[str, float]:
+        """Where this run's time went, for the log's ``time/`` group."""
+        out = {f"time/{k}": v for k, v in self.timings.items()}
+        if self.timings["collect_s"]:
+            out["time/env_frames_per_s"] = self.frames_this_run / self.timings["collect_s"]
+        if self.timings["update_s"]:
+            out["time/updates_per_s"] = self.updates_this_run / self.timings["update_s"]
+        return out
+
+    def evaluate(self, evaluator: Evaluator, logger: Logger, settings: Mapping[str, Any],
+                 bar: tqdm | None = None) -> dict[str, float]:
+        """Score the policy now, add it to the history, log it with the times (and a video
+        with ``eval.video``), show it on the progress bar."""
+        tick = time.perf_counter()
+        scores = evaluator(settings["seed"])
+        self.timings["eval_s"] += time.perf_counter() - tick
+        self.history.append({"frames": self.frames, "updates": self.updates, **scores})
+        for key, value in {**scores, **self.time_metrics()}.items():
+            logger.log_scalar(key, value, step=self.frames)
+        if settings["eval"]["video"]:
+            evaluator.video(logger, self.frames, settings["seed"])
+        if bar is not None:
+            bar.set_postfix({k.split("/")[-1]: round(v, 3) for k, v in scores.items()
+                             if k in ("eval/success_rate", "eval/mean_return")})
+        return scores
+
+    def write_summary(self, run_dir: Path, method: str, town: bool) -> dict[str, Any]:
+        """The run's figures, written to ``run_dir/eval.json``: the last evaluation, the
+        counts, the speeds."""
+        wall_s = time.perf_counter() - self.started
+        final = self.history[-1] if self.history else {}
+        collect_s, update_s = self.timings["collect_s"], self.timings["update_s"]
+        summary = {
+            "method": method,
+            "metric": "success_rate" if town else "mean_return",
+            "value": final.get("eval/success_rate", final.get("eval/mean_return")),
+            "frames": self.frames, "updates": self.updates, "wall_time_s": wall_s,
+            "frames_this_run": self.frames_this_run, "updates_this_run": self.updates_this_run,
+            "frames_per_s": self.frames_this_run / wall_s if self.frames_this_run else None,
+            "env_frames_per_s": self.frames_this_run / collect_s if collect_s else None,
+            "updates_per_s": self.updates_this_run / update_s if update_s else None,
+            **self.timings, "history": self.history,
+        }
+        (run_dir / "eval.json").write_text(json.dumps(summary, indent=2))
+        return summary
+
+
+def finished_summary(run_dir: Path, frames: int, total: int) -> dict[str, Any] | None:
+    """A finished run's ``eval.json`` (it keeps the figures of the runs that did the work),
+    with nothing done this run; ``None`` while frames are left or no summary was written."""
+    path = run_dir / "eval.json"
+    if frames < total or not path.exists():
+        return None
+    return {**json.loads(path.read_text()), "frames_this_run": 0, "updates_this_run": 0}
+
+
+def _first_difference(saved: Any, wanted: Any, key: str) -> tuple[str, Any, Any] | None:
+    """The first nested key where two settings differ, with both values."""
+    if isinstance(saved, Mapping) and isinstance(wanted, Mapping):
+        for k in sorted(set(saved) | set(wanted), key=str):
+            found = _first_difference(saved.get(k), wanted.get(k), f"{key}.{k}")
+            if found:
+                return found
+        return None
+    return None if saved == wanted else (key, saved, wanted)
+
+
+def check_resume(state: Mapping[str, Any], wanted: Mapping[str, Any], path: Path) -> None:
+    """A checkpoint's run signature must be ``wanted``: else name the first difference."""
+    saved = state["signature"]
+    for key in wanted:
+        found = _first_difference(saved.get(key), wanted[key], key)
+        if found:
+            raise ConfigError(f"{path} was written by another run: {found[0]}={found[1]!r} "
+                              f"there, {found[2]!r} now; use a new run directory")
+
+
+def save_policy(run_dir: Path, nets: DDPGNetworks, cfg: DictConfig, frames: int,
+                method: str) -> None:
+    """The town actor as an actor checkpoint: ``recipes/evaluate.py policy=...`` scores it
+    and labels its results ``method``."""
+    if nets.net is None:
+        return
+    preprocess = {k: describe_transform(instantiate(cfg.env.transforms[k]))
+                  for k in ("image", "crop") if cfg.env.transforms.get(k) is not None}
+    save_checkpoint(run_dir / "checkpoints" / "actor.pt", {
+        "model_config": nets.net.config, "state_dict": nets.net.state_dict(),
+        "preprocess": preprocess, "method": method, "frames": frames})
