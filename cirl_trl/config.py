@@ -360,6 +360,7 @@ class EvaluateSchema:
     tasks: list[str] = key(each_of(TASK_NAMES))
     poses: int = key(within(1, POSES_PER_TASK))
     weathers: list[str] | None = key(optional(each_of(WEATHER_NAMES)))
+    weathers_per_condition: int | None = key(optional(POSITIVE))
     nocrash: bool = key()
     workers: int = key(POSITIVE)
     envs_per_worker: int = key(POSITIVE)

@@ -12,6 +12,7 @@ conditions: [training, new_town, new_weather, new_town_weather]
 tasks: [straight, one_turn, navigation, navigation_dynamic]
 poses: 25                   # pose pairs per task (CoRL2017: 25)
 weathers: null              # null: each condition's weathers; or a list that replaces them
+weathers_per_condition: null  # null: all of them; N: the first N of each condition's set
 nocrash: false              # true: any collision fails the episode (the NoCrash protocol)
 workers: 2                  # processes driving episodes, each with its own copy of the policy
 envs_per_worker: 25         # towns one process drives together

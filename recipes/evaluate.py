@@ -23,7 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from cirl_trl.benchmark import evaluate, results_markdown
 from cirl_trl.benchmark.policies import NAMED_POLICIES, load_policy
 from cirl_trl.benchmark.tables import perception_table
-from cirl_trl.benchmark.videos import record_episode, video_episodes
+from cirl_trl.benchmark.videos import record_episodes, video_episodes
 from cirl_trl.config import recipe
 from cirl_trl.data.demos import file_sha256
 
@@ -50,7 +50,7 @@ def main(cfg: DictConfig) -> None:
     results = evaluate(policy, config, list(cfg.conditions), list(cfg.tasks), cfg.poses,
                        transforms, expert, cfg.nocrash, cfg.workers, cfg.envs_per_worker,
                        cfg.seed, weathers=weathers, journal=run_dir / "episodes.jsonl",
-                       identity=identity)
+                       identity=identity, weathers_per_condition=cfg.weathers_per_condition)
     wall_s = time.perf_counter() - start
     (run_dir / "results.json").write_text(json.dumps({method: results}, indent=2))
     # env steps driven over the scoring's wall time (a resumed scoring counts them all)
@@ -67,14 +67,15 @@ def main(cfg: DictConfig) -> None:
                          + "\n")
     (run_dir / "results.md").write_text(markdown)
     videos = run_dir / "videos"
-    for condition, episode in video_episodes(list(cfg.conditions), list(cfg.tasks),
-                                             cfg.videos.per_condition):
+    jobs = [(episode, videos / (f"{method}_{condition}_{episode['task']}_pose"
+                                f"{episode['pose_index']}_{episode['weather']}.gif"))
+            for condition, episode in video_episodes(list(cfg.conditions), list(cfg.tasks),
+                                                     cfg.videos.per_condition)]
+    if jobs:
         videos.mkdir(exist_ok=True)
-        name = (f"{method}_{condition}_{episode['task']}_pose{episode['pose_index']}_"
-                f"{episode['weather']}.gif")
-        outcome = record_episode(policy, config, episode, videos / name, transforms, expert,
-                                 cfg.seed, cfg.videos.frame_every)
-        print(f"video {videos / name}: {'success' if outcome['success'] else 'failure'}, "
+    for outcome in record_episodes(policy, config, jobs, transforms, expert, cfg.seed,
+                                   cfg.videos.frame_every, cfg.workers):
+        print(f"video {outcome['video']}: {'success' if outcome['success'] else 'failure'}, "
               f"{outcome['steps']} steps")
     print(f"{markdown}\n{steps} env steps in {wall_s:.0f} s: {steps / wall_s:.0f} steps/s over "
           f"{cfg.workers} workers\nwritten {run_dir / 'results.json'}, results.md, scoring.json")

@@ -22,7 +22,7 @@ from cirl_trl.benchmark import (
 )
 from cirl_trl.benchmark.episodes import INFRACTION_KINDS
 from cirl_trl.benchmark.suite import suite_episodes
-from cirl_trl.benchmark.videos import record_episode, video_episodes
+from cirl_trl.benchmark.videos import record_episode, record_episodes, video_episodes
 
 ROUTES = [
     {"town": "town1", "task": "one_turn", "pose_index": 3},
@@ -113,6 +113,20 @@ def test_suite_episode_counts_per_cell():
         suite_episodes(["new_path"], ["straight"])
 
 
+def test_weathers_per_condition_keeps_the_first_of_each_conditions_own_set():
+    conditions = ["training", "new_weather"]
+    episodes = suite_episodes(conditions, ["one_turn"], poses=2, weathers_per_condition=1)
+    assert [(c, e["weather"]) for c, _, e in episodes] == [
+        (c, ALL_CONDITIONS[c].weathers[0]) for c in conditions for _ in range(2)]
+    assert ALL_CONDITIONS["training"].weathers[0] != ALL_CONDITIONS["new_weather"].weathers[0]
+    two = suite_episodes(conditions, ["one_turn"], poses=1, weathers_per_condition=2)
+    assert [e["weather"] for _, _, e in two] == [
+        w for c in conditions for w in ALL_CONDITIONS[c].weathers[:2]]
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match=rf"weathers_per_condition={bad!r} must be null"):
+            suite_episodes(conditions, ["one_turn"], weathers_per_condition=bad)
+
+
 def test_results_json_schema(tmp_path):
     results = evaluate(autopilot_policy(), {}, ["new_town_weather"], ["one_turn"], poses=1,
                        expert=True, workers=1, envs_per_worker=2, progress=False)
@@ -159,6 +173,16 @@ def test_an_episode_video_shows_the_camera_and_the_overview(tmp_path):
     gif = Image.open(out["video"])
     assert out["success"] and gif.n_frames == out["steps"] // 10 + 2
     assert gif.size[0] > gif.size[1]
+
+
+def test_videos_recorded_over_two_workers_match_one_process(tmp_path):
+    chosen = video_episodes(["training", "new_town"], ["straight", "one_turn"], 1)
+    jobs = [(episode, tmp_path / f"{i}.gif") for i, (_, episode) in enumerate(chosen)]
+    apart = record_episodes(autopilot_policy(), {}, jobs, expert=True, frame_every=20, workers=2)
+    gifs = [Path(job[1]).read_bytes() for job in jobs]
+    here = record_episodes(autopilot_policy(), {}, jobs, expert=True, frame_every=20, workers=1)
+    assert apart == here and [o["video"] for o in here] == [str(p) for _, p in jobs]
+    assert gifs == [Path(job[1]).read_bytes() for job in jobs]  # the same frames, byte for byte
 
 
 ROOT = Path(__file__).resolve().parents[1]

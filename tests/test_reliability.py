@@ -92,6 +92,7 @@ BAD_VALUES = [
     ("evaluate", "poses=26", r"poses=26: must be in \[1, 25\]"),
     ("evaluate", "weathers=[Foggy]", r"weathers=\['Foggy'\]: must be null or"),
     ("evaluate", "workers=0", r"workers=0: must be >= 1"),
+    ("evaluate", "weathers_per_condition=0", r"weathers_per_condition=0: must be null or >= 1"),
     ("evaluate", "videos.frame_every=0", r"videos\.frame_every=0: must be >= 1"),
     ("collect_demos", "data.frames=-1", r"data\.frames=-1: must be null or >= 1"),
     ("collect_demos", "town=town9", r"town='town9': must be one of town1, town2"),

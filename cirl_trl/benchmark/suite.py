@@ -68,12 +68,14 @@ def _check(names: Sequence[str], valid: Sequence[str], what: str) -> None:
 
 
 def suite_episodes(conditions: Sequence[str], tasks: Sequence[str],
-                   poses: int = POSES_PER_TASK, weathers: Sequence[str] | None = None
+                   poses: int = POSES_PER_TASK, weathers: Sequence[str] | None = None,
+                   weathers_per_condition: int | None = None
                    ) -> list[tuple[str, str, dict[str, Any]]]:
     """The suite's episodes in cell order: ``(condition, task, env overrides)`` each.
 
     A condition skips the tasks it has no routes for (the new paths are Navigation only).
-    ``weathers`` replaces every condition's weather set (say, one weather for a quick look).
+    ``weathers`` replaces every condition's weather set (say, one weather for a quick look);
+    ``weathers_per_condition`` keeps the first that many of each condition's own set.
     """
     _check(conditions, tuple(ALL_CONDITIONS), "condition")
     _check(tasks, TASK_NAMES, "task")
@@ -81,6 +83,11 @@ def suite_episodes(conditions: Sequence[str], tasks: Sequence[str],
         raise ValueError(f"poses={poses!r} must be an integer in [1, {POSES_PER_TASK}]")
     if weathers is not None:
         _check(weathers, tuple(WEATHERS.values()), "weather")
+    if weathers_per_condition is not None and (
+            isinstance(weathers_per_condition, bool) or not isinstance(weathers_per_condition, int)
+            or weathers_per_condition < 1):
+        raise ValueError(f"weathers_per_condition={weathers_per_condition!r} must be null or "
+                         f"an integer >= 1")
     episodes = []
     for name in conditions:
         condition = ALL_CONDITIONS[name]
@@ -88,8 +95,9 @@ def suite_episodes(conditions: Sequence[str], tasks: Sequence[str],
         if not cell_tasks:
             raise ValueError(f"condition {name!r} has routes only for tasks "
                              f"{list(condition.tasks)}, not {list(tasks)}")
+        cell_weathers = condition.weathers if weathers is None else tuple(weathers)
         for task in cell_tasks:
-            for weather in condition.weathers if weathers is None else weathers:
+            for weather in cell_weathers[:weathers_per_condition]:
                 episodes.extend(
                     (name, task, {"town": condition.town, "weather": weather, "task": task,
                                   "pose_set": condition.pose_set, "pose_index": p})
@@ -102,7 +110,8 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
              transforms: Sequence[Transform] = (), expert: bool = False, nocrash: bool = False,
              workers: int = 2, envs_per_worker: int = 25, seed: int = 0,
              progress: bool = True, weathers: Sequence[str] | None = None,
-             journal: str | Path | None = None, identity: Mapping[str, Any] | None = None
+             journal: str | Path | None = None, identity: Mapping[str, Any] | None = None,
+             weathers_per_condition: int | None = None
              ) -> dict[str, dict[str, dict[str, Any]]]:
     """Success rates and infractions of ``policy`` per condition and task.
 
@@ -110,9 +119,10 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
     CoRL2017 rate and the NoCrash rate are both kept (``corl2017_success_rate``,
     ``nocrash_success_rate``). ``km_per_infraction`` is the distance driven in the cell
     over the number of infractions of each kind, ``null`` where there were none.
-    ``journal`` and ``identity``: see ``run_episodes`` (a stopped scoring goes on).
+    ``journal`` and ``identity``: see ``run_episodes`` (a stopped scoring goes on);
+    ``weathers`` and ``weathers_per_condition``: see ``suite_episodes``.
     """
-    cells = suite_episodes(conditions, tasks, poses, weathers)
+    cells = suite_episodes(conditions, tasks, poses, weathers, weathers_per_condition)
     outcomes = run_episodes(policy, config, [e for _, _, e in cells], transforms,
                             envs_per_worker, workers, expert, seed, progress, journal,
                             identity)

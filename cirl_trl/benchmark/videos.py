@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -64,4 +66,25 @@ def record_episode(policy: TensorDictModuleBase, config: Mapping[str, Any],
     return {"success": success, "steps": steps, "video": str(path)}
 
 
-__all__ = ["record_episode", "video_episodes"]
+def _one_thread() -> None:
+    torch.set_num_threads(1)  # one process per core
+
+
+def record_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
+                    jobs: Sequence[tuple[Mapping[str, Any], str | Path]],
+                    transforms: Sequence[Transform] = (), expert: bool = False, seed: int = 0,
+                    frame_every: int = 2, workers: int = 2) -> list[dict[str, Any]]:
+    """``record_episode`` for each ``(episode, path)`` of ``jobs``, over ``workers``
+    processes (one episode each at a time: a video drives a single town); results in order."""
+    if workers < 1:
+        raise ValueError(f"workers={workers} must be >= 1")
+    args = [(policy, config, episode, path, transforms, expert, seed, frame_every)
+            for episode, path in jobs]
+    if workers == 1 or len(jobs) <= 1:
+        return [record_episode(*a) for a in args]
+    with ProcessPoolExecutor(min(workers, len(jobs)), multiprocessing.get_context("spawn"),
+                             _one_thread) as pool:
+        return list(pool.map(record_episode, *zip(*args, strict=True)))
+
+
+__all__ = ["record_episode", "record_episodes", "video_episodes"]
