@@ -119,6 +119,7 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
 
     Episode ``i`` is seeded with ``seed + i`` whatever the batching, so the results do
     not depend on ``workers`` or ``envs_per_worker``. ``workers=1`` drives in this process.
+    A batch drives at most ``envs_per_worker`` towns, fewer where that gives every worker one.
     With ``journal`` (a file), each finished batch is appended to it, and a rerun with the
     same episodes, seed, batching and ``identity`` (the policy, the env config) drives only
     the batches not there yet.
@@ -128,6 +129,8 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
     """
     if workers < 1 or envs_per_worker < 1:
         raise ValueError(f"workers={workers} and envs_per_worker={envs_per_worker} must be >= 1")
+    # a few episodes are spread over the workers rather than batched in one of them
+    envs_per_worker = min(envs_per_worker, max(1, math.ceil(len(episodes) / workers)))
     starts = range(0, len(episodes), envs_per_worker)
     batches = {start: list(episodes[start:start + envs_per_worker]) for start in starts}
     results: dict[int, list[dict[str, Any]]] = {}

@@ -1,16 +1,19 @@
 # A smoke run of the whole pipeline: within 10 minutes on 2 CPU cores. Its numbers say the
-# stages fit together, nothing about the method.
+# stages fit together, nothing about the method. No videos: four a method cost about 40 s
+# (preset=default records them).
 name: quick
 note: "preset=quick: tiny budgets (4,000 demonstration frames, 300 imitation steps, 4,000
-  DDPG and 2,048 A2C frames, 240 perception frames, 1 pose pair and 1 weather per cell);
-  these numbers are a smoke test, not a result."
+  DDPG and 2,048 A2C frames, 240 perception frames, 1 pose pair and 1 weather per cell, no
+  videos); these numbers are a smoke test, not a result."
 model: []                   # overrides for train_il and train_rl (the network and its input)
 collect_demos: [data.frames=4000]
 train_il: [il.steps=300, il.eval_every_steps=150, il.max_validation_frames=500]
 train_rl: [rl.total_frames=4000, rl.warmup_frames=1000, rl.critic_warmup_frames=2000,
-           rl.eval.every_frames=4000, rl.replay_buffer.storage.max_size=4000]
-train_a2c: [a2c.total_frames=2048, a2c.eval.every_frames=2048, "a2c.eval.poses=[0]"]
+           rl.eval.every_frames=4000, rl.replay_buffer.storage.max_size=4000,
+           "rl.eval.poses=[0,1]"]
+train_a2c: [a2c.total_frames=2048, a2c.eval.every_frames=2048, "a2c.eval.poses=[0]",
+            "a2c.eval.tasks=[straight]"]
 train_perception: [frames=240, every_k=3, eval_frames=24, envs_per_worker=2, steps=60,
                    eval_every_steps=60, warmup_steps=10]
-evaluate: [poses=1, weathers_per_condition=1, videos.per_condition=1]
+evaluate: [poses=1, weathers_per_condition=1, videos.per_condition=0]
 extras: null                # evaluate overrides for CIRL on the paper's extra settings, or null
