@@ -348,7 +348,7 @@ class PerceptionSchema:
 @dataclass
 class VideosSchema:
     per_condition: int = key(COUNT)
-    frame_every: int = key(POSITIVE)
+    frame_every: int = key(within(1, 6553))  # 10 steps/s: a GIF frame lasts <= 655.35 s
 
 
 @dataclass

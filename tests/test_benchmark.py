@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from _kill import kill_when
@@ -23,6 +24,7 @@ from cirl_trl.benchmark import (
 from cirl_trl.benchmark.episodes import INFRACTION_KINDS
 from cirl_trl.benchmark.suite import suite_episodes
 from cirl_trl.benchmark.videos import record_episode, record_episodes, video_episodes
+from cirl_trl.envs.overview import write_gif
 
 ROUTES = [
     {"town": "town1", "task": "one_turn", "pose_index": 3},
@@ -173,6 +175,14 @@ def test_an_episode_video_shows_the_camera_and_the_overview(tmp_path):
     gif = Image.open(out["video"])
     assert out["success"] and gif.n_frames == out["steps"] // 10 + 2
     assert gif.size[0] > gif.size[1]
+
+
+def test_a_gif_frame_longer_than_the_format_allows_is_refused_before_writing(tmp_path):
+    frame = np.zeros((4, 4, 3), dtype=np.uint8)
+    with pytest.raises(ValueError, match=r"fps=0.001: a GIF frame lasts at most 655.35 s"):
+        write_gif([frame], tmp_path / "slow.gif", fps=0.001)
+    assert list(tmp_path.iterdir()) == []
+    assert Image.open(write_gif([frame], tmp_path / "ok.gif", fps=1 / 655)).n_frames == 1
 
 
 def test_videos_recorded_over_two_workers_match_one_process(tmp_path):

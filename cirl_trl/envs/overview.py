@@ -86,10 +86,17 @@ def render_frame(env: TownEnv) -> np.ndarray:
     return np.asarray(frame)
 
 
+GIF_MAX_FRAME_S = 655.35
+"""The longest a GIF frame can last (its delay is 16 bits of hundredths of a second)."""
+
+
 def write_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float) -> Path:
     """Write RGB frames as an animated GIF (atomically: a kill never leaves half a file)."""
     if not frames:
         raise ValueError("no frames to write")
+    if not fps * GIF_MAX_FRAME_S >= 1:
+        raise ValueError(f"fps={fps}: a GIF frame lasts at most {GIF_MAX_FRAME_S} s, so fps "
+                         f"must be >= {1 / GIF_MAX_FRAME_S:.5f}")
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     images = [Image.fromarray(f) for f in frames]
