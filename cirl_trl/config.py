@@ -22,6 +22,7 @@ from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from cirl_trl.benchmark.suite import CONDITIONS, EXTRA_CONDITIONS
+from cirl_trl.benchmark.videos import MAX_FRAME_EVERY
 from cirl_trl.envs.pose_pairs import POSES_PER_TASK
 from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.towns import TOWN_NAMES
@@ -348,7 +349,7 @@ class PerceptionSchema:
 @dataclass
 class VideosSchema:
     per_condition: int = key(COUNT)
-    frame_every: int = key(within(1, 6553))  # 10 steps/s: a GIF frame lasts <= 655.35 s
+    frame_every: int = key(within(1, MAX_FRAME_EVERY))  # a GIF frame lasts <= 655.35 s
 
 
 @dataclass

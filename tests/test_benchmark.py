@@ -23,7 +23,12 @@ from cirl_trl.benchmark import (
 )
 from cirl_trl.benchmark.episodes import INFRACTION_KINDS
 from cirl_trl.benchmark.suite import suite_episodes
-from cirl_trl.benchmark.videos import record_episode, record_episodes, video_episodes
+from cirl_trl.benchmark.videos import (
+    MAX_FRAME_EVERY,
+    record_episode,
+    record_episodes,
+    video_episodes,
+)
 from cirl_trl.envs.overview import write_gif
 
 ROUTES = [
@@ -183,6 +188,12 @@ def test_a_gif_frame_longer_than_the_format_allows_is_refused_before_writing(tmp
         write_gif([frame], tmp_path / "slow.gif", fps=0.001)
     assert list(tmp_path.iterdir()) == []
     assert Image.open(write_gif([frame], tmp_path / "ok.gif", fps=1 / 655)).n_frames == 1
+    [(_, episode)] = video_episodes(["training"], ["straight"], 1)
+    with pytest.raises(ValueError, match=rf"frame_every={MAX_FRAME_EVERY + 1} must be in "
+                                         rf"\[1, {MAX_FRAME_EVERY}\]"):
+        record_episode(autopilot_policy(), {}, episode, tmp_path / "never.gif", expert=True,
+                       frame_every=MAX_FRAME_EVERY + 1)
+    assert not (tmp_path / "never.gif").exists()
 
 
 def test_videos_recorded_over_two_workers_match_one_process(tmp_path):

@@ -15,7 +15,12 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from cirl_trl.benchmark.episodes import episode_steps, make_episode_env
 from cirl_trl.benchmark.suite import ALL_CONDITIONS
-from cirl_trl.envs.overview import render_frame, write_gif
+from cirl_trl.envs.overview import GIF_MAX_FRAME_S, render_frame, write_gif
+
+STEPS_PER_S = 10
+"""Policy steps per second of driving (the town's policy frequency): a video's playback rate."""
+MAX_FRAME_EVERY = int(GIF_MAX_FRAME_S * STEPS_PER_S)
+"""The most steps one video frame can stand for: a GIF frame lasts at most 655.35 s."""
 
 
 def video_episodes(conditions: Sequence[str], tasks: Sequence[str], per_condition: int
@@ -42,8 +47,9 @@ def record_episode(policy: TensorDictModuleBase, config: Mapping[str, Any],
 
     Returns the episode's ``success``, ``steps`` and the video's path.
     """
-    if frame_every < 1:
-        raise ValueError(f"frame_every={frame_every} must be >= 1")
+    if not 1 <= frame_every <= MAX_FRAME_EVERY:
+        raise ValueError(f"frame_every={frame_every} must be in [1, {MAX_FRAME_EVERY}] (a GIF "
+                         f"frame lasts at most {GIF_MAX_FRAME_S} s)")
     env = make_episode_env(config, [episode], transforms, expert)
     town = (env.base_env if hasattr(env, "base_env") else env).towns[0]
     env.set_seed(seed)
@@ -62,7 +68,7 @@ def record_episode(policy: TensorDictModuleBase, config: Mapping[str, Any],
             td = step_mdp(td)
     env.close()
     frames.append(render_frame(town))
-    write_gif(frames, path, fps=10 / frame_every)
+    write_gif(frames, path, fps=STEPS_PER_S / frame_every)
     return {"success": success, "steps": steps, "video": str(path)}
 
 
