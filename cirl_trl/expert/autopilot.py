@@ -170,11 +170,15 @@ class Autopilot:
         env, ego = self.env, self.env.ego
         lane = env.town.lanes[env.route.lanes[env.route_index]]
         s, lateral = lane.local_coordinates(ego.position)
-        heading_error = (lane.heading_at(max(s, 0.0)) - ego.heading + np.pi) % (2 * np.pi) - np.pi
         curvature = self._curvature_ahead(PREVIEW_M)
         # the bicycle model turns on a radius R when sin(beta) = (L / 2) / R
         beta = np.arcsin(np.clip(curvature * ego.LENGTH / 2, -1.0, 1.0))
         feedforward = np.arctan(2 * np.tan(beta))
+        # the car's centre moves at the slip angle beta to its body, so on the lane's arc the
+        # body points beta inside the lane heading: that is no heading error (counting it
+        # as one cut every turn by about a metre)
+        heading_error = (lane.heading_at(max(s, 0.0)) - beta - ego.heading + np.pi) % (
+            2 * np.pi) - np.pi
         feedback = heading_error - np.arctan(CROSS_TRACK_GAIN * lateral / (ego.speed + 1.0))
         return float(np.clip((feedforward + feedback) / MAX_STEER_RAD, -1.0, 1.0))
 
