@@ -1,8 +1,9 @@
 # python recipes/evaluate.py policy=...: a policy on the CoRL2017 suite (or part of it).
 defaults:
   - env: town               # the town settings; a checkpoint brings its own image transforms
-  - override hydra/help: cirl
   - _self_
+  - scope: full             # full: the suite below | probe: the experiments' 96-episode probe
+  - override hydra/help: cirl
 
 policy: autopilot           # autopilot | mp_oracle (MP's rules on true labels) | a checkpoint:
                             # train_il's best.pt, an RL actor.pt, train_perception's perception.pt (mp)
