@@ -192,6 +192,7 @@ class ILSchema:
 
     steps: int = key(POSITIVE)
     batch_size: int = key(POSITIVE)
+    sampling: str = key(one_of(("uniform", "command")))
     lr: float = key(above(0.0))
     weight_decay: float = key(COUNT)
     lr_decay_steps: int = key(POSITIVE)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import pytest
 import torch
 from hydra.utils import instantiate
@@ -12,7 +13,7 @@ from omegaconf import OmegaConf
 from cirl_trl.data import DatasetError, load_demos
 from cirl_trl.data.collect import collect_demos
 from cirl_trl.imitation import CheckpointError, load_actor, train_imitation
-from cirl_trl.imitation.train import _preprocess
+from cirl_trl.imitation.train import _preprocess, batch_sampler
 
 IL = OmegaConf.to_container(OmegaConf.load("conf/il/default.yaml"))
 SMALL = OmegaConf.to_container(OmegaConf.load("conf/model/cil_small.yaml"))
@@ -122,3 +123,21 @@ def test_damaged_checkpoint_is_refused(tmp_path):
     bad.write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match=r"bad\.pt"):
         load_actor(bad)
+
+
+def test_command_sampling_draws_each_command_equally_often():
+    commands = torch.tensor([0] * 900 + [1] * 10 + [2] * 60 + [3] * 30)
+    draw = batch_sampler(commands, "command")
+    index = draw(np.random.default_rng(0), 40000)
+    counts = torch.bincount(commands[index], minlength=4).double() / len(index)
+    assert torch.allclose(counts, torch.full((4,), 0.25, dtype=torch.double), atol=0.01)
+    uniform = batch_sampler(commands, "uniform")(np.random.default_rng(0), 40000)
+    assert abs(float((commands[uniform] == 0).double().mean()) - 0.9) < 0.01
+
+
+def test_command_sampling_skips_commands_without_frames_and_refuses_unknown_modes():
+    commands = torch.tensor([0] * 50 + [3] * 50)
+    index = batch_sampler(commands, "command")(np.random.default_rng(1), 1000)
+    assert set(commands[index].tolist()) == {0, 3}
+    with pytest.raises(ValueError, match=r"il.sampling='steer': must be one of uniform, command"):
+        batch_sampler(commands, "steer")

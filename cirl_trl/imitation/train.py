@@ -11,7 +11,7 @@ loss, and picks up from its last checkpoint when rerun in the same run directory
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +53,30 @@ def _preprocess(frames: TensorDictBase, index: torch.Tensor, transforms: Transfo
                 ) -> TensorDictBase:
     batch = frames[index].select("image", "speed", "command", "expert_action").clone()
     return transforms(batch)
+
+
+SAMPLINGS = ("uniform", "command")
+
+
+def batch_sampler(commands: torch.Tensor, sampling: str
+                  ) -> Callable[[np.random.Generator, int], torch.Tensor]:
+    """Draws batches of positions into ``commands`` (the training frames' commands):
+    ``uniform`` over the frames, or ``command``: each command equally likely, then a frame of
+    it (turn commands are about a tenth of the driving; balanced, each branch sees a quarter
+    of every batch)."""
+    if sampling == "uniform":
+        return lambda rng, size: torch.as_tensor(rng.choice(len(commands), size))
+    if sampling != "command":
+        raise ValueError(f"il.sampling={sampling!r}: must be one of {', '.join(SAMPLINGS)}")
+    groups = [torch.nonzero(commands == c).reshape(-1) for c in range(NUM_COMMANDS)]
+    groups = [g for g in groups if len(g)]
+
+    def draw(rng: np.random.Generator, size: int) -> torch.Tensor:
+        which = rng.integers(len(groups), size=size)
+        return torch.cat([groups[g][torch.as_tensor(rng.integers(len(groups[g]),
+                                                                 size=int((which == g).sum())))]
+                          for g in range(len(groups))])
+    return draw
 
 
 def _validate(net: BranchedActorNet, frames: TensorDictBase, index: torch.Tensor,
@@ -135,9 +159,9 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
     start_time, trained = time.perf_counter(), 0
     guard = FiniteGuard(il["nonfinite"], "imitation")
     net.train()
+    draw = batch_sampler(frames.get("command")[train_index].reshape(-1), il["sampling"])
     while step < total:
-        index = torch.as_tensor(rng.choice(len(train_index), il["batch_size"]))
-        batch = _preprocess(frames, train_index[index], preprocess)
+        batch = _preprocess(frames, train_index[draw(rng, il["batch_size"])], preprocess)
         if il["augment"]["enabled"]:
             batch.set("image", photometric_augment(batch.get("image"), il["augment"],
                                                    generator))
