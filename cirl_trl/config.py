@@ -262,6 +262,7 @@ class RLSchema:
     frames_factor: float = key(Allowed(lambda v: _number(v) and 0 < v <= 100, "in (0, 100]"))
     warmup_frames: int = key(COUNT)
     critic_warmup_frames: int = key(COUNT)
+    anchor_weight: float = key(COUNT)
     updates_per_frame: float = key(Allowed(lambda v: _number(v) and 0 < v <= 64, "in (0, 64]"))
     encoder: str = key(one_of(("frozen", "finetune")))
     critic_cells: list[int] = key(each(POSITIVE))

@@ -405,3 +405,40 @@ def test_a_demo_replay_buffer_dumps_and_loads_whole(tmp_path):
     with pytest.raises(ValueError, match="keeps 30 demonstrations, this run 10"):
         TensorDictReplayBuffer(storage=LazyTensorStorage(100), writer=DemoKeepingWriter(10),
                                sampler=ProportionalSampler(100)).loads(tmp_path / "replay")
+
+
+def _branch_shift(tmp_path, il_path, il_net, anchor_weight: float) -> float:
+    """How far a short DDPG run with a large actor learning rate moves the branches."""
+    from cirl_trl.imitation import load_actor
+
+    cfg = _cfg(*TINY_TOWN, "init=il", f"il_checkpoint={il_path}", "rl.critic_warmup_frames=0",
+               "rl.actor_optimizer.lr=1e-3", f"rl.anchor_weight={anchor_weight}")
+    run_dir = tmp_path / f"anchor_{anchor_weight}"
+    train_ddpg(cfg, run_dir, progress=False)
+    net, _ = load_actor(run_dir / "checkpoints" / "actor.pt")
+    return sum(float((a - b).detach().abs().sum()) for a, b in zip(
+        net.branches.parameters(), il_net.branches.parameters(), strict=True))
+
+
+def test_the_imitation_anchor_holds_the_actor_near_its_imitation_start(tmp_path):
+    il_path, il_net = _il_checkpoint(tmp_path)
+    free, anchored = (_branch_shift(tmp_path, il_path, il_net, w) for w in (0.0, 50.0))
+    assert anchored < 0.5 * free, (free, anchored)
+    logged = tmp_path / "anchor_50.0" / "logs" / "ddpg" / "scalars" / "train" / "loss_anchor.csv"
+    assert logged.is_file()
+
+
+def test_the_imitation_anchor_needs_an_imitation_start(tmp_path):
+    with pytest.raises(ValueError, match=r"rl.anchor_weight=0.4: .* needs init=il"):
+        train_ddpg(_cfg(*TINY_TOWN, "rl.anchor_weight=0.4"), tmp_path, progress=False)
+
+
+def test_a_fresh_actor_releases_its_brake_so_its_car_moves():
+    nets = town_networks(SMALL, "scratch", "frozen", [64])
+    env = make_training_env(ENV, {"num_envs": 2, "variations": [{"task": "straight"}]},
+                            [nets.encoder])
+    env.set_seed(0)
+    with torch.no_grad():
+        rollout = env.rollout(30, nets.actor, break_when_any_done=False)
+    assert float(rollout.get("action")[..., 2].max()) < 0.1
+    assert float(rollout.get(("next", "speed")).max()) > 5.0  # km/h

@@ -14,6 +14,7 @@ buffer, so a run killed at any moment and rerun in its directory goes on from th
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 import os
@@ -26,7 +27,8 @@ from typing import Any
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
-from tensordict.nn import TensorDictSequential
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.envs import EnvBase
 from torchrl.objectives import DDPGLoss
 from tqdm import tqdm
@@ -126,6 +128,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     policy = TensorDictSequential(nets.actor, noise, finite_actions)
     guard = FiniteGuard(rl["nonfinite"], "ddpg update")
     loss = instantiate(cfg.rl.loss, actor_network=nets.actor, value_network=nets.critic)
+    anchor = _imitation_anchor(nets, cfg.init, rl["anchor_weight"])
     updater = instantiate(cfg.rl.target_net_updater, loss_module=loss)()
     actor_opt = instantiate(cfg.rl.actor_optimizer)(
         list(loss.actor_network_params.flatten_keys().values()))
@@ -206,7 +209,8 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                     owed += fresh * rl["updates_per_frame"]
                     losses = _update(loss, buffer, actor_opt, critic_opt, schedulers, updater,
                                      int(owed), run.frames - n >= rl["critic_warmup_frames"],
-                                     rl["demo_replay"], guard, run.updates, device)
+                                     rl["demo_replay"], guard, run.updates, device,
+                                     anchor=anchor)
                     owed -= int(owed)
                     run.updated(int(losses.pop("updates")))
                     for key, value in losses.items():
@@ -237,16 +241,48 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     return run.write_summary(run_dir, method, is_town(env_cfg))
 
 
+class ImitationAnchor:
+    """Keeps the actor near the imitation policy it started from: ``weight`` x mean |Q| x
+    the squared distance between the actor's action and the imitation actor's on the
+    sampled observations, added to DDPG's actor loss -Q (TD3+BC's normalisation, so the
+    weight means the same whatever the reward's scale; TD3+BC's alpha 2.5 is weight 0.4).
+    """
+
+    def __init__(self, actor: TensorDictModuleBase, weight: float) -> None:
+        self.actor = actor
+        self.imitation = copy.deepcopy(actor).requires_grad_(False)
+        self.weight = weight
+
+    def loss(self, sample: TensorDictBase, q: torch.Tensor) -> torch.Tensor:
+        inputs = sample.select(*self.actor.in_keys)
+        with torch.no_grad():
+            target = self.imitation(inputs.clone()).get("action")
+        action = self.actor(inputs.clone()).get("action")
+        distance = ((action - target) ** 2).sum(-1).mean()
+        return self.weight * q.detach().abs().mean() * distance
+
+
+def _imitation_anchor(nets: DDPGNetworks, init: str, weight: float) -> ImitationAnchor | None:
+    if weight == 0:
+        return None
+    if init != "il":
+        raise ValueError(f"rl.anchor_weight={weight}: the anchor keeps the actor near its "
+                         f"imitation start, so it needs init=il (got init={init!r})")
+    return ImitationAnchor(nets.actor, weight)
+
+
 def _gradient_norm(optimiser: torch.optim.Optimizer) -> torch.Tensor:
     return gradient_norm(p for g in optimiser.param_groups for p in g["params"])
 
 
 def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, count: int,
             train_actor: bool, demo_replay: Mapping[str, Any], guard: FiniteGuard,
-            done: int, device: torch.device) -> dict[str, float]:
+            done: int, device: torch.device, anchor: ImitationAnchor | None = None
+            ) -> dict[str, float]:
     """``count`` DDPG updates (the critic's only, without ``train_actor``); the losses of
     the last one and the count. ``schedulers``: the actor's, then the critic's; ``done``:
-    the updates before these, for the guard's messages."""
+    the updates before these, for the guard's messages; ``anchor``: added to the actor's
+    loss."""
     out: dict[str, float] = {"updates": count}
     for i in range(count):
         sample = buffer.sample().to(device)
@@ -256,7 +292,11 @@ def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, 
         actor_opt.zero_grad()
         terms = {"loss_value": losses["loss_value"]}
         if train_actor:
-            (losses["loss_value"] + losses["loss_actor"]).backward()
+            actor_loss = losses["loss_actor"]
+            if anchor is not None:
+                terms["loss_anchor"] = anchor.loss(sample, losses["pred_value"])
+                actor_loss = actor_loss + terms["loss_anchor"]
+            (losses["loss_value"] + actor_loss).backward()
             terms.update(loss_actor=losses["loss_actor"],
                          actor_gradient=_gradient_norm(actor_opt))
         else:
@@ -280,6 +320,8 @@ def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, 
         out["train/loss_critic"] = losses["loss_value"].item()
         out["train/loss_actor"] = losses["loss_actor"].item()
         out["train/q"] = losses["pred_value"].mean().item()
+        if "loss_anchor" in terms:
+            out["train/loss_anchor"] = terms["loss_anchor"].item()
         out["train/skipped_updates"] = guard.skipped
         if demo_replay["enabled"]:
             out["train/demo_fraction"] = sample.get(DEMO_KEY).float().mean().item()
