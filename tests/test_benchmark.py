@@ -21,7 +21,7 @@ from cirl_trl.benchmark import (
     results_markdown,
     run_episodes,
 )
-from cirl_trl.benchmark.episodes import INFRACTION_KINDS
+from cirl_trl.benchmark.infractions import INFRACTION_KINDS
 from cirl_trl.benchmark.suite import suite_episodes
 from cirl_trl.benchmark.videos import (
     MAX_FRAME_EVERY,
@@ -45,7 +45,12 @@ def test_the_expert_completes_fixed_routes_without_collisions():
     assert [r["success"] for r in results] == [True] * len(ROUTES)
     for r in results:
         assert r["collision_vehicle"] == r["collision_pedestrian"] == r["collision_static"] == 0
+        assert not r["collided"]
         assert r["distance_km"] > 0.05 and r["steps"] > 0
+        # ends within 2 m of the goal of a route of at least 50 m, with no penalty
+        assert 0.96 < r["route_completion"] <= 1.0
+        assert r["driving_score"] == r["route_completion"]
+        assert 5.0 < r["average_speed_kmh"] < 60.0
 
 
 def test_results_have_the_suite_layout():
@@ -84,13 +89,29 @@ class _SteerRight(torch.nn.Module):
         return torch.tensor([1.0, 0.4, 0.0]).expand(*speed.shape[:-1], 3)
 
 
-def test_infractions_are_counted_once_each_as_they_start():
+def test_infractions_are_counted_once_each_as_carlas_metrics_count_them():
     policy = TensorDictModule(_SteerRight(), in_keys=["speed"], out_keys=["action"])
     [result] = run_episodes(policy, {}, [{"task": "straight", "pose_index": 0}], workers=1,
                             envs_per_worker=1, progress=False)
     assert not result["success"]
-    # on the sidewalk for many steps, yet only a few separate off-road infractions
-    assert 1 <= result["offroad"] < result["steps"] / 10
+    # onto the sidewalk and against what stands there for 80 s: one of each
+    assert result["offroad"] == result["collision_static"] == 1 and result["collided"]
+    assert result["driving_score"] == pytest.approx(0.65 * result["route_completion"])
+
+
+def test_a_collision_in_a_static_task_counts_nothing_in_corl2017s_table():
+    policy = TensorDictModule(_SteerRight(), in_keys=["speed"], out_keys=["action"])
+    results = evaluate(policy, {}, ["training"], ["straight", "navigation_dynamic"], poses=1,
+                       workers=1, envs_per_worker=2, progress=False, weathers=["ClearNoon"])
+    static, dynamic = results["training"]["straight"], results["training"]["navigation_dynamic"]
+    assert static["infractions"]["collision_static"] == 0
+    assert static["km_per_infraction"]["collision_static"] is None
+    assert dynamic["infractions"]["collision_static"] == 1
+    for cell in (static, dynamic):
+        assert cell["infractions"]["offroad"] == 1
+        # the Leaderboard's score counts collisions in every task
+        assert cell["driving_score"] == pytest.approx(0.65 * cell["route_completion"])
+        assert cell["nocrash_success_rate"] == cell["corl2017_success_rate"] == 0
 
 
 def test_episode_results_do_not_depend_on_the_batching():
@@ -149,10 +170,14 @@ def test_results_json_schema(tmp_path):
         if km is not None:
             assert km == pytest.approx(cell["distance_km"] / count)
     assert cell["distance_km"] > 0
+    assert 0.96 < cell["route_completion"] <= 1.0
+    assert cell["driving_score"] == pytest.approx(cell["route_completion"])
+    assert cell["average_speed_kmh"] > 5.0
 
 
 def _cell(rate: float, episodes: int = 100) -> dict:
     return {"success_rate": rate, "episodes": episodes, "distance_km": 2.0,
+            "route_completion": 0.5, "driving_score": 0.25, "average_speed_kmh": 18.04,
             "infractions": dict.fromkeys(INFRACTION_KINDS, 0) | {"offroad": 4},
             "km_per_infraction": dict.fromkeys(INFRACTION_KINDS) | {"offroad": 0.5},
             "by_weather": {}}
@@ -168,7 +193,8 @@ def test_results_md_renders_a_hand_made_results_file():
             in text)
     assert "| Straight | 95 | 100 | 50 | 71 |" in text
     assert "| One turn | 88 | 97 |  |  |" in text
-    assert "| Training | Straight | 2.00 |  | 0.5 |  |  |  |" in text
+    assert "| Training | Straight | 2.00 | 18.0 |  | 0.5 |  |  |  |" in text
+    assert "| Straight | 50 / 25 | 50 / 25 | 50 / 25 | 50 / 25 |" in text  # completion / score
     assert "Table 3" not in text  # no extra settings in these results
 
 

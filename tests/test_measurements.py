@@ -1,12 +1,18 @@
 """Scripted situations the simulator must measure: poles, sidewalks, the opposite lane,
-cars, pedestrians and buildings, on the real town env."""
+cars, pedestrians and buildings, and the collision intensity of each knock, on the real
+town env."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from cirl_trl.envs.measurements import box_circles_overlap, boxes_overlap
+from cirl_trl.benchmark.infractions import (
+    STATIC_COLLISION_RULE,
+    VEHICLE_COLLISION_RULE,
+    count_infractions,
+)
+from cirl_trl.envs.measurements import EGO_MASS_KG, box_circles_overlap, boxes_overlap
 from cirl_trl.envs.raster import POLE_RADIUS_M, town_raster
 from cirl_trl.envs.town_env import TownEnv
 
@@ -33,15 +39,21 @@ def _first(infos: list[dict], key: str) -> int | None:
     return next((k for k, i in enumerate(infos) if i[key] > 0), None)
 
 
-def test_driving_into_a_pole_is_a_static_collision_and_stops_the_car():
-    env = TownEnv({"task": "straight", "pose_index": 0, "terminate_on_collision": False})
-    env.reset(seed=0)
+def _before_a_pole(env: TownEnv, speed_ms: float) -> np.ndarray:
+    """The car 8 m before a pole of town1, heading for it at ``speed_ms``; the pole."""
     props = town_raster("town1").props
     pole = props[props[:, 2] == POLE_RADIUS_M][3]
     lane, _, _ = env.town.nearest_lane(pole[:2], 0.0)
     heading = env.town.lanes[lane].heading_at(0.0)
     direction = np.array([np.cos(heading), np.sin(heading)])
-    _place(env, pole[:2] - 8.0 * direction, heading, 4.0)
+    _place(env, pole[:2] - 8.0 * direction, heading, speed_ms)
+    return pole
+
+
+def test_driving_into_a_pole_is_a_static_collision_and_stops_the_car():
+    env = TownEnv({"task": "straight", "pose_index": 0, "terminate_on_collision": False})
+    env.reset(seed=0)
+    pole = _before_a_pole(env, 4.0)
     infos = _drive(env, FORWARD, 30)
     hit = _first(infos, "collision_static")
     assert hit is not None
@@ -50,6 +62,39 @@ def test_driving_into_a_pole_is_a_static_collision_and_stops_the_car():
     # the car never ends inside the pole
     box = np.array([*env.ego.position, env.ego.heading, env.ego.LENGTH, env.ego.WIDTH])
     assert not box_circles_overlap(box, pole[None]).any()
+
+
+def test_a_knock_on_a_pole_adds_the_momentum_the_car_loses_and_pinning_adds_none():
+    env = TownEnv({"task": "straight", "pose_index": 0, "terminate_on_collision": False})
+    _, reset_info = env.reset(seed=0)
+    _before_a_pole(env, 6.0)
+    infos = _drive(env, np.array([0.0, 1.0, 0.0]), 150)  # full throttle, held against it
+    hit = _first(infos, "collision_static")
+    # put back after every hit, the car creeps into the pole again and again
+    assert sum(bool(i["collision_static"]) for i in infos) > 30
+    speed_ms = infos[hit - 1]["speed_kmh"] / 3.6
+    assert infos[hit]["collision_intensity_static"] == pytest.approx(EGO_MASS_KG * speed_ms,
+                                                                     rel=1e-4)
+    assert {i["collision_intensity_static"] for i in infos[hit:]} == {
+        infos[hit]["collision_intensity_static"]}
+    assert all(i["collision_intensity_vehicle"] == i["collision_intensity_pedestrian"] == 0
+               for i in infos)
+    series = [reset_info["collision_intensity_static"]] + [
+        i["collision_intensity_static"] for i in infos]
+    assert series[0] == 0 and count_infractions(series, STATIC_COLLISION_RULE) == 1
+    _, info = env.reset(seed=0)
+    assert info["collision_intensity_static"] == 0
+
+
+def test_a_car_that_drives_away_and_knocks_again_adds_a_second_knock():
+    env = TownEnv({"task": "straight", "pose_index": 0, "terminate_on_collision": False})
+    env.reset(seed=0)
+    _before_a_pole(env, 4.0)
+    first = _drive(env, FORWARD, 30)[-1]["collision_intensity_static"]
+    assert first > 0
+    _before_a_pole(env, 4.0)  # taken back 8 m: it left the contact
+    infos = _drive(env, FORWARD, 30)
+    assert infos[-1]["collision_intensity_static"] == pytest.approx(2 * first, rel=0.05)
 
 
 @pytest.mark.parametrize(("steer", "expected", "other"), [
@@ -73,6 +118,9 @@ def test_driving_off_the_road_ends_at_a_building_or_prop_and_never_leaves_the_ma
     env.reset(seed=0)
     infos = _drive(env, np.array([1.0, 0.8, 0.0]), 300)
     assert _first(infos, "collision_static") is not None
+    # 30 s against the building's wall, one knock
+    series = [i["collision_intensity_static"] for i in infos]
+    assert count_infractions([0.0, *series], STATIC_COLLISION_RULE) == 1
     assert np.all(env.ego.position > env.town.bounds_min)
     assert np.all(env.ego.position < env.town.bounds_max)
 
@@ -87,6 +135,10 @@ def test_driving_into_a_car_is_a_vehicle_collision_and_ends_a_training_episode()
     infos = _drive(env, np.array([0.0, 1.0, 0.0]), 40)
     assert infos[-1]["collision_vehicle"]
     assert not any(i["collision_vehicle"] for i in infos[:-1])  # the episode ended there
+    # head on: at least the momentum of the car's own speed (float32 measurements)
+    own_kgms = EGO_MASS_KG * infos[-2]["speed_kmh"] / 3.6
+    assert infos[-1]["collision_intensity_vehicle"] >= own_kgms * (1 - 1e-5)
+    assert infos[-1]["collision_intensity_static"] == 0
     box = np.array([*env.ego.position, env.ego.heading, env.ego.LENGTH, env.ego.WIDTH])
     assert not boxes_overlap(box, env.traffic.vehicle_boxes()).any()
 
@@ -98,8 +150,25 @@ def test_driving_into_a_pedestrian_is_a_pedestrian_collision():
     px, py, _ = env.traffic.pedestrian_dots()[0]
     _place(env, np.array([px - 3.5, py]), 0.0, 4.0)
     infos = _drive(env, np.array([0.0, 1.0, 0.0]), 10)
-    assert _first(infos, "collision_pedestrian") is not None
+    hit = _first(infos, "collision_pedestrian")
+    assert hit is not None
     assert not any(i["collision_vehicle"] for i in infos)
+    assert infos[hit]["collision_intensity_pedestrian"] == pytest.approx(
+        EGO_MASS_KG * infos[hit - 1]["speed_kmh"] / 3.6, rel=1e-4)
+
+
+def test_pinned_against_a_stopped_car_is_one_vehicle_collision():
+    env = TownEnv({"task": "navigation_dynamic", "vehicles": 1, "pedestrians": 0,
+                   "terminate_on_collision": False})
+    _, reset_info = env.reset(seed=3)
+    x, y, heading, _, _ = env.traffic.vehicle_boxes()[0]
+    direction = np.array([np.cos(heading), np.sin(heading)])
+    _place(env, np.array([x, y]) + 12.0 * direction, heading + np.pi, 5.0)
+    infos = _drive(env, np.array([0.0, 1.0, 0.0]), 100)
+    assert sum(bool(i["collision_vehicle"]) for i in infos) > 10
+    series = [reset_info["collision_intensity_vehicle"]] + [
+        i["collision_intensity_vehicle"] for i in infos]
+    assert count_infractions(series, VEHICLE_COLLISION_RULE) == 1
 
 
 def test_success_within_two_metres_of_the_goal():

@@ -13,7 +13,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from PIL import Image
 
-from cirl_trl.benchmark.episodes import INFRACTION_KINDS
+from cirl_trl.benchmark.infractions import INFRACTION_KINDS
 from cirl_trl.benchmark.report import ordering_findings
 from cirl_trl.benchmark.tables import ablation_tables
 from cirl_trl.pipeline import ABLATIONS, Stage, StageError, ablation_stages, run_stage

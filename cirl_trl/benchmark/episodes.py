@@ -16,6 +16,7 @@ import multiprocessing
 import os
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -26,17 +27,23 @@ from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from tqdm import tqdm
 
+from cirl_trl.benchmark.infractions import (
+    INFRACTION_RULES,
+    count_infractions,
+    driving_score,
+    route_completion,
+)
 from cirl_trl.envs.torchrl_env import TownBatchEnv
 from cirl_trl.expert.env import ExpertTownEnv
 from cirl_trl.models.branched import ACTION_DIM
 
-COLLISION_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static")
-INFRACTION_KINDS = ("opposite_lane", "offroad", *COLLISION_KEYS)
-"""CoRL2017's infractions, reported as km driven per infraction."""
-OPPOSITE_LANE_THRESHOLD = 0.3
-"""An opposite-lane infraction: more than this fraction of the car in the other lane."""
-OFFROAD_THRESHOLD = 0.4
-"""An off-road (sidewalk) infraction: more than this fraction of the car off the road."""
+CONTACT_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static")
+"""Whether the car touches a vehicle, a pedestrian, something static in a step."""
+MEASURED = ("distance_to_goal_m", "time_left_s", "distance_driven_m", *CONTACT_KEYS,
+            *(rule.measurement for rule in INFRACTION_RULES.values()))
+"""The measurements an episode's result is made of, kept every step."""
+EPISODE_MEANS = ("route_completion", "average_speed_kmh", "driving_score")
+"""The figures of an episode that a cell of results gives the mean of."""
 
 
 def autopilot_policy() -> TensorDictModule:
@@ -82,7 +89,9 @@ def _journal_signature(episodes: Sequence[Mapping[str, Any]], seed: int, envs_pe
                        expert: bool, identity: Mapping[str, Any]) -> dict[str, Any]:
     listed = json.dumps([dict(e) for e in episodes], sort_keys=True).encode()
     return {"identity": dict(identity), "episodes": hashlib.sha256(listed).hexdigest(),
-            "seed": seed, "envs_per_worker": envs_per_worker, "expert": expert}
+            "seed": seed, "envs_per_worker": envs_per_worker, "expert": expert,
+            # the results of another counting rule are not these
+            "infraction_rules": {k: asdict(r) for k, r in INFRACTION_RULES.items()}}
 
 
 def _read_journal(path: Path, signature: Mapping[str, Any]) -> dict[int, list[dict[str, Any]]]:
@@ -125,7 +134,11 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
     the batches not there yet.
 
     Returns one result per episode, in order: ``success``, ``steps``, ``distance_km``,
-    and the number of infractions of each of ``INFRACTION_KINDS`` (onsets, as CoRL2017).
+    ``route_completion``, ``average_speed_kmh``, ``driving_score``, ``collided`` (the car
+    touched something: NoCrash's failure) and the number of infractions of each of
+    ``infractions.INFRACTION_KINDS``, counted as CARLA's metrics module counts them, in
+    every task (``infractions.corl2017_infractions`` leaves the collisions of the static
+    tasks out, as CoRL2017's tables do).
     """
     if workers < 1 or envs_per_worker < 1:
         raise ValueError(f"workers={workers} and envs_per_worker={envs_per_worker} must be >= 1")
@@ -208,37 +221,41 @@ def _drive(env: EnvBase, policy: TensorDictModuleBase) -> list[dict[str, Any]]:
     td = env.reset()
     shape = td.batch_size
     max_steps = episode_steps(td)
+    frames = [td.select(*MEASURED)]  # from the reset on, as CARLA's metrics read them
     finished = torch.zeros(shape, dtype=torch.bool)
-    stats = {k: torch.zeros(shape) for k in (*INFRACTION_KINDS, "distance_m", "steps")}
-    previous = {k: torch.zeros(shape, dtype=torch.bool) for k in INFRACTION_KINDS}
+    steps = torch.zeros(shape, dtype=torch.int64)
     success = torch.zeros(shape, dtype=torch.bool)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(max_steps):
             running = ~finished
             td = env.step(_act(policy, td, running))
             nxt = td.get("next")
-            for kind, now in _infracting(nxt).items():
-                # CoRL2017 counts an infraction when it starts, not every step it lasts
-                stats[kind] += (now & ~previous[kind] & running).float()
-                previous[kind] = now
-            stats["distance_m"] += nxt.get("distance_driven_m") * running
-            stats["steps"] += running.float()
+            frames.append(nxt.select(*MEASURED))
+            steps += running
             done = nxt.get("done").reshape(shape)
             success |= nxt.get("success") & running & done
             finished |= done
             if finished.all():
                 break
             td = step_mdp(td)
-    return [{"success": bool(success[k]), "steps": int(stats["steps"][k]),
-             "distance_km": float(stats["distance_m"][k]) / 1000,
-             **{kind: int(stats[kind][k]) for kind in INFRACTION_KINDS}}
+    measured = torch.stack(frames)  # (frames, envs)
+    return [_outcome(measured[:int(steps[k]) + 1, k], bool(success[k]))
             for k in range(shape[0])]
 
 
-def _infracting(measurements: TensorDictBase) -> dict[str, torch.Tensor]:
-    """Whether each env is in each kind of infraction now, with CoRL2017's thresholds."""
-    return {
-        "opposite_lane": measurements.get("opposite_lane_fraction") > OPPOSITE_LANE_THRESHOLD,
-        "offroad": measurements.get("offroad_fraction") > OFFROAD_THRESHOLD,
-        **{kind: measurements.get(kind).bool() for kind in COLLISION_KEYS},
-    }
+def _outcome(frames: TensorDictBase, success: bool) -> dict[str, Any]:
+    """One episode's result from its measurements, a frame per step from the reset on."""
+    counts = {kind: count_infractions(frames.get(rule.measurement).numpy(), rule)
+              for kind, rule in INFRACTION_RULES.items()}
+    # an exact sum: the same whatever the batch the episode was driven in
+    distance_km = math.fsum(frames.get("distance_driven_m")[1:].tolist()) / 1000
+    time_left_s = frames.get("time_left_s")
+    hours = (time_left_s[0] - time_left_s[-1]).item() / 3600
+    to_goal_m = frames.get("distance_to_goal_m")
+    completion = route_completion(to_goal_m[0].item(), to_goal_m[-1].item())
+    return {"success": success, "steps": frames.shape[0] - 1, "distance_km": distance_km,
+            "route_completion": completion,
+            "average_speed_kmh": distance_km / hours if hours > 0 else 0.0,
+            "driving_score": driving_score(completion, counts),
+            "collided": any(frames.get(key).any().item() for key in CONTACT_KEYS),
+            **counts}

@@ -19,9 +19,11 @@ import matplotlib.pyplot as plt
 from cirl_trl.benchmark.paper import TABLE1, TASK_TITLES
 from cirl_trl.benchmark.suite import CONDITIONS
 from cirl_trl.benchmark.tables import (
+    COMPLETION_NOTE,
     TABLE3_CONDITIONS,
     TABLE4_CONDITIONS,
     Results,
+    completion_table,
     method_title,
     paper_table1,
     paper_table3,
@@ -141,6 +143,8 @@ def write_report(run_dir: str | Path, preset: Mapping[str, Any], command: str,
         "`rl_a3c` is an A2C at the budget in the stage's command, `rl_scratch` DDPG from "
         "scratch at CIRL's budget):", "", paper_table1(), "",
         f"![success per condition]({bars.name})", "",
+        "## Route completion / driving score (%), CoRL2017 conditions", "",
+        COMPLETION_NOTE, "", completion_table(results), "",
         "## Against the paper's ordering", "", *(f"- {f}" for f in ordering_findings(results)),
     ]
     if perception:

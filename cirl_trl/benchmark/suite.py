@@ -2,9 +2,9 @@
 
 ``evaluate`` scores a policy on any part of it and returns the results in the layout of
 ``results.json``: ``{condition: {task: {"success_rate", "episodes", "km_per_infraction",
-...}}}``. Besides CoRL2017's four conditions there are the paper's extra settings: new
-paths (25 more Navigation routes per town, its Table 3), New weather2 (Table 3) and the
-per-weather Navigation table (Table 4).
+"route_completion", "driving_score", ...}}}``. Besides CoRL2017's four conditions there
+are the paper's extra settings: new paths (25 more Navigation routes per town, its
+Table 3), New weather2 (Table 3) and the per-weather Navigation table (Table 4).
 """
 
 from __future__ import annotations
@@ -17,7 +17,8 @@ from typing import Any
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Transform
 
-from cirl_trl.benchmark.episodes import COLLISION_KEYS, INFRACTION_KINDS, run_episodes
+from cirl_trl.benchmark.episodes import EPISODE_MEANS, run_episodes
+from cirl_trl.benchmark.infractions import INFRACTION_KINDS, corl2017_infractions
 from cirl_trl.envs.pose_pairs import POSES_PER_TASK
 from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.weathers import TEST_WEATHERS, TEST_WEATHERS2, TRAIN_WEATHERS, WEATHERS
@@ -118,7 +119,10 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
     With ``nocrash``, an episode with any collision is a failure (``success_rate``); the
     CoRL2017 rate and the NoCrash rate are both kept (``corl2017_success_rate``,
     ``nocrash_success_rate``). ``km_per_infraction`` is the distance driven in the cell
-    over the number of infractions of each kind, ``null`` where there were none.
+    over the number of infractions of each kind, ``null`` where there were none (CoRL2017's:
+    collisions only in Nav. dynamic). ``route_completion``, ``average_speed_kmh`` and
+    ``driving_score`` are means over the cell's episodes (the driving score counts
+    collisions in every task, as the CARLA Leaderboard does).
     ``journal`` and ``identity``: see ``run_episodes`` (a stopped scoring goes on);
     ``weathers`` and ``weathers_per_condition``: see ``suite_episodes``.
     """
@@ -130,9 +134,10 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
     for (condition, task, episode), outcome in zip(cells, outcomes, strict=True):
         cell = results.setdefault(condition, {}).setdefault(task, {
             "episodes": 0, "corl2017_successes": 0, "nocrash_successes": 0,
-            "distance_km": 0.0, "steps": 0, "infractions": dict.fromkeys(INFRACTION_KINDS, 0),
+            "distance_km": 0.0, "steps": 0, **dict.fromkeys(EPISODE_MEANS, 0.0),
+            "infractions": dict.fromkeys(INFRACTION_KINDS, 0),
             "by_weather": {}})
-        collided = any(outcome[k] for k in COLLISION_KEYS)
+        collided = outcome["collided"]
         weather = cell["by_weather"].setdefault(episode["weather"],
                                                 {"episodes": 0, "successes": 0})
         success = outcome["success"] and not (nocrash and collided)
@@ -141,15 +146,19 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
         cell["nocrash_successes"] += outcome["success"] and not collided
         cell["distance_km"] += outcome["distance_km"]
         cell["steps"] += outcome["steps"]
+        for key in EPISODE_MEANS:
+            cell[key] += outcome[key]  # a sum until every episode is in
         weather["episodes"] += 1
         weather["successes"] += success
-        for kind in INFRACTION_KINDS:
-            cell["infractions"][kind] += outcome[kind]
+        for kind, count in corl2017_infractions(outcome, task).items():
+            cell["infractions"][kind] += count
     for cells_of_condition in results.values():
         for cell in cells_of_condition.values():
             n = cell["episodes"]
             cell["corl2017_success_rate"] = cell["corl2017_successes"] / n
             cell["nocrash_success_rate"] = cell["nocrash_successes"] / n
+            for key in EPISODE_MEANS:
+                cell[key] /= n
             cell["success_rate"] = cell["nocrash_success_rate" if nocrash
                                         else "corl2017_success_rate"]
             cell["km_per_infraction"] = {

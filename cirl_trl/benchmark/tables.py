@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from cirl_trl.benchmark.episodes import INFRACTION_KINDS
+from cirl_trl.benchmark.infractions import INFRACTION_KINDS
 from cirl_trl.benchmark.paper import (
     ABLATIONS,
     REWARD_SCALE,
@@ -21,6 +21,16 @@ Results = Mapping[str, Mapping[str, Mapping[str, Mapping[str, Any]]]]
 
 METHOD_TITLES = {"autopilot": "Autopilot", "mp": "MP", "mp_oracle": "MP (true labels)",
                  "il": "IL", "rl_scratch": "RL (scratch)", "rl_a3c": "RL (A3C)", "cirl": "CIRL"}
+COMPLETION_NOTE = (
+    "Route completion: (initial - final distance to the goal) / initial, CARLA's "
+    "episodes_completion. Driving score: the CARLA Leaderboard's, route completion x 0.50 "
+    "per pedestrian collision x 0.60 per vehicle collision x 0.65 per static collision, "
+    "collisions counted in every task (TownBench has no traffic lights or stop signs). "
+    "Means over each cell's episodes.")
+INFRACTIONS_NOTE = (
+    "Infractions counted as CARLA 0.8.4's benchmark metrics count them: a rise of the "
+    "measurement by more than a threshold over frames_skip frames, then frames_recount "
+    "frames before the next; collisions only in Nav. dynamic (0 elsewhere).")
 TABLE3_CONDITIONS = ("new_town_path2", "new_town_weather2", "new_path", "new_weather2")
 TABLE4_CONDITIONS = ("weathers_town1", "weathers_town2")
 
@@ -58,16 +68,28 @@ def _grid(results: Results, conditions: Sequence[str],
     return _markdown(header, rows)
 
 
-def _rate(results: Results) -> Callable[[str, str, str], str]:
+def _rate(results: Results, keys: Sequence[str] = ("success_rate",)
+          ) -> Callable[[str, str, str], str]:
+    """A cell's figures ``keys`` in percent, joined by " / "; blank where the cell or a
+    figure is missing (results written before route completion was scored)."""
     def cell(method: str, condition: str, task: str) -> str:
         found = results[method].get(condition, {}).get(task)
-        return "" if found is None else _pct(found["success_rate"])
+        if found is None or any(k not in found for k in keys):
+            return ""
+        return " / ".join(_pct(found[k]) for k in keys)
     return cell
 
 
 def table1(results: Results) -> str:
     """Success % on CoRL2017's four conditions, in the layout of the paper's Table 1."""
     return _grid(results, _conditions_in(results, tuple(CONDITIONS)), _rate(results))
+
+
+def completion_table(results: Results) -> str:
+    """Route completion % / CARLA Leaderboard driving score % on CoRL2017's four conditions,
+    in Table 1's layout."""
+    return _grid(results, _conditions_in(results, tuple(CONDITIONS)),
+                 _rate(results, ("route_completion", "driving_score")))
 
 
 def table3(results: Results) -> str:
@@ -90,15 +112,17 @@ def table4(results: Results, task: str = "navigation") -> str:
 
 
 def infractions_table(by_condition: Mapping[str, Mapping[str, Any]]) -> str:
-    """Km driven per infraction of each kind, per condition and task (blank: none)."""
+    """Km driven per infraction of each kind, per condition and task (blank: none), with
+    the km driven and the mean speed."""
     rows = []
     for condition, cells in by_condition.items():
         for task, cell in cells.items():
+            speed = cell.get("average_speed_kmh")
             rows.append([ALL_CONDITIONS[condition].title, TASK_TITLES[task],
-                         f"{cell['distance_km']:.2f}",
+                         f"{cell['distance_km']:.2f}", "" if speed is None else f"{speed:.1f}",
                          *("" if cell["km_per_infraction"][k] is None
                            else f"{cell['km_per_infraction'][k]:.3g}" for k in INFRACTION_KINDS)])
-    return _markdown(["Condition", "Task", "km driven", *INFRACTION_KINDS], rows)
+    return _markdown(["Condition", "Task", "km driven", "km/h", *INFRACTION_KINDS], rows)
 
 
 def results_markdown(results: Results, nocrash: bool = False) -> str:
@@ -106,7 +130,9 @@ def results_markdown(results: Results, nocrash: bool = False) -> str:
     protocol = "NoCrash (any collision fails)" if nocrash else "CoRL2017 (collisions counted)"
     parts = [f"# Success rate (%) on TownBench, {protocol}"]
     if _conditions_in(results, tuple(CONDITIONS)):
-        parts += ["## CoRL2017 conditions (the paper's Table 1)", table1(results)]
+        parts += ["## CoRL2017 conditions (the paper's Table 1)", table1(results),
+                  "## Route completion / driving score (%), CoRL2017 conditions",
+                  COMPLETION_NOTE, completion_table(results)]
     if _conditions_in(results, TABLE3_CONDITIONS):
         parts += ["## New paths and New weather2 (the paper's Table 3)", table3(results)]
     if _conditions_in(results, TABLE4_CONDITIONS):
@@ -115,7 +141,7 @@ def results_markdown(results: Results, nocrash: bool = False) -> str:
         episodes = sorted({cell["episodes"] for cells in by_condition.values()
                            for cell in cells.values()})
         parts += [f"## {method_title(method)}: km driven per infraction",
-                  f"Episodes per cell: {', '.join(map(str, episodes))}.",
+                  f"Episodes per cell: {', '.join(map(str, episodes))}. {INFRACTIONS_NOTE}",
                   infractions_table(by_condition)]
     return "\n\n".join(parts) + "\n"
 
@@ -181,6 +207,7 @@ def ablation_tables(results: Mapping[str, Results], task: str = "one_turn") -> s
 
 __all__ = [
     "ablation_tables",
+    "completion_table",
     "infractions_table",
     "method_title",
     "paper_table1",

@@ -3,12 +3,14 @@
 CARLA reports the fraction of the car over the sidewalk / off-road and over the opposite
 lane, and collisions by kind. Here the fractions are taken over a grid of points of the
 car's footprint, looked up in the town's class and lane-heading rasters; collisions are
-oriented-box and circle tests against the other agents and the props.
+oriented-box and circle tests against the other agents and the props. CARLA 0.8 also
+accumulates a collision intensity per kind, which its benchmark counts collisions from;
+``CollisionIntensity`` is TownBench's.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -20,6 +22,12 @@ _OFFROAD[[SemanticClass.SIDEWALK, SemanticClass.VERGE, SemanticClass.BUILDING,
 _SOLID = np.zeros(len(SemanticClass), dtype=bool)
 _SOLID[[SemanticClass.BUILDING]] = True
 
+COLLISION_KINDS = ("vehicle", "pedestrian", "static")
+EGO_MASS_KG = 1500.0
+"""The ego car's mass, a mid-size car's [kg]: it turns a knock's speed into an impulse."""
+CONTACT_MARGIN_M = 0.5
+"""The least distance from where a car was put back after a hit that ends its contact [m]."""
+
 
 @dataclass
 class Measurements:
@@ -30,10 +38,53 @@ class Measurements:
     collision_vehicle: bool = False
     collision_pedestrian: bool = False
     collision_static: bool = False
+    closing_speed_ms: dict[str, float] = field(default_factory=dict)
+    """The speed the car hit each kind with in the step, by ``COLLISION_KINDS`` [m/s]."""
 
     @property
     def collided(self) -> bool:
         return self.collision_vehicle or self.collision_pedestrian or self.collision_static
+
+
+class CollisionIntensity:
+    """The ego car's collision intensity per kind, accumulated over an episode [kg m/s].
+
+    CARLA 0.8 measures ``collision_vehicles``, ``collision_pedestrians`` and
+    ``collision_other`` as the accumulated normal impulse of the car's hits [kg m/s]; its
+    benchmark counts a collision when the total rises by more than a threshold (400, or
+    300 for pedestrians). TownBench stops the car dead at whatever it hits and the other
+    body does not move, so a knock's impulse is the momentum the car loses: ``EGO_MASS_KG``
+    x the closing speed. Any knock above 0.27 m/s (1 km/h; 0.2 m/s for a pedestrian)
+    passes CARLA's thresholds, as in CARLA.
+
+    The car is put back where it started the step that hit, and from there a car held on
+    the throttle creeps into the same body again every other step (at 0.4 m/s at full
+    throttle, 600 kg m/s each): a pinning, which CARLA sees as one contact. So a contact
+    with a kind lasts while the car stays within the distance it was put back by (at least
+    ``CONTACT_MARGIN_M``) of where it was put back, and only a hit outside a contact adds
+    to the total.
+    """
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.total_kgms = dict.fromkeys(COLLISION_KINDS, 0.0)
+        self._contacts: dict[str, tuple[np.ndarray, float]] = {}
+        """Per kind in contact: where the car was put back [m], and how far it may go [m]."""
+
+    def update(self, position: np.ndarray, moved_m: float,
+               closing_speed_ms: dict[str, float]) -> None:
+        """After a step: the car is at ``position`` [m], the step had moved it ``moved_m``
+        before any hit put it back, and it hit each kind of ``closing_speed_ms`` at that
+        speed [m/s]."""
+        for kind, (where, radius_m) in list(self._contacts.items()):
+            if np.linalg.norm(position - where) > radius_m:
+                del self._contacts[kind]
+        for kind, speed_ms in closing_speed_ms.items():
+            if kind not in self._contacts:
+                self.total_kgms[kind] += EGO_MASS_KG * speed_ms
+                self._contacts[kind] = position.copy(), max(CONTACT_MARGIN_M, moved_m)
 
 
 class Footprint:

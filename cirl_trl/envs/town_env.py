@@ -29,6 +29,8 @@ from highway_env.vehicle.kinematics import Vehicle
 from cirl_trl.envs.camera import Camera
 from cirl_trl.envs.commands import NUM_COMMANDS, Command
 from cirl_trl.envs.measurements import (
+    COLLISION_KINDS,
+    CollisionIntensity,
     Footprint,
     Measurements,
     box_circles_overlap,
@@ -58,8 +60,10 @@ INFO_KEYS = (
     "speed_kmh", "steer", "throttle", "brake", "offroad_fraction", "opposite_lane_fraction",
     "collision_vehicle", "collision_pedestrian", "collision_static", "distance_to_goal_m",
     "time_left_s", "success", "distance_driven_m",
+    *(f"collision_intensity_{kind}" for kind in COLLISION_KINDS),
 )
-"""The numeric measurements in ``info`` after every reset and step."""
+"""The numeric measurements in ``info`` after every reset and step; the
+``collision_intensity_*`` are accumulated since the reset [kg m/s] (``CollisionIntensity``)."""
 
 
 class EgoCar(Vehicle):
@@ -89,8 +93,8 @@ def resistance_ms2(speed_ms: float) -> float:
 
 
 def _near(objects: np.ndarray, position: np.ndarray, radius_m: float) -> np.ndarray:
-    """The rows of ``objects`` (x, y, ...) within a square of half-side ``radius_m``."""
-    return objects[np.abs(objects[:, :2] - position).max(axis=1) < radius_m]
+    """Which rows of ``objects`` (x, y, ...) lie within a square of half-side ``radius_m``."""
+    return np.abs(objects[:, :2] - position).max(axis=1) < radius_m
 
 
 def _budget_s(path_m: float) -> float:
@@ -145,6 +149,7 @@ class TownEnv(gym.Env):
         self.action_space = spaces.Box(np.array([-1.0, 0.0, 0.0], np.float32),
                                        np.array([1.0, 1.0, 1.0], np.float32))
         self.ego: EgoCar | None = None
+        self.collision_intensity = CollisionIntensity()
 
     @classmethod
     def default_config(cls) -> dict:
@@ -210,6 +215,7 @@ class TownEnv(gym.Env):
         self.traffic.reset(self.np_random, keep_clear=position[None, :])
         self._agents = self.traffic.vehicle_boxes(), self.traffic.pedestrian_dots()
         self.measurements = Measurements()
+        self.collision_intensity.reset()
         self._action = np.zeros(3)
         self._distance_driven = 0.0
         self._success = False
@@ -245,7 +251,8 @@ class TownEnv(gym.Env):
         self.frame += 1
         self.time_s = self.frame / self.config["policy_frequency"]  # no drift from summing
         self._agents = self.traffic.vehicle_boxes(), self.traffic.pedestrian_dots()
-        m = self._measure()
+        moved_m = ego.position - before[0]
+        m = self._measure(moved_m * self.config["policy_frequency"])
         if m.collided:
             # the car is stopped where it was, as a real car stops at what it hits
             ego.position, ego.heading, ego.speed = before[0], before[1], 0.0
@@ -253,6 +260,8 @@ class TownEnv(gym.Env):
                                                            ego.heading)
             m.offroad_fraction, m.opposite_lane_fraction = offroad, opposite
         self.measurements = m
+        self.collision_intensity.update(ego.position, float(np.linalg.norm(moved_m)),
+                                        m.closing_speed_ms)
         self._distance_driven = float(np.linalg.norm(ego.position - before[0]))
         self._track_route()
         previous = self.distance_to_goal_m
@@ -265,21 +274,38 @@ class TownEnv(gym.Env):
         return self._observe(), reward, terminated, truncated, self._info()
 
     # -- simulation pieces --------------------------------------------------------------------
-    def _measure(self) -> Measurements:
+    def _measure(self, velocity_ms: np.ndarray) -> Measurements:
+        """What the car at its new pose overlaps; ``velocity_ms``: its velocity in the
+        step [m/s], for the speed of each hit."""
         ego = self.ego
         offroad, opposite, in_building = self.footprint.overlaps(self.raster, ego.position,
                                                                  ego.heading)
         box = np.array([*ego.position, ego.heading, EgoCar.LENGTH, EgoCar.WIDTH])
-        props = _near(self.raster.props, ego.position, 4.0)
-        vehicles = _near(self._agents[0], ego.position, 6.0)
-        pedestrians = _near(self._agents[1], ego.position, 4.0)
-        return Measurements(
+        props = self.raster.props[_near(self.raster.props, ego.position, 4.0)]
+        vehicles = self._agents[0]
+        near = np.flatnonzero(_near(vehicles, ego.position, 6.0))
+        hit_vehicles = near[boxes_overlap(box, vehicles[near])]
+        pedestrians = self._agents[1][_near(self._agents[1], ego.position, 4.0)]
+        m = Measurements(
             offroad_fraction=offroad,
             opposite_lane_fraction=opposite,
-            collision_vehicle=bool(boxes_overlap(box, vehicles).any()),
+            collision_vehicle=bool(len(hit_vehicles)),
             collision_pedestrian=bool(box_circles_overlap(box, pedestrians).any()),
             collision_static=in_building or bool(box_circles_overlap(box, props).any()),
         )
+        speed_ms = float(np.linalg.norm(velocity_ms))
+        if m.collision_vehicle:  # the other car's velocity counts: it may drive into the ego
+            heading = vehicles[hit_vehicles, 2]
+            theirs = self.traffic.vehicle_speeds_ms()[hit_vehicles, None] * np.column_stack(
+                [np.cos(heading), np.sin(heading)])
+            m.closing_speed_ms["vehicle"] = float(
+                np.linalg.norm(velocity_ms - theirs, axis=1).max())
+        # pedestrians walk at most 1.6 m/s and never step into a car: the car's speed
+        if m.collision_pedestrian:
+            m.closing_speed_ms["pedestrian"] = speed_ms
+        if m.collision_static:
+            m.closing_speed_ms["static"] = speed_ms
+        return m
 
     def _track_route(self) -> None:
         """Follow the car from lane to lane, and plan again if it left the route."""
@@ -356,6 +382,8 @@ class TownEnv(gym.Env):
             "time_left_s": self.budget_s - self.time_s,
             "success": self._success,
             "distance_driven_m": self._distance_driven,
+            **{f"collision_intensity_{kind}": total
+               for kind, total in self.collision_intensity.total_kgms.items()},
         }
         return {k: np.bool_(v) if isinstance(v, bool) else np.float32(v)
                 for k, v in values.items()}

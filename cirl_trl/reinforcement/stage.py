@@ -24,7 +24,8 @@ from torchrl.record import VideoRecorder
 from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
-from cirl_trl.benchmark.episodes import INFRACTION_KINDS, episode_steps, run_episodes
+from cirl_trl.benchmark.episodes import EPISODE_MEANS, episode_steps, run_episodes
+from cirl_trl.benchmark.infractions import INFRACTION_KINDS
 from cirl_trl.config import ConfigError, check_group, resolve_device
 from cirl_trl.envs.torchrl_env import TownBatchEnv, plain_config
 from cirl_trl.imitation.checkpoint import describe_transform, save_checkpoint
@@ -132,6 +133,8 @@ class Evaluator:
             mine = [r for r, e in zip(results, episodes, strict=True) if e["task"] == task]
             metrics[f"eval/success_rate/{task}"] = sum(r["success"] for r in mine) / len(mine)
         metrics["eval/distance_km"] = sum(r["distance_km"] for r in results)
+        for key in EPISODE_MEANS:
+            metrics[f"eval/{key}"] = sum(r[key] for r in results) / len(results)
         for kind in INFRACTION_KINDS:
             metrics[f"eval/{kind}_infractions"] = float(sum(r[kind] for r in results))
         return metrics
