@@ -22,6 +22,7 @@ from cirl_trl.benchmark import (
     run_episodes,
 )
 from cirl_trl.benchmark.infractions import INFRACTION_KINDS
+from cirl_trl.benchmark.report import write_report
 from cirl_trl.benchmark.suite import suite_episodes
 from cirl_trl.benchmark.videos import (
     MAX_FRAME_EVERY,
@@ -196,6 +197,26 @@ def test_results_md_renders_a_hand_made_results_file():
     assert "| Training | Straight | 2.00 | 18.0 |  | 0.5 |  |  |  |" in text
     assert "| Straight | 50 / 25 | 50 / 25 | 50 / 25 | 50 / 25 |" in text  # completion / score
     assert "Table 3" not in text  # no extra settings in these results
+
+
+def test_the_report_shows_route_completion_and_driving_score_beside_success(tmp_path):
+    results = {"il": {c: {"straight": _cell(0.95)} for c in ("training", "new_town")}}
+    stage = {"stage": "score_il", "wall_s": 60.0, "finished": "now", "commit": "abc",
+             "command": "python recipes/evaluate.py"}
+    report = write_report(tmp_path, {"name": "tiny"}, "pipeline", [stage], results)
+    text = report.read_text()
+    success = text.index("| Straight | 95 | 95 |")
+    completion = text.index("| Straight | 50 / 25 | 50 / 25 |")
+    assert success < completion < text.index("Against the paper's ordering")
+
+
+def test_results_scored_before_route_completion_render_with_those_cells_blank():
+    # the committed default results predate route completion and the driving score
+    results = json.loads((ROOT / "docs/results/default/results.json").read_text())
+    text = results_markdown(results)
+    assert "| Straight | 100 | 100 | 100 | 0 | 0 | 53 |" in text
+    table = text.split("## Route completion / driving score (%)")[1].split("##")[0]
+    assert "| Straight | " + " | ".join([""] * 24) + " |" in table
 
 
 def test_an_episode_video_shows_the_camera_and_the_overview(tmp_path):
