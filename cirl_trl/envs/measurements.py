@@ -26,7 +26,8 @@ COLLISION_KINDS = ("vehicle", "pedestrian", "static")
 EGO_MASS_KG = 1500.0
 """The ego car's mass, a mid-size car's [kg]: it turns a knock's speed into an impulse."""
 CONTACT_MARGIN_M = 0.5
-"""The least distance from where a car was put back after a hit that ends its contact [m]."""
+"""A contact ends once the car is farther than the larger of this and the distance the
+hitting step moved it from where it was put back [m] (room for a car hit standing still)."""
 
 
 @dataclass

@@ -251,8 +251,8 @@ class TownEnv(gym.Env):
         self.frame += 1
         self.time_s = self.frame / self.config["policy_frequency"]  # no drift from summing
         self._agents = self.traffic.vehicle_boxes(), self.traffic.pedestrian_dots()
-        moved_m = ego.position - before[0]
-        m = self._measure(moved_m * self.config["policy_frequency"])
+        displacement_m = ego.position - before[0]
+        m = self._measure(displacement_m * self.config["policy_frequency"])
         if m.collided:
             # the car is stopped where it was, as a real car stops at what it hits
             ego.position, ego.heading, ego.speed = before[0], before[1], 0.0
@@ -260,7 +260,7 @@ class TownEnv(gym.Env):
                                                            ego.heading)
             m.offroad_fraction, m.opposite_lane_fraction = offroad, opposite
         self.measurements = m
-        self.collision_intensity.update(ego.position, float(np.linalg.norm(moved_m)),
+        self.collision_intensity.update(ego.position, float(np.linalg.norm(displacement_m)),
                                         m.closing_speed_ms)
         self._distance_driven = float(np.linalg.norm(ego.position - before[0]))
         self._track_route()
@@ -300,7 +300,7 @@ class TownEnv(gym.Env):
                 [np.cos(heading), np.sin(heading)])
             m.closing_speed_ms["vehicle"] = float(
                 np.linalg.norm(velocity_ms - theirs, axis=1).max())
-        # pedestrians walk at most 1.6 m/s and never step into a car: the car's speed
+        # pedestrians walk at most 1.6 m/s and never step into a car box: the car's speed
         if m.collision_pedestrian:
             m.closing_speed_ms["pedestrian"] = speed_ms
         if m.collision_static:
