@@ -1,7 +1,7 @@
 # The imitation stage (CIL's training recipe, sized for a CPU).
 steps: 6000                 # optimiser steps
 batch_size: 120             # CIL: 120
-sampling: uniform           # uniform over the frames | command: each command equally likely
+sampling: command           # command: each command equally likely (EXPERIMENTS E2) | uniform
 lr: 2.0e-4                  # Adam, CIL: 0.0002
 weight_decay: 0.0
 lr_decay_steps: 1000        # CIL halves the learning rate every 50,000 steps
