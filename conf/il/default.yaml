@@ -1,10 +1,10 @@
 # The imitation stage (CIL's training recipe, sized for a CPU).
-steps: 6000                 # optimiser steps
+steps: 20000                # optimiser steps (6,000 under-trained: issue 15, EXPERIMENTS E2)
 batch_size: 120             # CIL: 120
 sampling: command           # command: each command equally likely (EXPERIMENTS E2) | uniform
 lr: 2.0e-4                  # Adam, CIL: 0.0002
 weight_decay: 0.0
-lr_decay_steps: 1000        # CIL halves the learning rate every 50,000 steps
+lr_decay_steps: 8000        # CIL halves the learning rate every 50,000 steps
 lr_decay_factor: 0.5
 loss_weights:               # CIL's weighted L2: steer 0.5, gas 0.45, brake 0.05 (+ speed)
   steer: 0.5
