@@ -516,12 +516,27 @@ def resolve_device(name: str) -> Any:
     return torch.device(name)
 
 
+def _check_collection_towns(cfg: DictConfig) -> None:
+    # town k drives the k-th (task, weather) pair for the whole collection: pairs past the
+    # number of towns would never be driven
+    pairs, towns = len(cfg.tasks) * len(cfg.weathers), (cfg.collection.workers
+                                                         * cfg.collection.envs_per_worker)
+    if pairs > towns:
+        raise ConfigError(f"collection.envs_per_worker={cfg.collection.envs_per_worker}: "
+                          f"{len(cfg.tasks)} tasks x {len(cfg.weathers)} weathers need "
+                          f"{pairs} towns, collection.workers={cfg.collection.workers} x "
+                          f"envs_per_worker give {towns}; must be >= "
+                          f"{-(-pairs // cfg.collection.workers)}")
+
+
 def check_config(cfg: DictConfig, recipe: str) -> None:
     """Check the composed config of ``recipe`` (``train_rl``, ``evaluate``, ...) before
     anything is built; raises ConfigError naming the key, its value and what is allowed."""
     town = _is_town(cfg)
     if recipe in ("collect_demos", "evaluate", "fuzz_env", "train_perception"):
         check_group(cfg, recipe, "")
+        if recipe == "collect_demos":
+            _check_collection_towns(cfg)
     elif recipe == "train_il":
         check_group(cfg.il, "il", "il.")
     elif recipe == "train_rl":

@@ -99,6 +99,8 @@ BAD_VALUES = [
     ("collect_demos", "town=town9", r"town='town9': must be one of town1, town2"),
     ("collect_demos", "perturbation.fraction=1", r"perturbation\.fraction=1\.0"),
     ("collect_demos", "collection.envs_per_worker=0", r"envs_per_worker=0: must be >= 1"),
+    ("collect_demos", "tasks=[straight,one_turn,navigation]",
+     r"collection\.envs_per_worker=4: 3 tasks x 4 weathers need 12 towns, .* must be >= 6"),
     ("fuzz_env", "steps=0", r"steps=0: must be >= 1"),
     ("fuzz_env", "weathers=[Hail]", r"weathers=\['Hail'\]"),
 ]

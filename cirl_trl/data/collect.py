@@ -59,6 +59,11 @@ def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
     if workers < 1 or envs_per_worker < 1 or steps_per_batch < 1:
         raise ValueError(f"workers={workers}, envs_per_worker={envs_per_worker} and "
                          f"steps_per_batch={steps_per_batch} must all be >= 1")
+    if len(variations) > workers * envs_per_worker:
+        # town k drives variation k for the whole collection: the rest would never be driven
+        raise ValueError(f"{len(variations)} variations (tasks x weathers) need as many towns; "
+                         f"workers={workers} x envs_per_worker={envs_per_worker} give "
+                         f"{workers * envs_per_worker}: raise collection.envs_per_worker")
     writer = DemoWriter(path, frames)
     target = max(frames, writer.frames)  # a larger data set is kept whole, never cut
     remaining = target - writer.frames
