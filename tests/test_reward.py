@@ -345,3 +345,18 @@ def test_episode_reward_sums_the_cirl_reward() -> None:
     assert torch.allclose(
         rollout["next", "episode_reward"][..., -1, :], rollout["next", "reward"].sum(-2)
     )
+
+
+@pytest.mark.parametrize("command, steer, expected", [
+    (LEFT, 0.19, 0.0), (LEFT, 0.21, -15.0), (RIGHT, -0.19, 0.0), (RIGHT, -0.21, -15.0),
+    (LEFT, -0.5, 0.0), (RIGHT, 0.5, 0.0), (STRAIGHT, 0.21, -20.0), (FOLLOW, 0.9, 0.0),
+])
+def test_a_turn_steer_dead_band_forgives_small_wrong_way_steers_only(command, steer, expected):
+    out = cirl_reward_terms(command, steer, 10.0, **CLEAN, turn_steer_dead_band=0.2)
+    assert out["steer"].item() == expected
+
+
+@pytest.mark.parametrize("band", [-0.1, 1.0])
+def test_a_turn_steer_dead_band_outside_unit_interval_is_rejected(band: float) -> None:
+    with pytest.raises(ValueError, match=f"turn_steer_dead_band.*{band}"):
+        CIRLReward(turn_steer_dead_band=band)

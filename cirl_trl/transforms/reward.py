@@ -6,7 +6,8 @@ action is taken, conditioned on the command under which the action was taken:
     r = r_s(c) + r_v(c) + r_r + r_o + r_d
 
 - ``steer`` r_s: abnormal steer angle, -15 when the steer is opposite to the command
-  for TurnLeft / TurnRight, -20 when |steer| > 0.2 for Straight, 0 otherwise.
+  for TurnLeft / TurnRight (beyond ``turn_steer_dead_band``, 0 in the paper), -20 when
+  |steer| > 0.2 for Straight, 0 otherwise.
 - ``speed`` r_v (km/h): min(25, v) for Follow, min(35, v) for Straight, and for the turns
   v up to 20 km/h, then 40 - v.
 - ``offroad`` r_r: -100 on overlap with the sidewalk (off-road).
@@ -68,6 +69,14 @@ def _check_overlap_threshold(overlap_threshold: float) -> None:
         )
 
 
+def _check_turn_steer_dead_band(turn_steer_dead_band: float) -> None:
+    if not 0.0 <= turn_steer_dead_band < 1.0:
+        raise ValueError(
+            f"turn_steer_dead_band must be a steer magnitude in [0, 1), "
+            f"got {turn_steer_dead_band!r}"
+        )
+
+
 def cirl_reward_terms(
     command: TensorLike,
     steer: TensorLike,
@@ -78,6 +87,7 @@ def cirl_reward_terms(
     collision_pedestrian: TensorLike,
     collision_static: TensorLike,
     overlap_threshold: float = 0.0,
+    turn_steer_dead_band: float = 0.0,
 ) -> dict[str, torch.Tensor]:
     """The five unweighted terms of CIRL's reward, elementwise over broadcastable inputs.
 
@@ -92,12 +102,15 @@ def cirl_reward_terms(
         collision_static: a collision with anything else happened during the step.
         overlap_threshold: overlap fractions strictly above it count as an overlap;
             0 (the paper) penalises any overlap.
+        turn_steer_dead_band: a wrong-way steer under TurnLeft / TurnRight is penalised
+            only beyond this magnitude; 0 (the paper) penalises any wrong-way steer.
 
     Returns:
         ``{"steer": r_s, "speed": r_v, "offroad": r_r, "opposite_lane": r_o,
         "collision": r_d}``, float32 tensors of the broadcast shape of the inputs.
     """
     _check_overlap_threshold(overlap_threshold)
+    _check_turn_steer_dead_band(turn_steer_dead_band)
     command = torch.as_tensor(command)
     steer = torch.as_tensor(steer, dtype=torch.float32)
     speed = torch.as_tensor(speed_kmh, dtype=torch.float32)
@@ -114,9 +127,12 @@ def cirl_reward_terms(
     zero = torch.zeros((), dtype=torch.float32, device=speed.device)
 
     # Abnormal steer angle: a wrong-way steer for a turn (strictly the wrong sign, so
-    # straight wheels are fine), or a large steer when asked to go straight. Follow is
-    # never penalised: lane following needs both signs.
-    opposite_turn = (left & (steer > 0)) | (right & (steer < 0))
+    # straight wheels are fine, or beyond a dead band: the 20 m approach under a turn
+    # command is driven straight, with lane-keeping corrections of both signs), or a large
+    # steer when asked to go straight. Follow is never penalised: lane following needs
+    # both signs.
+    band = turn_steer_dead_band
+    opposite_turn = (left & (steer > band)) | (right & (steer < -band))
     wobbly_straight = straight & (steer.abs() > STRAIGHT_STEER_LIMIT)
     steer_reward = torch.where(
         opposite_turn,
@@ -189,6 +205,8 @@ class CIRLReward(Transform):
             "w/o steer reward" ablation).
         scale: multiplies the whole reward (the paper's x10 and /10 ablations).
         overlap_threshold: overlap fractions strictly above it count as an overlap.
+        turn_steer_dead_band: wrong-way steer magnitudes under a turn command up to it
+            are not penalised.
         command_key, action_key: read from the current tensordict.
         speed_key, offroad_key, opposite_lane_key, collision_vehicle_key,
         collision_pedestrian_key, collision_static_key: read from ``"next"``;
@@ -203,6 +221,7 @@ class CIRLReward(Transform):
         enabled: dict[str, bool] | None = None,
         scale: float = 1.0,
         overlap_threshold: float = 0.0,
+        turn_steer_dead_band: float = 0.0,
         *,
         command_key: NestedKey = "command",
         action_key: NestedKey = "action",
@@ -225,6 +244,7 @@ class CIRLReward(Transform):
         if not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"scale must be a finite positive number, got {scale!r}")
         _check_overlap_threshold(overlap_threshold)
+        _check_turn_steer_dead_band(turn_steer_dead_band)
 
         measurement_keys = {
             "speed_kmh": speed_key,
@@ -245,6 +265,7 @@ class CIRLReward(Transform):
         self.action_key = unravel_key(action_key)
         self.reward_key = unravel_key(reward_key)
         self.overlap_threshold = overlap_threshold
+        self.turn_steer_dead_band = turn_steer_dead_band
         # A disabled term keeps its entry (as zeros) so logs have the same columns.
         self.coefficients = {
             name: scale * weights.get(name, 1.0) if enabled.get(name, True) else 0.0
@@ -262,6 +283,7 @@ class CIRLReward(Transform):
             command=tensordict.get(self.command_key).reshape(batch_size),
             steer=tensordict.get(self.action_key)[..., STEER_INDEX],
             overlap_threshold=self.overlap_threshold,
+            turn_steer_dead_band=self.turn_steer_dead_band,
             **measurements,
         )
         weighted = {name: self.coefficients[name] * term for name, term in terms.items()}
