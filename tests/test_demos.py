@@ -154,7 +154,8 @@ def _frames_in_manifest(path: Path) -> int:
 def _recipe(path: Path, frames: int, run_dir: Path) -> list[str]:
     return [sys.executable, "recipes/collect_demos.py", f"data.path={path}",
             f"data.frames={frames}", "collection.workers=1", "collection.envs_per_worker=2",
-            "collection.steps_per_batch=25", f"hydra.run.dir={run_dir}"]
+            "collection.steps_per_batch=25", "tasks=[navigation]", "weathers=[ClearNoon,WetNoon]",
+            f"hydra.run.dir={run_dir}"]
 
 
 def test_sigkill_leaves_a_readable_resumable_data_set(tmp_path):

@@ -149,7 +149,8 @@ def _listed(key: str, *overrides: str) -> str:
 def test_the_pipeline_end_to_end_at_a_tiny_budget(tmp_path):
     overrides = [
         "preset=quick",
-        _listed("preset.collect_demos", "data.frames=400", "collection.envs_per_worker=2"),
+        _listed("preset.collect_demos", "data.frames=400", "collection.envs_per_worker=2",
+                "tasks=[navigation]"),
         _listed("preset.train_il", "il.steps=6", "il.batch_size=8", "il.eval_every_steps=3"),
         _listed("preset.train_rl", "rl.total_frames=120", "rl.warmup_frames=40",
                 "rl.critic_warmup_frames=80", "rl.workers=1", "rl.envs_per_worker=2",
@@ -195,6 +196,7 @@ def test_the_ablation_sweep_end_to_end_at_a_tiny_budget(tmp_path):
     for recipe, overrides in (
             ("collect_demos.py", [f"data.path={data}", "data.frames=300",
                                   "collection.workers=1", "collection.envs_per_worker=2",
+                                  "tasks=[navigation]", "weathers=[ClearNoon,WetNoon]",
                                   f"hydra.run.dir={tmp_path / 'c'}"]),
             ("train_il.py", [f"data_path={data}", "il.steps=4", "il.batch_size=8",
                              "il.eval_every_steps=2", f"hydra.run.dir={il}"])):

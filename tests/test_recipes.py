@@ -61,7 +61,8 @@ def test_render_sheets_writes_the_pngs(tmp_path):
 def test_demonstrations_imitation_and_scoring_chain(tmp_path):
     data = tmp_path / "demos"
     _run("collect_demos.py", f"data.path={data}", "data.frames=300", "collection.workers=1",
-         "collection.envs_per_worker=2", "collection.steps_per_batch=50",
+         "collection.envs_per_worker=2", "collection.steps_per_batch=50", "tasks=[navigation]",
+         "weathers=[ClearNoon,WetNoon]",
          f"hydra.run.dir={tmp_path / 'collect'}")
     assert json.loads((data / "manifest.json").read_text())["frames"] == 300
     _run("train_il.py", f"data_path={data}", "il.steps=6", "il.batch_size=8",
