@@ -191,8 +191,9 @@ def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: st
 
 
 ABLATIONS = ("none", "steer_reward_off", "demo_replay", "more_steps", "reward_x10",
-             "reward_div10", "no_speed_reward", "no_offroad_collision_reward")
-"""The paper's ablations (Tables 5 and 7), ``conf/ablation/<name>.yaml``; ``none``: CIRL."""
+             "reward_div10", "no_speed_reward", "no_offroad_collision_reward", "paper_settings")
+"""The paper's ablations (Tables 5 and 7), ``conf/ablation/<name>.yaml``; ``none``: CIRL;
+``paper_settings``: the paper's RL settings where the defaults deviate from them."""
 
 
 def ablation_stages(names: Sequence[str], run_dir: str | Path, il_checkpoint: str | Path,

@@ -32,6 +32,9 @@ EXPECTED_CHANGES = {
     "no_speed_reward": {"env.transforms.reward.enabled.speed": False},
     "no_offroad_collision_reward": {"env.transforms.reward.enabled.offroad": False,
                                     "env.transforms.reward.enabled.collision": False},
+    "paper_settings": {"rl.exploration.mu": [0.0, 0.15, 0.5], "rl.anchor_weight": 0.0,
+                       "rl.critic_warmup_frames": 0, "rl.actor_optimizer.lr": 1e-5,
+                       "env.transforms.reward.turn_steer_dead_band": 0.0},
 }
 
 

@@ -428,9 +428,12 @@ def test_the_imitation_anchor_holds_the_actor_near_its_imitation_start(tmp_path)
     assert logged.is_file()
 
 
-def test_the_imitation_anchor_needs_an_imitation_start(tmp_path):
-    with pytest.raises(ValueError, match=r"rl.anchor_weight=0.4: .* needs init=il"):
-        train_ddpg(_cfg(*TINY_TOWN, "rl.anchor_weight=0.4"), tmp_path, progress=False)
+def test_a_scratch_run_has_no_imitation_to_be_anchored_to(tmp_path):
+    train_ddpg(_cfg(*TINY_TOWN, "rl.anchor_weight=4.0", "rl.critic_warmup_frames=0"), tmp_path,
+               progress=False)
+    scalars = tmp_path / "logs" / "ddpg" / "scalars" / "train"
+    assert (scalars / "loss_actor.csv").is_file()
+    assert not (scalars / "loss_anchor.csv").exists()
 
 
 def test_a_fresh_actor_releases_its_brake_so_its_car_moves():

@@ -263,12 +263,8 @@ class ImitationAnchor:
 
 
 def _imitation_anchor(nets: DDPGNetworks, init: str, weight: float) -> ImitationAnchor | None:
-    if weight == 0:
-        return None
-    if init != "il":
-        raise ValueError(f"rl.anchor_weight={weight}: the anchor keeps the actor near its "
-                         f"imitation start, so it needs init=il (got init={init!r})")
-    return ImitationAnchor(nets.actor, weight)
+    # a scratch actor has no imitation start to be held near: the RL baseline runs without
+    return ImitationAnchor(nets.actor, weight) if weight > 0 and init == "il" else None
 
 
 def _gradient_norm(optimiser: torch.optim.Optimizer) -> torch.Tensor:

@@ -36,6 +36,7 @@ transforms:
     _target_: cirl_trl.transforms.CIRLReward
     scale: 1.0
     overlap_threshold: 0.0
-    turn_steer_dead_band: 0.0       # > 0: a wrong-way steer under a turn command up to it is fine
+    turn_steer_dead_band: 0.2       # a wrong-way steer under a turn command up to it is fine
+                                    # (the paper: 0; EXPERIMENTS E9, E10)
     weights: {steer: 1.0, speed: 1.0, offroad: 1.0, opposite_lane: 1.0, collision: 1.0}
     enabled: {steer: true, speed: true, offroad: true, opposite_lane: true, collision: true}

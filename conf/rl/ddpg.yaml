@@ -16,8 +16,9 @@ warmup_frames: 2000           # collected before the first update
 critic_warmup_frames: 20000   # collected before the actor's first update: until then only the
                               # critic learns, so an untrained critic cannot drag the actor
                               # away from the imitation policy (not in the paper; 0: off)
-anchor_weight: 0.0            # > 0: the actor's loss also pulls it towards the imitation actor it
-                              # started from (TD3+BC-style, x mean |Q|; not in the paper; 0: off)
+anchor_weight: 4.0            # the actor's loss also pulls it towards the imitation actor it
+                              # started from (TD3+BC-style, x mean |Q|; init=il only; not in the
+                              # paper: 0; EXPERIMENTS E8, E10)
 updates_per_frame: 0.25       # gradient updates per collected env frame (x batch 256: 64
                               # samples per frame; 300k frames -> 75k updates)
 encoder: frozen               # frozen: imitation encoder in the env pipeline | finetune: train all

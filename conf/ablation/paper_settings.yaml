@@ -1,0 +1,15 @@
+# @package _global_
+# The paper's RL stage to the letter where TownBench's defaults differ (README, "Deviations
+# from the paper"): the OU brake mean 0.5, any wrong-way steer under a turn penalised, no
+# imitation anchor, actor lr 1e-5, no critic warm-up.
+rl:
+  exploration:
+    mu: [0.0, 0.15, 0.5]
+  anchor_weight: 0.0
+  critic_warmup_frames: 0
+  actor_optimizer:
+    lr: 1.0e-5
+env:
+  transforms:
+    reward:
+      turn_steer_dead_band: 0.0
