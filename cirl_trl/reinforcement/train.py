@@ -4,7 +4,8 @@ A torchrl ``Collector`` drives the exploration policy (actor + the paper's OU no
 ``ParallelEnv`` of training envs; each batch goes to a torchrl replay buffer; after
 ``warmup_frames``, ``updates_per_frame`` updates per collected frame train the critic on
 torchrl's ``DDPGLoss`` (one-step TD with target networks, gamma 0.9) and the actor on
--Q(o, pi(o)), each with its own Adam, both learning rates and the exploration rate falling
+-Q(o, pi(o)) (plus, with ``anchor_weight``, a pull towards the imitation actor), each
+with its own Adam, both learning rates and the exploration rate falling
 linearly to zero over ``total_frames``; ``SoftUpdate`` moves the target networks. Every
 ``eval.every_frames`` the deterministic actor is scored on fixed training-town routes (or
 gym episodes) and logged against env frames, and a checkpoint is written: the networks,
@@ -128,6 +129,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     policy = TensorDictSequential(nets.actor, noise, finite_actions)
     guard = FiniteGuard(rl["nonfinite"], "ddpg update")
     loss = instantiate(cfg.rl.loss, actor_network=nets.actor, value_network=nets.critic)
+    # copied before a resume loads the trained weights: it holds the imitation actor
     anchor = _imitation_anchor(nets, cfg.init, rl["anchor_weight"])
     updater = instantiate(cfg.rl.target_net_updater, loss_module=loss)()
     actor_opt = instantiate(cfg.rl.actor_optimizer)(
