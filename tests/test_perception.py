@@ -35,7 +35,7 @@ from tests._kill import kill_when
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["frames=120", "eval_frames=16", "every_k=3", "workers=1", "envs_per_worker=2",
-        "steps=40", "batch_size=8", "warmup_steps=5", "eval_every_steps=10",
+        "steps=40", "batch_size=12", "warmup_steps=5", "eval_every_steps=10",
         "log_every_steps=10", "device=cpu", "num_threads=1"]
 
 

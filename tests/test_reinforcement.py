@@ -325,7 +325,10 @@ def test_demo_replay_trains_on_demonstrations_beside_the_agents_transitions(demo
     assert summary["frames"] == 160 and summary["metric"] == "success_rate"
     demo_fraction = (tmp_path / "logs" / "ddpg" / "scalars" / "train" / "demo_fraction.csv")
     fractions = [float(line.split(",")[1]) for line in demo_fraction.read_text().splitlines()]
-    assert fractions and all(0.0 < f <= 1.0 for f in fractions)
+    # prioritised replay draws demonstrations beside the agent's transitions, though not
+    # in every batch: the agent's larger TD errors can outweigh the demonstrations' bonus
+    assert fractions and all(0.0 <= f <= 1.0 for f in fractions)
+    assert max(fractions) > 0.0 and min(fractions) < 1.0
 
 
 @pytest.mark.parametrize("encoder", ["frozen", "finetune"])
