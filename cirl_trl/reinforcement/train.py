@@ -256,10 +256,11 @@ class ImitationAnchor:
         self.weight = weight
 
     def loss(self, sample: TensorDictBase, q: torch.Tensor) -> torch.Tensor:
+        # shallow copies: each module writes its "action" into its own, not into the sample
         inputs = sample.select(*self.actor.in_keys)
         with torch.no_grad():
-            target = self.imitation(inputs.clone()).get("action")
-        action = self.actor(inputs.clone()).get("action")
+            target = self.imitation(inputs.copy()).get("action")
+        action = self.actor(inputs).get("action")
         distance = ((action - target) ** 2).sum(-1).mean()
         return self.weight * q.detach().abs().mean() * distance
 
