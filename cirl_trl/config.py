@@ -75,6 +75,12 @@ def each(allowed: Allowed) -> Allowed:
                    f"a non-empty list of numbers {allowed.text}")
 
 
+def span(allowed: Allowed) -> Allowed:
+    """A ``[min, max]`` pair of numbers ``allowed``, min <= max."""
+    return Allowed(lambda v: len(v) == 2 and all(allowed.test(x) for x in v) and v[0] <= v[1],
+                   f"a [min, max] pair of numbers {allowed.text} with min <= max")
+
+
 def optional(allowed: Allowed) -> Allowed:
     return Allowed(lambda v: v is None or allowed.test(v), f"null or {allowed.text}")
 
@@ -151,8 +157,15 @@ class CollectionSchema:
 @dataclass
 class PerturbationSchema:
     fraction: float = key(PROBABILITY)
-    duration_s: list[float] = key(each(above(0.0)))
-    peak_steer: list[float] = key(each(within(0.0, 1.0)))
+    duration_s: list[float] = key(span(above(0.0)))
+    peak_steer: list[float] = key(span(within(0.0, 1.0)))
+
+
+@dataclass
+class StopsSchema:
+    every_s: float = key(COUNT)
+    hold_s: list[float] = key(span(above(0.0)))
+    min_speed_kmh: float = key(COUNT)
 
 
 @dataclass
@@ -165,6 +178,7 @@ class CollectDemosSchema:
     weathers: list[str] = key(each_of(WEATHER_NAMES))
     tasks: list[str] = key(each_of(TASK_NAMES))
     perturbation: PerturbationSchema = group(PerturbationSchema)
+    stops: StopsSchema = group(StopsSchema)
 
 
 # -- imitation ---------------------------------------------------------------------------

@@ -25,6 +25,11 @@ perturbation:               # CIL-style noise injection on the steer
   duration_s: [0.5, 2.0]
   peak_steer: [0.2, 0.6]
 
+stops:                      # induced stops, so the data has starts from rest (EXPERIMENTS E13)
+  every_s: 0.0              # mean driving time between two [s]; 0: none
+  hold_s: [0.5, 3.0]        # standing time before the release
+  min_speed_kmh: 10.0       # only stops from driving
+
 hydra:
   run:
     dir: runs/collect_demos/${now:%Y-%m-%d_%H-%M-%S}

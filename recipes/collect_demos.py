@@ -26,6 +26,7 @@ def main(cfg: DictConfig) -> None:
     manifest = collect_demos(
         hydra.utils.to_absolute_path(cfg.data.path), frames_for(cfg.data.frames, cfg.data.hours),
         config, variations, OmegaConf.to_container(cfg.perturbation, resolve=True),
+        OmegaConf.to_container(cfg.stops, resolve=True),
         **OmegaConf.to_container(cfg.collection, resolve=True))
     seconds = time.perf_counter() - start
     summary = {k: manifest[k] for k in ("frames", "episodes", "perturbed_frames", "hours")}

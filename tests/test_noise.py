@@ -1,5 +1,6 @@
-"""SteeringPerturbation, the collection policy: how much, how long, what shape, what sign,
-what it leaves alone, and that it follows the env's draws (and so the env seeds)."""
+"""The collection policy's noise: SteeringPerturbation (how much, how long, what shape, what
+sign, what it leaves alone, that it follows the env's draws and so the env seeds) and
+StopPerturbation (brake to a standstill, hold, release: the starts from rest)."""
 
 from __future__ import annotations
 
@@ -8,10 +9,11 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictSequential
 from torchrl.envs import InitTracker, TransformedEnv
 
 from cirl_trl.expert.env import ExpertTownEnv
-from cirl_trl.expert.noise import SteeringPerturbation
+from cirl_trl.expert.noise import SteeringPerturbation, StopPerturbation
 
 HZ = 10.0
 
@@ -188,3 +190,79 @@ def test_real_rollout_is_reproducible_from_the_env_seed():
     assert torch.equal(action[..., 1:], expert[..., 1:])
     assert torch.equal(action[..., 0][~flags], expert[..., 0][~flags])
     assert action[..., 0].abs().max() <= 1.0
+
+
+def _stop_step(module: StopPerturbation, speed_kmh: float, draws: tuple[float, float],
+               init: bool = False) -> tuple[list[float], bool]:
+    """One env, one step of the expert at full throttle: the executed action and the flag."""
+    td = TensorDict({"action": torch.tensor([[0.5, 1.0, 0.0]]),
+                     "perturbed": torch.tensor([False]), "speed": torch.tensor([[speed_kmh]]),
+                     "expert_draws": torch.tensor([[0.5, 0.5, 0.5, *draws]]),
+                     "is_init": torch.tensor([[init]])}, batch_size=[1])
+    out = module(td)
+    return out.get("action")[0].tolist(), bool(out.get("perturbed")[0])
+
+
+def test_a_stop_brakes_to_a_standstill_holds_and_releases():
+    # hold_s (0.3, 0.3): three standing steps at 10 Hz, whatever the draw
+    module = StopPerturbation(every_s=1.0, hold_s=(0.3, 0.3), min_speed_kmh=10.0)
+    never = (1.0, 0.0)  # a first draw of 1 never starts a stop
+    assert _stop_step(module, 30.0, never) == ([0.5, 1.0, 0.0], False)
+    assert _stop_step(module, 5.0, (0.0, 0.0)) == ([0.5, 1.0, 0.0], False)  # too slow to start
+    # it starts: brake, throttle closed, the steer left alone, flagged, while the car slows
+    for speed_kmh in (30.0, 20.0, 8.0, 1.0):
+        assert _stop_step(module, speed_kmh, (0.0, 0.0) if speed_kmh == 30 else never) == (
+            [0.5, 0.0, 1.0], True)
+    for _ in range(3):  # standing: the hold counts down, no new stop can start
+        assert _stop_step(module, 0.0, (0.0, 0.0)) == ([0.5, 0.0, 1.0], True)
+    # released: the expert's own action, unflagged, at rest
+    assert _stop_step(module, 0.0, never) == ([0.5, 1.0, 0.0], False)
+
+
+def test_a_new_episode_ends_a_stop_and_every_s_zero_never_stops():
+    module = StopPerturbation(every_s=1.0, hold_s=(2.0, 2.0))
+    assert _stop_step(module, 30.0, (0.0, 0.0))[1]
+    assert _stop_step(module, 0.0, (1.0, 0.0), init=True) == ([0.5, 1.0, 0.0], False)
+    off = StopPerturbation(every_s=0.0)
+    assert not any(_stop_step(off, 30.0, (0.0, 0.0))[1] for _ in range(50))
+
+
+def test_hold_lengths_span_the_configured_range():
+    lo, hi = 5, 30  # hold_s (0.5, 3.0) at 10 Hz
+    holds = []
+    for draw in torch.linspace(0, 0.999, 60).tolist():
+        module = StopPerturbation(every_s=1.0, hold_s=(0.5, 3.0))
+        _stop_step(module, 30.0, (0.0, draw))
+        steps = 0
+        while _stop_step(module, 0.0, (1.0, 0.0))[1]:
+            steps += 1
+        holds.append(steps)
+    assert min(holds) == lo and max(holds) == hi
+
+
+@pytest.mark.parametrize(("kwargs", "name"), [
+    ({"every_s": -1.0}, "every_s"),
+    ({"hold_s": (3.0, 1.0)}, "hold_s"),
+    ({"hold_s": (0.0, 1.0)}, "hold_s"),
+    ({"min_speed_kmh": -5.0}, "min_speed_kmh"),
+])
+def test_bad_stop_arguments(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        StopPerturbation(**kwargs)
+
+
+def test_real_rollout_with_stops_has_starts_from_rest():
+    env = TransformedEnv(ExpertTownEnv({"town": "town1", "task": "navigation"}, num_envs=2),
+                         InitTracker())
+    env.set_seed(3)
+    policy = TensorDictSequential(SteeringPerturbation(fraction=0.15),
+                                  StopPerturbation(every_s=5.0))
+    rollout = env.rollout(400, policy=policy, break_when_any_done=False)
+    flags, speed_kmh = rollout.get("perturbed"), rollout.get("speed")[..., 0]
+    expert = rollout.get("expert_action")
+    starts = flags[:, :-1] & ~flags[:, 1:] & (speed_kmh[:, 1:] < 1.0)
+    assert starts.sum() >= 4
+    # at those starts the expert pulls away: its throttle is open
+    assert torch.all(expert[:, 1:][starts][:, 1] > 0.2)
+    stopping = flags & (rollout.get("action")[..., 2] == 1.0)
+    assert stopping.any() and torch.all(rollout.get("action")[..., 1][stopping] == 0.0)

@@ -3,7 +3,7 @@ town under the training weathers, with noise injection, on every core.
 
 torchrl's ``MultiSyncCollector`` runs one process per worker, each stepping a batch of
 ``ExpertTownEnv`` towns; the collection policy is ``SteeringPerturbation`` over the
-expert's action. Batches are appended to a ``DemoWriter`` as they come, so a collection
+expert's action, then ``StopPerturbation``'s induced stops. Batches are appended to a ``DemoWriter`` as they come, so a collection
 can be stopped at any time and resumed or extended by running it again.
 """
 
@@ -16,13 +16,14 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import Compose, InitTracker, StepCounter, TransformedEnv
 from tqdm import tqdm
 
 from cirl_trl.data.demos import POLICY_HZ, DemoWriter
 from cirl_trl.expert.env import ExpertTownEnv
-from cirl_trl.expert.noise import SteeringPerturbation
+from cirl_trl.expert.noise import SteeringPerturbation, StopPerturbation
 from cirl_trl.transforms import CIRLReward
 
 NOT_STORED = (("next", "image"), "expert_draws", ("next", "expert_draws"),
@@ -53,9 +54,12 @@ def make_collection_env(config: Mapping[str, Any], num_envs: int,
 
 def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
                   variations: Sequence[Mapping[str, Any]], perturbation: Mapping[str, Any],
-                  workers: int = 2, envs_per_worker: int = 4, steps_per_batch: int = 50,
+                  stops: Mapping[str, Any] | None = None, workers: int = 2, envs_per_worker: int = 4, steps_per_batch: int = 50,
                   seed: int = 0, progress: bool = True) -> dict[str, Any]:
-    """Drive until the data set at ``path`` holds ``frames`` frames; its manifest."""
+    """Drive until the data set at ``path`` holds ``frames`` frames; its manifest.
+
+    ``perturbation`` and ``stops`` are ``SteeringPerturbation``'s and ``StopPerturbation``'s
+    settings (``stops`` None: no induced stops)."""
     if workers < 1 or envs_per_worker < 1 or steps_per_batch < 1:
         raise ValueError(f"workers={workers}, envs_per_worker={envs_per_worker} and "
                          f"steps_per_batch={steps_per_batch} must all be >= 1")
@@ -69,7 +73,8 @@ def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
     remaining = target - writer.frames
     if remaining <= 0:
         return writer.manifest if writer.manifest.get("sha256") else writer.seal()
-    policy = SteeringPerturbation(**perturbation)
+    policy = TensorDictSequential(SteeringPerturbation(**perturbation),
+                                  StopPerturbation(**(stops or {"every_s": 0.0})))
     make_env = [functools.partial(make_collection_env, dict(config), envs_per_worker,
                                   list(variations), w * envs_per_worker)
                 for w in range(workers)]

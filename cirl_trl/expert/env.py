@@ -18,13 +18,16 @@ from torchrl.data import Bounded
 from cirl_trl.envs.torchrl_env import TownBatchEnv, plain_config
 from cirl_trl.expert.autopilot import Autopilot
 
+DRAWS = 5
+
 
 class ExpertTownEnv(TownBatchEnv):
     """``TownBatchEnv`` with an ``expert_action`` entry (steer, throttle, brake).
 
-    It also observes ``expert_draws``: three uniform [0, 1) numbers per env and step from
-    the env's own seeded generator, which the noise injection uses, so collection is
-    reproducible from the env seeds even when the policy runs in several processes.
+    It also observes ``expert_draws``: ``DRAWS`` uniform [0, 1) numbers per env and step
+    from the env's own seeded generator, which the noise injection uses (three for the
+    steer, two for the stops), so collection is reproducible from the env seeds even when
+    the policy runs in several processes.
     """
 
     def __init__(self, config: Mapping[str, Any] | None = None, num_envs: int = 1,
@@ -34,11 +37,11 @@ class ExpertTownEnv(TownBatchEnv):
         super().__init__(config, num_envs, device, variations)
         self.autopilots = [Autopilot(town, **plain_config(autopilot or {})) for town in self.towns]
         self.observation_spec["expert_action"] = self.action_spec.clone()
-        self.observation_spec["expert_draws"] = Bounded(0.0, 1.0, (num_envs, 3), device=device)
+        self.observation_spec["expert_draws"] = Bounded(0.0, 1.0, (num_envs, DRAWS), device=device)
 
     def extra_observations(self) -> dict[str, np.ndarray]:
         return {
             "expert_action": np.stack([a.act() for a in self.autopilots]),
-            "expert_draws": np.stack([t.np_random.random(3) for t in self.towns]).astype(
+            "expert_draws": np.stack([t.np_random.random(DRAWS) for t in self.towns]).astype(
                 np.float32),
         }

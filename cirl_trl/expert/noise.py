@@ -5,6 +5,12 @@ temporally correlated perturbation: a triangular impulse (ramping up, then down)
 random sign, peak and duration. The executed ``action`` carries it; the recorded label
 stays the expert's action, which is then the correction that brings the car back, and
 every perturbed step is flagged (``perturbed``) so training can leave those steps out.
+
+``StopPerturbation`` does the same for the speed: now and then it brakes the car to a
+standstill wherever it is and holds it there, so that the unperturbed steps after it are
+the expert pulling away from rest, under whatever command and in whatever place the stop
+fell (the inertia problem of imitation: the demonstrations' own stops are nearly all
+waits with the throttle closed, their starts from rest one per episode).
 """
 
 from __future__ import annotations
@@ -23,8 +29,9 @@ class SteeringPerturbation(TensorDictModuleBase):
         peak_steer: (min, max) peak of the perturbation, in steer units (of [-1, 1]).
         policy_frequency: policy steps per second [Hz].
 
-    Its randomness comes from the env (``expert_draws``: three uniform numbers per env and
-    step, see ``ExpertTownEnv``), so it follows the env seeds in every collector process.
+    Its randomness comes from the env (the first three of the uniform ``expert_draws`` of
+    each env and step, see ``ExpertTownEnv``), so it follows the env seeds in every
+    collector process.
     """
 
     def __init__(self, fraction: float = 0.15, duration_s: tuple[float, float] = (0.5, 2.0),
@@ -64,7 +71,7 @@ class SteeringPerturbation(TensorDictModuleBase):
         init = tensordict.get("is_init", None)
         if init is not None:  # a new episode starts unperturbed
             remaining[init.reshape(-1)] = 0
-        draws = tensordict.get("expert_draws").reshape(-1, 3)
+        draws = tensordict.get("expert_draws").reshape(flat.shape[0], -1)[:, :3]
         start = (remaining == 0) & (draws[:, 0] < self.start_chance)
         if start.any():
             lo, hi = self.steps
@@ -84,4 +91,79 @@ class SteeringPerturbation(TensorDictModuleBase):
         remaining.sub_(active.long())
         tensordict.set("action", action.reshape(expert.shape))
         tensordict.set("perturbed", active.reshape(expert.shape[:-1]))
+        return tensordict
+
+
+class StopPerturbation(TensorDictModuleBase):
+    """Induced stops on top of the collection policy: brake to a standstill, hold, release.
+
+    Args:
+        every_s: mean driving time between two stops [s]; 0 turns the stops off.
+        hold_s: (min, max) time the car stands still before it is released [s].
+        min_speed_kmh: a stop starts only above this speed, so that it is a stop from
+            driving and not a longer wait where the expert already stands.
+        policy_frequency: policy steps per second [Hz].
+
+    Every step of a stop (braking and holding) is flagged ``perturbed``, as the expert's
+    reason to stand is not in the frame; the first unperturbed step after it is a start
+    from rest. It reads the executed ``action`` and ``perturbed`` of the module before it
+    (``SteeringPerturbation``) and the last two of the ``expert_draws``.
+    """
+
+    STOPPED_KMH = 0.5
+    """[km/h] below this the car counts as standing, and the hold begins."""
+
+    def __init__(self, every_s: float = 20.0, hold_s: tuple[float, float] = (0.5, 3.0),
+                 min_speed_kmh: float = 10.0, policy_frequency: float = 10.0) -> None:
+        super().__init__()
+        if not (isinstance(every_s, (int, float)) and every_s >= 0):
+            raise ValueError(f"stops every_s={every_s!r} must be a number of seconds >= 0 "
+                             f"(0: no stops)")
+        low, high = hold_s
+        if not 0.0 < low <= high:
+            raise ValueError(f"stops hold_s=({low}, {high}) must satisfy 0 < min <= max")
+        if min_speed_kmh < 0:
+            raise ValueError(f"stops min_speed_kmh={min_speed_kmh} must be >= 0")
+        self.in_keys = ["action", "perturbed", "speed", "expert_draws", "is_init"]
+        self.out_keys = ["action", "perturbed"]
+        self.start_chance = 0.0 if every_s == 0 else min(1.0, 1.0 / (every_s * policy_frequency))
+        self.hold_steps = (max(1, round(low * policy_frequency)),
+                           max(1, round(high * policy_frequency)))
+        self.min_speed_kmh = float(min_speed_kmh)
+        # per env: braking to a stop, and the hold's steps left (counted once it stands)
+        self._braking: torch.Tensor | None = None
+        self._hold: torch.Tensor | None = None
+
+    def _state(self, batch: int) -> None:
+        if self._braking is None or self._braking.shape[0] != batch:
+            self._braking = torch.zeros(batch, dtype=torch.bool)
+            self._hold = torch.zeros(batch, dtype=torch.long)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        flat = action.reshape(-1, 3).clone()
+        n = flat.shape[0]
+        self._state(n)
+        braking, hold = self._braking, self._hold
+        init = tensordict.get("is_init", None)
+        if init is not None:  # a new episode starts without a stop
+            braking[init.reshape(-1)] = False
+            hold[init.reshape(-1)] = 0
+        speed_kmh = tensordict.get("speed").reshape(n)
+        draws = tensordict.get("expert_draws").reshape(n, -1)[:, -2:]
+        start = ~braking & (speed_kmh > self.min_speed_kmh) & (draws[:, 0] < self.start_chance)
+        if start.any():
+            lo, hi = self.hold_steps
+            braking[start] = True
+            hold[start] = (lo + (draws[start, 1] * (hi - lo + 1)).long()).clamp(max=hi)
+        active = braking.clone()
+        # the hold counts down once the car stands; the step that reaches 0 is the release
+        standing = braking & (speed_kmh < self.STOPPED_KMH)
+        hold.sub_(standing.long())
+        braking &= hold > 0
+        flat[active, 1] = 0.0
+        flat[active, 2] = 1.0
+        perturbed = tensordict.get("perturbed").reshape(n) | active
+        tensordict.set("action", flat.reshape(action.shape))
+        tensordict.set("perturbed", perturbed.reshape(action.shape[:-1]))
         return tensordict
