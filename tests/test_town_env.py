@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -41,6 +44,15 @@ def test_torchrl_check_env_specs_through_the_hydra_config(town, task):
     assert rollout["next", "command_onehot"].sum(-1).eq(1).all()
     for term in ("steer", "speed", "offroad", "opposite_lane", "collision"):
         assert ("next", "reward_terms", term) in rollout.keys(True)
+
+
+def test_importing_the_package_registers_the_env():
+    # a fresh interpreter: in this one the tests' own imports have registered it already
+    code = ("import gymnasium, cirl_trl; env = gymnasium.make('cirl_trl/Town-v0'); "
+            "env.reset(seed=0); print(env.unwrapped.config['town'])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120)
+    assert out.stdout.split()[-1] == "town1"
 
 
 def test_registration_is_idempotent():
