@@ -5,7 +5,8 @@ defaults:
   - scope: full             # full: the suite below | probe: the experiments' 96-episode probe
   - override hydra/help: cirl
 
-policy: autopilot           # autopilot | mp_oracle (MP's rules on true labels) | a checkpoint:
+policy: autopilot           # autopilot | mp_oracle (MP's rules on true labels) | a shipped policy
+                            # (cirl_trl/benchmark/shipped/manifest.json: il, cirl) | a checkpoint:
                             # train_il's best.pt, an RL actor.pt, train_perception's perception.pt (mp)
 conditions: [training, new_town, new_weather, new_town_weather]
                             # or the paper's extras: new_path, new_town_path2, new_weather2,

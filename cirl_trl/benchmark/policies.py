@@ -1,4 +1,5 @@
-"""What ``policy=...`` names: the autopilot, the rules on true labels, or a checkpoint.
+"""What ``policy=...`` names: the autopilot, the rules on true labels, a shipped policy
+(``benchmark/shipped.py``) or a checkpoint.
 
 A checkpoint says what it holds: an actor (imitation ``il``, or an RL stage's ``cirl``,
 ``rl_scratch``, ``rl_a3c``) or a perception net (the modular pipeline, ``mp``).
@@ -16,13 +17,15 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Transform
 
 from cirl_trl.benchmark.episodes import autopilot_policy
+from cirl_trl.benchmark.shipped import shipped_checkpoint, shipped_manifest
 from cirl_trl.imitation.checkpoint import CheckpointError, load_actor, preprocess_transforms
 from cirl_trl.models import make_actor
 from cirl_trl.modular.policy import ModularPolicy
 from cirl_trl.modular.segmentation import PERCEPTION_KIND, load_perception
 
 NAMED_POLICIES = ("autopilot", "mp_oracle")
-"""Policies named by a word; any other ``policy=`` value is a checkpoint file."""
+"""Policies named by a word; so are the shipped ones; any other ``policy=`` value is a
+checkpoint file."""
 
 
 @dataclass
@@ -60,10 +63,17 @@ def load_policy(spec: str | Path, env_config: Mapping[str, Any],
         return LoadedPolicy(autopilot_policy(), "autopilot", expert=True)
     if spec == "mp_oracle":
         return LoadedPolicy(ModularPolicy(camera), "mp_oracle", env_config={"labels": True})
-    path = Path(spec)
-    valid = (f"valid: {', '.join(NAMED_POLICIES)}, an imitation checkpoint (train_il's "
-             "best.pt), an RL actor.pt (train_rl, train_a2c) or a perception.pt "
-             "(train_perception)")
+    shipped = shipped_manifest()
+    valid = (f"valid: {', '.join((*NAMED_POLICIES, *sorted(shipped)))}, an imitation "
+             "checkpoint (train_il's best.pt), an RL actor.pt (train_rl, train_a2c) or a "
+             "perception.pt (train_perception)")
+    if spec in shipped:
+        try:
+            path = shipped_checkpoint(spec)
+        except CheckpointError as err:
+            raise CheckpointError(f"policy={spec}: {err}") from None
+    else:
+        path = Path(spec)
     if not path.is_file():
         raise CheckpointError(f"policy={spec}: {path} does not exist; {valid}")
     try:
