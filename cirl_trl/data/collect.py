@@ -3,8 +3,9 @@ town under the training weathers, with noise injection, on every core.
 
 torchrl's ``MultiSyncCollector`` runs one process per worker, each stepping a batch of
 ``ExpertTownEnv`` towns; the collection policy is ``SteeringPerturbation`` over the
-expert's action, then ``StopPerturbation``'s induced stops. Batches are appended to a ``DemoWriter`` as they come, so a collection
-can be stopped at any time and resumed or extended by running it again.
+expert's action, then ``StopPerturbation``'s induced stops. Batches are appended to a
+``DemoWriter`` as they come, so a collection can be stopped at any time and resumed or
+extended by running it again.
 """
 
 from __future__ import annotations
@@ -54,8 +55,9 @@ def make_collection_env(config: Mapping[str, Any], num_envs: int,
 
 def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
                   variations: Sequence[Mapping[str, Any]], perturbation: Mapping[str, Any],
-                  stops: Mapping[str, Any] | None = None, workers: int = 2, envs_per_worker: int = 4, steps_per_batch: int = 50,
-                  seed: int = 0, progress: bool = True) -> dict[str, Any]:
+                  stops: Mapping[str, Any] | None = None, workers: int = 2,
+                  envs_per_worker: int = 4, steps_per_batch: int = 50, seed: int = 0,
+                  progress: bool = True) -> dict[str, Any]:
     """Drive until the data set at ``path`` holds ``frames`` frames; its manifest.
 
     ``perturbation`` and ``stops`` are ``SteeringPerturbation``'s and ``StopPerturbation``'s

@@ -308,7 +308,7 @@ def episode_split(frames: TensorDictBase, validation_fraction: float, seed: int 
     episodes = frames.get("episode").reshape(-1)
     ids = torch.unique(episodes)
     rng = np.random.default_rng(seed)
-    n_val = int(round(len(ids) * validation_fraction))
+    n_val = round(len(ids) * validation_fraction)
     if validation_fraction > 0 and n_val == 0 and len(ids) > 1:
         n_val = 1
     val_ids = torch.as_tensor(rng.choice(ids.numpy(), n_val, replace=False))
