@@ -247,3 +247,50 @@ def test_step_cost() -> None:
     print(f"\nTraffic.step, 20 vehicles + 50 pedestrians: {min(parked) / 300 * 1e6:.0f} us "
           f"with the ego parked off the roads, {min(among) / 300 * 1e6:.0f} us with the ego "
           f"in the traffic (a 20-float numpy add: {min(unit) / 3000 * 1e6:.2f} us)")
+
+
+def _pedestrian_on_a_crosswalk(offset_m: float) -> tuple[Traffic, complex, complex]:
+    """One pedestrian of town1 halfway across a crosswalk, walking ``offset_m`` [m] beside
+    its centre line; returns the traffic, its position and its walking direction."""
+    traffic = Traffic(load_town("town1"), 0, 1)
+    traffic.reset(np.random.default_rng(0), np.zeros((0, 2)))
+    edge = int(np.flatnonzero(traffic._edge_is_cross)[0])
+    traffic._edge[0], traffic._t[0] = edge, traffic._edge_len[edge] / 2
+    traffic._walk_offset[0] = offset_m
+    traffic._refresh_pedestrian(0, decided=True)
+    traffic._refresh_crossing()
+    traffic._pz = traffic._base + traffic._t * traffic._dir
+    return traffic, complex(traffic._pz[0]), complex(traffic._dir[0])
+
+
+def _pedestrian(traffic: Traffic) -> complex:
+    x, y, _ = traffic.pedestrian_dots()[0]
+    return complex(x, y)
+
+
+def test_a_pedestrian_walks_on_past_a_car_pulled_up_close() -> None:
+    # inside the margin of a car stopped 0.35 m short of it, every step was refused and the
+    # car waited for it to cross: both stood until the time-out
+    traffic, start, walk = _pedestrian_on_a_crosswalk(0.0)
+    facing = walk * 1j  # the car faces the pedestrian across its path
+    centre = start - facing * (Traffic.VEHICLE_LENGTH_M / 2 + 0.35)
+    ego_box = np.array([[centre.real, centre.imag, np.angle(facing), Traffic.VEHICLE_LENGTH_M,
+                         Traffic.VEHICLE_WIDTH_M]])
+    for _ in range(40):
+        traffic.step(DT, np.array([centre.real, centre.imag]), float(np.angle(facing)), 0.0)
+        assert not _dots_in_boxes(ego_box, traffic.pedestrian_dots()).any()
+    assert ((_pedestrian(traffic) - start) * walk.conjugate()).real > 3.0
+
+
+def test_a_blocked_pedestrian_turns_round_on_the_spot() -> None:
+    # turning, it jumped to the other side of its line (0.6 m), into the car beside it
+    traffic, start, walk = _pedestrian_on_a_crosswalk(0.3)
+    centre = start + walk * (Traffic.VEHICLE_WIDTH_M / 2 + 1.0)  # across its path
+    heading = float(np.angle(walk * 1j))
+    previous, steps = start, []
+    for _ in range(100):
+        traffic.step(DT, np.array([centre.real, centre.imag]), heading, 0.0)
+        steps.append(abs(_pedestrian(traffic) - previous))
+        previous = _pedestrian(traffic)
+    assert max(steps) < 1.6 * DT + 1e-9, "the pedestrian jumped"
+    assert ((previous - start) * walk.conjugate()).real < -1.0, "it turned round and walked"

@@ -29,7 +29,8 @@ Pedestrians
     Walk at 1.0-1.6 m/s on a graph of sidewalk centre lines (both sides of every road,
     joined around the node corners) and crosswalks across every road end just outside
     the node square, taking a random next segment at each end. They wait at the kerb
-    while a car is close to the crossing, never step into a car box, and turn round
+    while a car is close to the crossing, never step into the margin of a car box (nor,
+    where a car pulled up within it, any nearer the box), and turn round on the spot
     after ``TURN_BACK_AFTER_S`` of waiting.
 """
 
@@ -111,7 +112,8 @@ CROSSING_CLEAR_TIME_S = 1.0
 KERB_RECHECK_S = 0.5
 """A pedestrian waiting at a kerb looks again after this long [s]."""
 PEDESTRIAN_BOX_MARGIN_M = 0.2
-"""A pedestrian does not step closer than this to a car box [m]."""
+"""A pedestrian does not step closer than this to a car box (nor, where a car pulled up
+closer, any nearer) [m]."""
 TURN_BACK_AFTER_S = 6.0
 """A pedestrian that could not move on for this long turns round [s]."""
 ARC_PIECES = 6
@@ -698,28 +700,42 @@ class Traffic:
         self._update_crossing_obstacles()
 
     def _box_hits(self, t_new: np.ndarray, ego: Ego) -> set[int]:
-        """Pedestrians whose next position would be in a car box: the ego's anywhere,
-        the other cars' on crosswalks (the only place pedestrians meet them)."""
+        """Pedestrians whose next step would take them into a car box's margin or deeper
+        into it: the ego's anywhere, the other cars' on crosswalks (the only place
+        pedestrians meet them). One that a car pulled up close to may still step along or
+        away from it, else the two would wait for each other for ever."""
         ez, erot, _ = ego
-        pad = self.PEDESTRIAN_RADIUS_M + PEDESTRIAN_BOX_MARGIN_M
-        half_l, half_w = self.VEHICLE_LENGTH_M / 2 + pad, self.VEHICLE_WIDTH_M / 2 + pad
+        reach = self.VEHICLE_LENGTH_M / 2 + self.PEDESTRIAN_RADIUS_M + PEDESTRIAN_BOX_MARGIN_M
         hits: set[int] = set()
-        near = np.flatnonzero(np.abs(self._pz - ez) < half_l + 1.0)
+        near = np.flatnonzero(np.abs(self._pz - ez) < reach + 1.0)
         if near.size:
-            local = (self._base[near] + t_new[near] * self._dir[near] - ez) * erot
-            inside = (np.abs(local.real) < half_l) & (np.abs(local.imag) < half_w)
-            hits.update(near[inside].tolist())
+            new = self._base[near] + t_new[near] * self._dir[near]
+            hits.update(near[self._steps_in(self._pz[near], new, ez, erot)].tolist())
         c = self._crossing
         if c.size and self.n_vehicles:
-            close = np.abs(self._pz[c, None] - self._z) < half_l + 1.0
+            close = np.abs(self._pz[c, None] - self._z) < reach + 1.0
             if close.any():
                 p, q = np.nonzero(close)
                 i = c[p]
-                local = (self._base[i] + t_new[i] * self._dir[i] - self._z[q]) * \
-                    self._u[q].conj()
-                inside = (np.abs(local.real) < half_l) & (np.abs(local.imag) < half_w)
+                new = self._base[i] + t_new[i] * self._dir[i]
+                inside = self._steps_in(self._pz[i], new, self._z[q], self._u[q].conj())
                 hits.update(i[inside].tolist())
         return hits
+
+    def _steps_in(self, old: np.ndarray, new: np.ndarray, centre: np.ndarray | complex,
+                  rotation: np.ndarray | complex) -> np.ndarray:
+        """Whether steps from ``old`` to ``new`` (x + iy [m]) end in the margin of car boxes
+        at ``centre`` (``rotation`` turns into their frames) nearer the box than they began."""
+        half_l, half_w = self.VEHICLE_LENGTH_M / 2, self.VEHICLE_WIDTH_M / 2
+
+        def outside_m(z: np.ndarray) -> np.ndarray:  # along the box's axes, < 0 inside
+            local = (z - centre) * rotation
+            return np.maximum(np.abs(local.real) - half_l, np.abs(local.imag) - half_w)
+
+        gap = outside_m(new)
+        # 1e-9 m: a step along the box's side is no nearer, whatever the rounding
+        return (gap < self.PEDESTRIAN_RADIUS_M + PEDESTRIAN_BOX_MARGIN_M) & (
+            gap < outside_m(old) - 1e-9)
 
     def _stall(self, idx: np.ndarray) -> None:
         """Pedestrians ``idx`` could not move on: note since when, turn round if too long."""
@@ -730,6 +746,9 @@ class Traffic:
         for i in idx[now - since >= TURN_BACK_AFTER_S]:
             self._edge[i] ^= 1  # edges 2k and 2k + 1 are reverses of each other
             self._t[i] = self._edge_len[self._edge[i]] - self._t[i]
+            # the offset is across the walking direction: negated, the pedestrian turns
+            # on the spot instead of jumping across its path (into a car box beside it)
+            self._walk_offset[i] = -self._walk_offset[i]
             self._wait_since[i] = np.inf
             self._speed_now[i] = self._walk_speed[i]
             if i in self._kerb_waiting:
