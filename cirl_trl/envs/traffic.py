@@ -871,6 +871,11 @@ class Traffic:
         """(n,) speed [m/s] of every car."""
         return self._v.copy() if self.n_vehicles else np.zeros(0)
 
+    def slot_conflicts(self, connector: int) -> np.ndarray:
+        """(n,) whether each car holds the junction slot (granted, or on it or just out of
+        it) of a connector that conflicts with ``connector``, a connector of a node."""
+        return self._conflict[connector, self._held] if self.n_vehicles else np.zeros(0, bool)
+
     @property
     def vehicle_lanes(self) -> np.ndarray:
         """(n,) lane number (``Town`` numbering) of every car, a copy."""

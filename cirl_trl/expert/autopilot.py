@@ -133,7 +133,9 @@ class Autopilot:
         """Whether the car is about to enter an intersection another vehicle is crossing.
 
         Vehicles obey their own junction slots but the car has none, so it waits at the
-        stop line while another vehicle is inside the intersection square.
+        stop line while another vehicle is inside the intersection square, about to enter
+        it, or on its way to it with the slot of a move that crosses the car's: entering
+        before that one, the car would stop in its path and it in the car's, both for ever.
         """
         env, town = self.env, self.env.town
         lanes = env.route.lanes
@@ -150,9 +152,11 @@ class Autopilot:
         inside = np.abs(offset).max(axis=1) < NODE_HALF_SIZE_M + 1.0
         # moving vehicles about to enter the square count too
         towards = (offset[:, 0] * np.cos(boxes[:, 2]) + offset[:, 1] * np.sin(boxes[:, 2])) > 0
-        coming = (towards & (np.abs(offset).max(axis=1) < NODE_HALF_SIZE_M + APPROACH_M)
-                  & (env.traffic.vehicle_speeds_ms() > 0.5))
-        return bool((inside | coming).any())
+        moving = env.traffic.vehicle_speeds_ms() > 0.5
+        coming = towards & (np.abs(offset).max(axis=1) < NODE_HALF_SIZE_M + APPROACH_M) & moving
+        # a stopped slot holder is left out: it may be waiting for the car
+        crossing = env.traffic.slot_conflicts(lanes[k + 1]) & moving
+        return bool((inside | coming | crossing).any())
 
     def _curvature_ahead(self, distance_m: float) -> float:
         """Signed curvature [1/m] of the route ``distance_m`` ahead (positive: right turn)."""
