@@ -12,6 +12,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictSequential
 from torchrl.envs import InitTracker, TransformedEnv
 
+from cirl_trl.envs.torchrl_env import TownBatchEnv
 from cirl_trl.expert.env import ExpertTownEnv
 from cirl_trl.expert.noise import SteeringPerturbation, StopPerturbation
 
@@ -266,3 +267,24 @@ def test_real_rollout_with_stops_has_starts_from_rest():
     assert torch.all(expert[:, 1:][starts][:, 1] > 0.2)
     stopping = flags & (rollout.get("action")[..., 2] == 1.0)
     assert stopping.any() and torch.all(rollout.get("action")[..., 1][stopping] == 0.0)
+
+
+def test_the_noise_draws_leave_the_traffic_alone():
+    # the autopilot is scored through ExpertTownEnv, a learned policy through TownBatchEnv:
+    # with the same seeds and actions both must drive the same episode, traffic included
+    config = {"town": "town1", "task": "navigation_dynamic", "pose_index": 3}
+    expert = ExpertTownEnv(config, num_envs=1)
+    expert.set_seed(5)
+    td, actions, images = expert.reset(), [], []
+    for _ in range(120):
+        td.set("action", td.get("expert_action"))
+        actions.append(td.get("action").clone())
+        td = expert.step(td).get("next")
+        images.append(td.get("image"))
+    plain = TownBatchEnv(config, num_envs=1)
+    plain.set_seed(5)
+    td = plain.reset()
+    for action, image in zip(actions, images, strict=True):
+        td.set("action", action)
+        td = plain.step(td).get("next")
+        assert torch.equal(td.get("image"), image)

@@ -24,10 +24,12 @@ DRAWS = 5
 class ExpertTownEnv(TownBatchEnv):
     """``TownBatchEnv`` with an ``expert_action`` entry (steer, throttle, brake).
 
-    It also observes ``expert_draws``: ``DRAWS`` uniform [0, 1) numbers per env and step
-    from the env's own seeded generator, which the noise injection uses (three for the
-    steer, two for the stops), so collection is reproducible from the env seeds even when
-    the policy runs in several processes.
+    It also observes ``expert_draws``: ``DRAWS`` uniform [0, 1) numbers per env and step,
+    which the noise injection uses (three for the steer, two for the stops), so collection
+    is reproducible from the env seeds even when the policy runs in several processes.
+    They come from a generator of their own, seeded with the env: drawn from the town's,
+    they would move its traffic, and the autopilot would be scored on other episodes than
+    a learned policy (``TownBatchEnv``) with the same seeds.
     """
 
     def __init__(self, config: Mapping[str, Any] | None = None, num_envs: int = 1,
@@ -38,10 +40,17 @@ class ExpertTownEnv(TownBatchEnv):
         self.autopilots = [Autopilot(town, **plain_config(autopilot or {})) for town in self.towns]
         self.observation_spec["expert_action"] = self.action_spec.clone()
         self.observation_spec["expert_draws"] = Bounded(0.0, 1.0, (num_envs, DRAWS), device=device)
+        self._draw_rngs = [np.random.default_rng() for _ in self.towns]
+
+    def _set_seed(self, seed: int | None) -> None:
+        super()._set_seed(seed)
+        if seed is not None:
+            self._draw_rngs = [np.random.default_rng((seed + k, DRAWS))
+                               for k in range(len(self.towns))]
 
     def extra_observations(self) -> dict[str, np.ndarray]:
         return {
             "expert_action": np.stack([a.act() for a in self.autopilots]),
-            "expert_draws": np.stack([t.np_random.random(DRAWS) for t in self.towns]).astype(
+            "expert_draws": np.stack([r.random(DRAWS) for r in self._draw_rngs]).astype(
                 np.float32),
         }
