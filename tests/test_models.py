@@ -223,3 +223,14 @@ def test_batch_norm_can_be_switched_off() -> None:
     train_action, _ = net.train()(*inputs)
     eval_action, _ = net.eval()(*inputs)
     assert torch.equal(train_action, eval_action)  # nothing left that depends on the mode
+
+
+def test_a_fresh_actor_starts_with_its_brake_released():
+    # sigmoid(-3) = 0.05 plus what the random last layer adds: the throttle's 0.5 gets the
+    # car moving, where a brake at sigmoid(0) = 0.5 held it (4 m/s^2 against 2)
+    torch.manual_seed(0)
+    net = _tiny_net().eval()
+    with torch.no_grad():
+        action, _ = net(*_inputs(net, 64))
+    assert float(action[..., 2].max()) < 0.15
+    assert float(action[..., 1].mean()) > 0.3

@@ -23,6 +23,11 @@ from torch import nn
 from cirl_trl.envs.commands import NUM_COMMANDS
 
 ACTION_DIM = 3
+INITIAL_BRAKE_BIAS = -3.0
+"""Initial bias of a fresh actor's brake output: sigmoid(-3) = 0.05, near the
+demonstrations' mean brake (0.025). At sigmoid(0) = 0.5 a fresh actor brakes 4 m/s^2
+against its throttle's 2 m/s^2: the RL baseline's car never moved, and a short imitation
+run (CIL weights the brake's loss 0.05) still braked 0.29 after 300 steps and stood."""
 """steer in [-1, 1] (positive turns right), throttle in [0, 1], brake in [0, 1]."""
 
 
@@ -170,6 +175,9 @@ class BranchedActorNet(nn.Module):
         self.branches = CommandBranches(
             _mlp(self.feature_dim, widths["branch_fc"], fc_dropout, out_features=ACTION_DIM)
             for _ in range(NUM_COMMANDS))
+        with torch.no_grad():
+            for branch in self.branches:
+                branch[-1].bias[2] = INITIAL_BRAKE_BIAS
         self.speed_head = _mlp(image_dim, widths["speed_head_fc"], fc_dropout, out_features=1)
 
     def _trunk(self, image: torch.Tensor, speed: torch.Tensor

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import torch
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 from torchrl.data import Composite, TensorSpec
@@ -35,10 +34,6 @@ from cirl_trl.transforms import FrozenEncoder
 
 INITS = ("il", "scratch")
 ENCODER_MODES = ("frozen", "finetune")
-SCRATCH_BRAKE_BIAS = -3.0
-"""Initial bias of a fresh actor's brake output: sigmoid(-3) = 0.05. At sigmoid(0) = 0.5 a
-fresh actor brakes 4 m/s^2 against its throttle's 2 m/s^2 and its car never moves, so the
-baseline would see no reward but 0 (not in the paper, whose A3C baseline drives)."""
 
 
 @dataclass
@@ -83,10 +78,7 @@ def town_networks(model_config: Mapping[str, Any], init: str, encoder: str,
                              "runs/train_il/<run>/checkpoints/best.pt); init=scratch needs none")
         net, _ = load_actor(il_checkpoint, model_config)
     else:
-        net = build_actor(model_config)
-        with torch.no_grad():
-            for branch in net.branches:
-                branch[-1].bias[2] = SCRATCH_BRAKE_BIAS
+        net = build_actor(model_config)  # its brake starts released (INITIAL_BRAKE_BIAS)
     net.eval()
     critic_in = net.feature_dim + NUM_COMMANDS + ACTION_DIM
     if encoder == "frozen":
