@@ -2,12 +2,12 @@
 # stages fit together, nothing about the method. No videos: four a method cost about 40 s
 # (preset=default records them).
 name: quick
-note: "preset=quick: tiny budgets (4,000 demonstration frames, 300 imitation steps, 4,000
+note: "preset=quick: tiny budgets (8,000 demonstration frames, 1,500 imitation steps, 4,000
   DDPG and 2,048 A2C frames, 240 perception frames, 1 pose pair and 1 weather per cell, no
   videos); these numbers are a smoke test, not a result."
 model: []                   # overrides for train_il and train_rl (the network and its input)
-collect_demos: [data.frames=4000]
-train_il: [il.steps=300, il.eval_every_steps=150, il.max_validation_frames=500]
+collect_demos: [data.frames=8000]   # with 1,500 steps: IL completes Straight (EXPERIMENTS E15)
+train_il: [il.steps=1500, il.eval_every_steps=500, il.max_validation_frames=500]
 train_rl: [rl.total_frames=4000, rl.warmup_frames=1000, rl.critic_warmup_frames=2000,
            rl.eval.every_frames=4000, rl.replay_buffer.storage.max_size=4000,
            "rl.eval.poses=[0,1]"]
