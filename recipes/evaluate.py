@@ -21,7 +21,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from cirl_trl.benchmark import evaluate, results_markdown
-from cirl_trl.benchmark.policies import NAMED_POLICIES, load_policy
+from cirl_trl.benchmark.policies import load_policy, policy_source
 from cirl_trl.benchmark.tables import perception_table
 from cirl_trl.benchmark.videos import record_episodes, video_episodes
 from cirl_trl.config import recipe
@@ -36,16 +36,18 @@ def main(cfg: DictConfig) -> None:
     # an actor.pt written before checkpoints recorded its preprocessing uses the env's
     fallback = [hydra.utils.instantiate(cfg.env.transforms[k])
                 for k in ("image", "crop") if cfg.env.transforms.get(k) is not None]
-    loaded = load_policy(hydra.utils.to_absolute_path(cfg.policy)
-                         if cfg.policy not in NAMED_POLICIES else cfg.policy, config, fallback)
+    source = policy_source(cfg.policy)  # a word, or a checkpoint file
+    if isinstance(source, Path):
+        source = Path(hydra.utils.to_absolute_path(str(source)))
+    loaded = load_policy(source, config, fallback)
     policy, transforms, method, expert = (loaded.module, loaded.transforms, loaded.method,
                                           loaded.expert)
     config.update(loaded.env_config)
     weathers = None if cfg.weathers is None else list(cfg.weathers)
     run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
     # a rerun in the same run directory drives only the episodes not journaled yet
-    identity = {"policy": cfg.policy if cfg.policy in NAMED_POLICIES else file_sha256(
-        hydra.utils.to_absolute_path(cfg.policy)), "config": config}
+    identity = {"policy": source if isinstance(source, str) else file_sha256(source),
+                "config": config}
     start = time.perf_counter()
     results = evaluate(policy, config, list(cfg.conditions), list(cfg.tasks), cfg.poses,
                        transforms, expert, cfg.nocrash, cfg.workers, cfg.envs_per_worker,

@@ -8,7 +8,9 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from cirl_trl.benchmark.policies import load_policy
 from cirl_trl.benchmark.shipped import ship_checkpoint, shipped_checkpoint, shipped_manifest
+from cirl_trl.benchmark.suite import evaluate
 from cirl_trl.imitation.checkpoint import CheckpointError, load_actor, save_checkpoint
 from cirl_trl.models import build_actor
 
@@ -51,3 +53,20 @@ def test_a_damaged_or_unknown_shipped_policy_is_refused_by_name(tmp_path):
         shipped_checkpoint("cirl", shipped)
     with pytest.raises(ValueError, match=r"name='a b' must be a word"):
         ship_checkpoint("a b", source, shipped)
+
+
+ENV = OmegaConf.to_container(OmegaConf.load(ROOT / "conf/env/town.yaml"), resolve=True)
+
+
+@pytest.mark.parametrize("name", ["il", "cirl"])
+def test_the_committed_policies_load_by_name_and_drive_their_probe_routes(name):
+    # what the README quotes them for: both complete the probe's Straight routes (poses 0-1
+    # of the training town, ClearNoon), from a fresh clone, without training
+    assert {"il", "cirl"} <= set(shipped_manifest())
+    config = ENV["base_env"]["config"]
+    loaded = load_policy(name, config)
+    assert loaded.method == name
+    results = evaluate(loaded.module, config, ["training"], ["straight"], poses=2,
+                       transforms=loaded.transforms, workers=1, weathers=["ClearNoon"],
+                       progress=False)
+    assert results["training"]["straight"]["success_rate"] == 1.0

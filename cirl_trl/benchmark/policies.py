@@ -51,29 +51,39 @@ def _kind(path: Path) -> str | None:
     return payload.get("kind") if isinstance(payload, dict) else None
 
 
+def policy_source(spec: str | Path) -> str | Path:
+    """What ``policy=spec`` names: a word of ``NAMED_POLICIES``, or a checkpoint file (for
+    a shipped policy's name, its file, checked against the manifest's SHA-256)."""
+    if isinstance(spec, Path):
+        return spec
+    if spec in NAMED_POLICIES:
+        return spec
+    if spec in shipped_manifest():
+        try:
+            return shipped_checkpoint(spec)
+        except CheckpointError as err:
+            raise CheckpointError(f"policy={spec}: {err}") from None
+    return Path(spec)
+
+
 def load_policy(spec: str | Path, env_config: Mapping[str, Any],
                 fallback_transforms: list[Transform] | None = None) -> LoadedPolicy:
-    """The policy ``spec`` names, for towns of ``env_config`` (its camera).
+    """The policy ``spec`` names (see ``policy_source``), for towns of ``env_config`` (its
+    camera).
 
     ``fallback_transforms``: for an actor checkpoint written before checkpoints recorded
     their preprocessing. Raises CheckpointError naming the file and what is valid.
     """
     camera = env_config["camera"]
-    if spec == "autopilot":
+    source = policy_source(spec)
+    if source == "autopilot":
         return LoadedPolicy(autopilot_policy(), "autopilot", expert=True)
-    if spec == "mp_oracle":
+    if source == "mp_oracle":
         return LoadedPolicy(ModularPolicy(camera), "mp_oracle", env_config={"labels": True})
-    shipped = shipped_manifest()
-    valid = (f"valid: {', '.join((*NAMED_POLICIES, *sorted(shipped)))}, an imitation "
-             "checkpoint (train_il's best.pt), an RL actor.pt (train_rl, train_a2c) or a "
-             "perception.pt (train_perception)")
-    if spec in shipped:
-        try:
-            path = shipped_checkpoint(spec)
-        except CheckpointError as err:
-            raise CheckpointError(f"policy={spec}: {err}") from None
-    else:
-        path = Path(spec)
+    path = Path(source)
+    valid = (f"valid: {', '.join((*NAMED_POLICIES, *sorted(shipped_manifest())))}, an "
+             "imitation checkpoint (train_il's best.pt), an RL actor.pt (train_rl, "
+             "train_a2c) or a perception.pt (train_perception)")
     if not path.is_file():
         raise CheckpointError(f"policy={spec}: {path} does not exist; {valid}")
     try:
