@@ -57,17 +57,21 @@ def _logged(run_dir: Path, name: str) -> list[tuple[int, float]]:
 
 @pytest.mark.slow
 def test_a2c_learns_to_drive_for_the_speed_reward(tmp_path):
-    """The untrained branched policy (throttle ~0.5, brake ~0.5) hardly moves; with CIRL's
-    speed term as the only reward, A2C must learn to drive from the camera and speed."""
+    """With CIRL's speed term as the only reward, A2C must drive faster than the same run
+    whose optimiser barely moves the policy (a fresh actor already rolls: its brake starts
+    released, so what is learnt is measured against that control, not against 0)."""
     only_speed = [f"env.transforms.reward.enabled.{t}=false"
                   for t in ("steer", "offroad", "opposite_lane", "collision")]
-    cfg = _cfg(*TINY_TOWN, "a2c.envs_per_worker=8", *only_speed, "a2c.optimizer.lr=1e-3",
-               "a2c.lr_decay=none", "a2c.total_frames=3072", "a2c.eval.every_frames=3072")
-    summary = train_a2c(cfg, tmp_path, progress=False)
-    assert summary["frames"] == 3072 and summary["updates"] == 24
-    rewards = [r for _, r in _logged(tmp_path, "reward")]  # km/h, up to 25 (Follow)
-    untrained, trained = sum(rewards[:3]) / 3, sum(rewards[12:]) / len(rewards[12:])
-    assert untrained < 0.5 and trained > 2.0, rewards
+    late = {}
+    for lr in ("1e-3", "1e-9"):
+        run = tmp_path / lr
+        cfg = _cfg(*TINY_TOWN, "a2c.envs_per_worker=8", *only_speed, f"a2c.optimizer.lr={lr}",
+                   "a2c.lr_decay=none", "a2c.total_frames=3072", "a2c.eval.every_frames=3072")
+        summary = train_a2c(cfg, run, progress=False)
+        assert summary["frames"] == 3072 and summary["updates"] == 24
+        rewards = [r for _, r in _logged(run, "reward")]  # km/h, up to 25 (Follow)
+        late[lr] = (sum(rewards[12:]) / len(rewards[12:]), rewards)
+    assert late["1e-3"][0] > late["1e-9"][0] + 3.0, late
 
 
 def test_in_deterministic_mode_the_policy_acts_with_the_branched_net():
