@@ -54,9 +54,7 @@ def _kind(path: Path) -> str | None:
 def policy_source(spec: str | Path) -> str | Path:
     """What ``policy=spec`` names: a word of ``NAMED_POLICIES``, or a checkpoint file (for
     a shipped policy's name, its file, checked against the manifest's SHA-256)."""
-    if isinstance(spec, Path):
-        return spec
-    if spec in NAMED_POLICIES:
+    if isinstance(spec, Path) or spec in NAMED_POLICIES:
         return spec
     if spec in shipped_manifest():
         try:

@@ -9,24 +9,16 @@ the README's figures without training.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 from pathlib import Path
 from typing import Any
 
+from cirl_trl.data.demos import file_sha256
 from cirl_trl.imitation.checkpoint import CheckpointError
 
 SHIPPED_DIR = Path(__file__).with_name("shipped")
 MANIFEST = "manifest.json"
-
-
-def _sha256(path: Path) -> str:
-    sha = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            sha.update(block)
-    return sha.hexdigest()
 
 
 def shipped_manifest(directory: Path = SHIPPED_DIR) -> dict[str, dict[str, Any]]:
@@ -45,7 +37,7 @@ def shipped_checkpoint(name: str, directory: Path = SHIPPED_DIR) -> Path:
     path = directory / entry["file"]
     if not path.is_file():
         raise CheckpointError(f"shipped policy {name!r}: {path} is missing")
-    digest = _sha256(path)
+    digest = file_sha256(path)
     if digest != entry["sha256"]:
         raise CheckpointError(f"shipped policy {name!r}: {path} has SHA-256 {digest}, the "
                               f"manifest records {entry['sha256']}: the file is damaged")
@@ -69,7 +61,7 @@ def ship_checkpoint(name: str, checkpoint: str | Path, directory: Path = SHIPPED
     shutil.copyfile(source, tmp)
     tmp.replace(target)
     manifest = shipped_manifest(directory)
-    manifest[name] = {"file": target.name, "sha256": _sha256(target),
+    manifest[name] = {"file": target.name, "sha256": file_sha256(target),
                       "bytes": target.stat().st_size, **provenance}
     tmp = directory / (MANIFEST + ".tmp")
     tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
