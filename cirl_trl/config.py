@@ -214,6 +214,7 @@ class ILSchema:
     loss_weights: LossWeightsSchema = group(LossWeightsSchema)
     exclude_perturbed: bool = key()
     validation_fraction: float = key(PROBABILITY)
+    split_seed: int = key()
     max_validation_frames: int = key(POSITIVE)
     eval_every_steps: int = key(POSITIVE)
     log_every_steps: int = key(POSITIVE)

@@ -92,6 +92,13 @@ def test_a_rerun_resumes_from_the_last_checkpoint(demos, tmp_path):
     assert first["steps"] == 10 and second["steps"] == 30 and second["steps_this_run"] == 20
 
 
+def test_training_seeds_share_the_validation_episodes_of_one_split_seed(demos, tmp_path):
+    held_out = [train_imitation(demos, tmp_path / f"seed{seed}", SMALL, _transforms(),
+                                _il(steps=1, seed=seed), progress=False)[0]["validation_episodes"]
+                for seed in (0, 1)]
+    assert held_out[0] and held_out[0] == held_out[1]
+
+
 def test_image_size_the_model_cannot_take_is_refused_by_file(demos, tmp_path):
     with pytest.raises(DatasetError, match=str(demos)) as err:
         train_imitation(demos, tmp_path / "run", PAPER, _transforms(), _il(), progress=False)

@@ -169,6 +169,7 @@ def test_leading_time_and_batch_dims() -> None:
     (dict(fc_dropout=1.0), "fc_dropout must be a probability in [0, 1), got 1.0"),
     (dict(conv_dropout=-0.1), "conv_dropout must be a probability in [0, 1), got -0.1"),
     (dict(speed_scale_kmh=0), "speed_scale_kmh must be a positive number of km/h, got 0"),
+    (dict(initial_brake_bias=float("nan")), "initial_brake_bias must be a finite number, got nan"),
 ])
 def test_bad_sizes_raise(overrides: dict[str, Any], message: str) -> None:
     with pytest.raises(ValueError, match=re.escape(message)):
@@ -234,3 +235,9 @@ def test_a_fresh_actor_starts_with_its_brake_released():
         action, _ = net(*_inputs(net, 64))
     assert float(action[..., 2].max()) < 0.15
     assert float(action[..., 1].mean()) > 0.3
+
+
+def test_the_initial_brake_bias_is_a_setting():
+    net = _tiny_net(initial_brake_bias=0.0)
+    assert all(float(branch[-1].bias[2]) == 0.0 for branch in net.branches)
+    assert net.config["initial_brake_bias"] == 0.0

@@ -134,12 +134,13 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
             f"{data_path}: its images ({manifest['image_shape']}) become "
             f"{tuple(sample.get('image').shape[-3:])} after the env's transforms, the model "
             f"takes {net.image_shape}; change the crop (env.transforms.crop) or the model")
-    train_index, val_index = episode_split(frames, il["validation_fraction"], il["seed"])
+    train_index, val_index = episode_split(frames, il["validation_fraction"], il["split_seed"])
     if il["exclude_perturbed"]:
         keep = ~frames.get("perturbed")[train_index]
         train_index = train_index[keep]
     if not len(train_index):
         raise DatasetError(f"{data_path}: no training frame left after the split")
+    validation_episodes = torch.unique(frames.get("episode").reshape(-1)[val_index]).tolist()
     val_index = val_index[: il["max_validation_frames"]]
     optimizer = torch.optim.Adam(net.parameters(), lr=il["lr"], weight_decay=il["weight_decay"])
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, il["lr_decay_steps"],
@@ -197,7 +198,8 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
     bar.close()
     seconds = time.perf_counter() - start_time
     summary = {"steps": step, "best_val_loss": best, "train_frames": len(train_index),
-               "val_frames": len(val_index), "steps_this_run": trained // il["batch_size"],
+               "val_frames": len(val_index), "validation_episodes": validation_episodes,
+               "steps_this_run": trained // il["batch_size"],
                "samples_per_s": trained / seconds if trained else 0.0,
                "skipped_batches": guard.skipped,
                "best_checkpoint": str(run_dir / "checkpoints" / "best.pt")}

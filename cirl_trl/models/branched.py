@@ -23,12 +23,12 @@ from torch import nn
 from cirl_trl.envs.commands import NUM_COMMANDS
 
 ACTION_DIM = 3
+"""steer in [-1, 1] (positive turns right), throttle in [0, 1], brake in [0, 1]."""
 INITIAL_BRAKE_BIAS = -3.0
-"""Initial bias of a fresh actor's brake output: sigmoid(-3) = 0.05, near the
+"""Default initial bias of a fresh actor's brake output: sigmoid(-3) = 0.05, near the
 demonstrations' mean brake (0.025). At sigmoid(0) = 0.5 a fresh actor brakes 4 m/s^2
 against its throttle's 2 m/s^2: the RL baseline's car never moved, and a short imitation
 run (CIL weights the brake's loss 0.05) still braked 0.29 after 300 steps and stood."""
-"""steer in [-1, 1] (positive turns right), throttle in [0, 1], brake in [0, 1]."""
 
 
 def _is_int(value: Any) -> bool:
@@ -112,6 +112,8 @@ class BranchedActorNet(nn.Module):
         batch_norm: batch norm after each conv layer.
         speed_scale_kmh: [km/h] the speed input is divided by it, the speed prediction
             multiplied (CIL: 25 m/s = 90 km/h).
+        initial_brake_bias: the bias a fresh branch's brake output starts at, before the
+            sigmoid (0 is PyTorch's plain initialisation; see ``INITIAL_BRAKE_BIAS``).
 
     Attributes:
         feature_dim: size of the joint features returned by ``features``.
@@ -122,7 +124,8 @@ class BranchedActorNet(nn.Module):
                  image_fc: Sequence[int], speed_fc: Sequence[int], joint_fc: int | Sequence[int],
                  branch_fc: Sequence[int], speed_head_fc: Sequence[int],
                  conv_dropout: float = 0.2, fc_dropout: float = 0.5, batch_norm: bool = True,
-                 speed_scale_kmh: float = 90.0) -> None:
+                 speed_scale_kmh: float = 90.0,
+                 initial_brake_bias: float = INITIAL_BRAKE_BIAS) -> None:
         super().__init__()
         self.image_shape = _positive_ints("image_shape", image_shape, length=3)
         if not isinstance(conv, Sequence) or isinstance(conv, str):
@@ -142,11 +145,16 @@ class BranchedActorNet(nn.Module):
             raise ValueError(f"speed_scale_kmh must be a positive number of km/h, "
                              f"got {speed_scale_kmh!r}")
         self.speed_scale_kmh = float(speed_scale_kmh)
+        if (not isinstance(initial_brake_bias, Real) or isinstance(initial_brake_bias, bool)
+                or not math.isfinite(initial_brake_bias)):
+            raise ValueError(f"initial_brake_bias must be a finite number, "
+                             f"got {initial_brake_bias!r}")
         self.config: dict[str, Any] = {
             "image_shape": list(self.image_shape), "conv": [list(c) for c in conv_layers],
             **{name: list(w) for name, w in widths.items()}, "conv_dropout": conv_dropout,
             "fc_dropout": fc_dropout, "batch_norm": batch_norm,
-            "speed_scale_kmh": self.speed_scale_kmh}
+            "speed_scale_kmh": self.speed_scale_kmh,
+            "initial_brake_bias": float(initial_brake_bias)}
 
         out_h, out_w = _conv_output_hw(self.image_shape, conv_layers)
         blocks: list[nn.Module] = []
@@ -177,7 +185,7 @@ class BranchedActorNet(nn.Module):
             for _ in range(NUM_COMMANDS))
         with torch.no_grad():
             for branch in self.branches:
-                branch[-1].bias[2] = INITIAL_BRAKE_BIAS
+                branch[-1].bias[2] = initial_brake_bias
         self.speed_head = _mlp(image_dim, widths["speed_head_fc"], fc_dropout, out_features=1)
 
     def _trunk(self, image: torch.Tensor, speed: torch.Tensor

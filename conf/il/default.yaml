@@ -13,6 +13,7 @@ loss_weights:               # CIL's weighted L2: steer 0.5, gas 0.45, brake 0.05
   speed: 0.05
 exclude_perturbed: true     # leave the steps under noise injection out, as CIL
 validation_fraction: 0.1    # of the episodes
+split_seed: 0               # which episodes are held out; apart from seed, so seeds share one split
 max_validation_frames: 4000
 eval_every_steps: 500
 log_every_steps: 50

@@ -19,3 +19,4 @@ conv_dropout: 0.2                   # CIL: 20 % after conv layers
 fc_dropout: 0.5                     # CIL: 50 % after fully connected hidden layers
 batch_norm: true
 speed_scale_kmh: 90.0               # [km/h] speed input / this; CIL divides m/s by 25
+initial_brake_bias: -3.0            # before the sigmoid: brake 0.05 at the start (EXPERIMENTS E15); 0: PyTorch's init
