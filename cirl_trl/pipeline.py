@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import datetime
 import json
-import os
 import shlex
 import subprocess
 import sys
@@ -23,6 +22,7 @@ from typing import Any
 
 from cirl_trl.benchmark.report import write_report
 from cirl_trl.benchmark.tables import Results, ablation_tables, results_markdown
+from cirl_trl.files import atomic_write_text
 from cirl_trl.reinforcement.curves import plot_learning_curves
 
 
@@ -52,12 +52,6 @@ def git_commit(cwd: str | Path | None = None) -> str:
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return sha + ("+dirty" if dirty else "")
-
-
-def _atomic_json(path: Path, value: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(value, indent=2))
-    os.replace(tmp, path)
 
 
 def shown_path(path: str | Path) -> Path:
@@ -106,7 +100,7 @@ def run_stage(stage: Stage, run_dir: str | Path, recipes_dir: str | Path,
               "command": shlex.join(["python", f"recipes/{stage.recipe}.py", *command[2:]]),
               "commit": commit, "wall_s": round(time.perf_counter() - start, 1),
               "finished": datetime.datetime.now().isoformat(timespec="seconds")}
-    _atomic_json(marker, record)
+    atomic_write_text(marker, json.dumps(record, indent=2))
     return record
 
 
@@ -176,7 +170,7 @@ def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: st
     records = run_stages(stages, run_dir, recipes_dir, "pipeline")
     score_dirs = [run_dir / s.directory for s in stages if s.recipe == "evaluate"]
     results = merge_results([d / "results.json" for d in score_dirs])
-    _atomic_json(run_dir / "results.json", results)
+    atomic_write_text(run_dir / "results.json", json.dumps(results, indent=2))
     (run_dir / "results.md").write_text(results_markdown(results))
     curves = plot_learning_curves({"CIRL": run_dir / "train_cirl",
                                    "RL from scratch (DDPG)": run_dir / "train_scratch",
@@ -229,7 +223,7 @@ def run_ablations(names: Sequence[str], run_dir: str | Path, recipes_dir: str | 
     records = run_stages(stages, run_dir, recipes_dir, "ablations")
     results = {name: merge_results([run_dir / "score" / name / "results.json"])
                for name in names}
-    _atomic_json(run_dir / "results.json", results)
+    atomic_write_text(run_dir / "results.json", json.dumps(results, indent=2))
     lines = ["# Ablations on TownBench (One turn)", "", f"- command: `{command}`",
              f"- commit: {', '.join(sorted({r['commit'] for r in records}))}",
              f"- RL overrides of every run: `{' '.join(train_rl) or '(the defaults)'}`", "",

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from cirl_trl.data.demos import file_sha256
+from cirl_trl.files import atomic_path, atomic_write_text
 from cirl_trl.imitation.checkpoint import CheckpointError
 
 SHIPPED_DIR = Path(__file__).with_name("shipped")
@@ -57,15 +58,12 @@ def ship_checkpoint(name: str, checkpoint: str | Path, directory: Path = SHIPPED
         raise ValueError(f"shipped policy name={name!r} must be a word (letters, digits, _)")
     directory.mkdir(parents=True, exist_ok=True)
     target = directory / f"{name}.pt"
-    tmp = target.with_suffix(".pt.tmp")
-    shutil.copyfile(source, tmp)
-    tmp.replace(target)
+    with atomic_path(target) as tmp:
+        shutil.copyfile(source, tmp)
     manifest = shipped_manifest(directory)
     manifest[name] = {"file": target.name, "sha256": file_sha256(target),
                       "bytes": target.stat().st_size, **provenance}
-    tmp = directory / (MANIFEST + ".tmp")
-    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    tmp.replace(directory / MANIFEST)
+    atomic_write_text(directory / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return manifest[name]
 
 

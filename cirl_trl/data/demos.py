@@ -39,6 +39,7 @@ from cirl_trl.envs.commands import COMMAND_NAMES
 from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHERS
+from cirl_trl.files import atomic_write_text
 
 FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
@@ -51,12 +52,9 @@ class DatasetError(ValueError):
 
 
 def _write_json(path: Path, data: Mapping[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
     try:
-        tmp.write_text(json.dumps(data, indent=2))
-        os.replace(tmp, path)
+        atomic_write_text(path, json.dumps(data, indent=2))
     except OSError as err:
-        tmp.unlink(missing_ok=True)
         raise DatasetError(f"cannot write {path} ({err}): the data set keeps the frames of "
                            "its last complete write") from err
 

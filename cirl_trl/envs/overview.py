@@ -15,6 +15,7 @@ from PIL import Image, ImageDraw
 
 from cirl_trl.envs.commands import Command
 from cirl_trl.envs.raster import CLASS_COLOURS, PX_PER_M, SemanticClass
+from cirl_trl.files import atomic_path
 
 if TYPE_CHECKING:
     from cirl_trl.envs.town_env import TownEnv
@@ -98,11 +99,10 @@ def write_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float) -> Pat
         raise ValueError(f"fps={fps}: a GIF frame lasts at most {GIF_MAX_FRAME_S} s, so fps "
                          f"must be >= {1 / GIF_MAX_FRAME_S:.5f}")
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
     images = [Image.fromarray(f) for f in frames]
-    images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
-                   duration=int(1000 / fps), loop=0)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                       duration=int(1000 / fps), loop=0)
     return path
 
 

@@ -11,7 +11,6 @@ trained with, so the RL stage and the benchmark rebuild the same actor from the 
 from __future__ import annotations
 
 import hashlib
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ from typing import Any
 import torch
 from torchrl.envs import ToTensorImage, Transform
 
+from cirl_trl.files import atomic_path
 from cirl_trl.models import BranchedActorNet, build_actor
 from cirl_trl.transforms import CropResize
 
@@ -63,13 +63,11 @@ def save_checkpoint(path: str | Path, payload: Mapping[str, Any],
     its checksum; a failed write (a full disk) leaves the previous file as it was."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
     stamped = {"kind": kind, "version": CHECKPOINT_VERSION, **payload}
     try:
-        torch.save({**stamped, "sha256": checksum(stamped)}, tmp)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            torch.save({**stamped, "sha256": checksum(stamped)}, tmp)
     except (OSError, RuntimeError) as err:  # torch's writer reports a full disk as either
-        tmp.unlink(missing_ok=True)
         reason = str(err).splitlines()[0]
         raise CheckpointError(f"cannot write {path} ({reason}); the previous {path.name}, "
                               "if any, is intact") from err

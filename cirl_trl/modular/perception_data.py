@@ -12,7 +12,6 @@ from __future__ import annotations
 import itertools
 import json
 import multiprocessing
-import os
 import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -25,6 +24,7 @@ import torch
 from cirl_trl.data.collect import make_collection_env
 from cirl_trl.data.demos import DatasetError
 from cirl_trl.expert.noise import SteeringPerturbation
+from cirl_trl.files import atomic_path
 
 FRAME_KEYS = ("image", "labels")
 
@@ -110,8 +110,6 @@ def load_or_collect(path: str | Path, spec: Mapping[str, Any], workers: int = 2,
     print(f"{path}: {spec['frames']} labelled frames of {spec['town']} collected in "
           f"{seconds:.1f} s ({spec['frames'] / seconds:.0f} frames/s)")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("wb") as f:
+    with atomic_path(path) as tmp, tmp.open("wb") as f:
         np.savez(f, spec=np.array(json.dumps(spec, sort_keys=True)), **frames)
-    os.replace(tmp, path)
     return frames

@@ -28,6 +28,7 @@ from cirl_trl.benchmark.episodes import EPISODE_MEANS, episode_steps, run_episod
 from cirl_trl.benchmark.infractions import INFRACTION_KINDS
 from cirl_trl.config import ConfigError, check_group, resolve_device
 from cirl_trl.envs.torchrl_env import TownBatchEnv, plain_config
+from cirl_trl.files import atomic_write_text
 from cirl_trl.imitation.checkpoint import describe_transform, save_checkpoint
 from cirl_trl.reinforcement.envs import is_town, probe_specs, town_overrides
 from cirl_trl.reinforcement.networks import DDPGNetworks
@@ -240,7 +241,7 @@ class StageProgress:
             "updates_per_s": self.updates_this_run / update_s if update_s else None,
             **self.timings, "history": self.history,
         }
-        (run_dir / "eval.json").write_text(json.dumps(summary, indent=2))
+        atomic_write_text(run_dir / "eval.json", json.dumps(summary, indent=2))
         return summary
 
 

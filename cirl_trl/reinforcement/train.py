@@ -18,7 +18,6 @@ from __future__ import annotations
 import copy
 import functools
 import math
-import os
 import shutil
 import time
 from collections.abc import Mapping
@@ -34,6 +33,7 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import DDPGLoss
 from tqdm import tqdm
 
+from cirl_trl.files import atomic_path
 from cirl_trl.guards import FiniteActions, FiniteGuard, gradient_norm
 from cirl_trl.imitation.checkpoint import read_checkpoint, save_checkpoint
 from cirl_trl.loggers import make_logger
@@ -338,12 +338,9 @@ def _save_replay(checkpoints: Path, buffer, frames: int) -> str:
     """Dump the replay buffer into ``replay_<frames>/`` (written whole, then renamed); its
     name, for the state checkpoint written after it."""
     name = f"replay_{frames}"
-    tmp = checkpoints / f"{name}.tmp"
     checkpoints.mkdir(parents=True, exist_ok=True)
-    shutil.rmtree(tmp, ignore_errors=True)
-    buffer.dumps(tmp)
-    shutil.rmtree(checkpoints / name, ignore_errors=True)
-    os.replace(tmp, checkpoints / name)
+    with atomic_path(checkpoints / name) as tmp:
+        buffer.dumps(tmp)
     return name
 
 
