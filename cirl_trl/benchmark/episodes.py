@@ -34,6 +34,7 @@ from cirl_trl.benchmark.infractions import (
     route_completion,
 )
 from cirl_trl.envs.torchrl_env import TownBatchEnv
+from cirl_trl.envs.town_env import POLICY_HZ
 from cirl_trl.expert.env import ExpertTownEnv
 from cirl_trl.models.branched import ACTION_DIM
 
@@ -213,8 +214,8 @@ def _act(policy: TensorDictModuleBase, td: TensorDictBase, running: torch.Tensor
 
 
 def episode_steps(reset: TensorDictBase) -> int:
-    """Steps that outlast the longest time budget of a batch just reset (10 steps a second)."""
-    return math.ceil(reset.get("time_left_s").max().item() * 10) + 1
+    """Steps that outlast the longest time budget of a batch just reset."""
+    return math.ceil(reset.get("time_left_s").max().item() * POLICY_HZ) + 1
 
 
 def _drive(env: EnvBase, policy: TensorDictModuleBase) -> list[dict[str, Any]]:

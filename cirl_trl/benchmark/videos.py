@@ -16,10 +16,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from cirl_trl.benchmark.episodes import episode_steps, make_episode_env
 from cirl_trl.benchmark.suite import ALL_CONDITIONS
 from cirl_trl.envs.overview import GIF_MAX_FRAME_S, render_frame, write_gif
+from cirl_trl.envs.town_env import POLICY_HZ
 
-STEPS_PER_S = 10
-"""Policy steps per second of driving (the town's policy frequency): a video's playback rate."""
-MAX_FRAME_EVERY = int(GIF_MAX_FRAME_S * STEPS_PER_S)
+MAX_FRAME_EVERY = int(GIF_MAX_FRAME_S * POLICY_HZ)
 """The most steps one video frame can stand for: a GIF frame lasts at most 655.35 s."""
 
 
@@ -68,7 +67,7 @@ def record_episode(policy: TensorDictModuleBase, config: Mapping[str, Any],
             td = step_mdp(td)
     env.close()
     frames.append(render_frame(town))
-    write_gif(frames, path, fps=STEPS_PER_S / frame_every)
+    write_gif(frames, path, fps=POLICY_HZ / frame_every)  # played at driving speed
     return {"success": success, "steps": steps, "video": str(path)}
 
 

@@ -22,7 +22,8 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import Compose, InitTracker, StepCounter, TransformedEnv
 from tqdm import tqdm
 
-from cirl_trl.data.demos import POLICY_HZ, DemoWriter
+from cirl_trl.data.demos import DemoWriter
+from cirl_trl.envs.town_env import POLICY_HZ
 from cirl_trl.expert.env import ExpertTownEnv
 from cirl_trl.expert.noise import SteeringPerturbation, StopPerturbation
 from cirl_trl.transforms import CIRLReward

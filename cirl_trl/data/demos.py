@@ -37,6 +37,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from cirl_trl.envs.commands import COMMAND_NAMES
 from cirl_trl.envs.tasks import TASK_NAMES
+from cirl_trl.envs.town_env import POLICY_HZ
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHERS
 from cirl_trl.files import atomic_write_text
@@ -44,7 +45,6 @@ from cirl_trl.files import atomic_write_text
 FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
 FRAMES = "frames"
-POLICY_HZ = 10
 
 
 class DatasetError(ValueError):

@@ -97,6 +97,12 @@ def _near(objects: np.ndarray, position: np.ndarray, radius_m: float) -> np.ndar
     return np.abs(objects[:, :2] - position).max(axis=1) < radius_m
 
 
+POLICY_HZ = 10
+"""Policy steps per second [Hz] (the paper's 10 fps): one action, one camera frame and one
+measurement a step. The env's default ``policy_frequency``; the expert's noise, the data
+set's hours, the benchmark's episode lengths, the videos and MP's rules count time in it."""
+
+
 def _budget_s(path_m: float) -> float:
     """CoRL2017's time budget: the route at 10 km/h, plus 10 s."""
     return path_m / 1000.0 / 10.0 * 3600.0 + 10.0
@@ -105,7 +111,7 @@ def _budget_s(path_m: float) -> float:
 class TownEnv(gym.Env):
     """A TownBench episode: drive from a start pose to a goal pose within the time budget."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": POLICY_HZ}
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
         self.config = self.default_config()
@@ -166,7 +172,7 @@ class TownEnv(gym.Env):
                 "m_per_px": 0.5,  # [m/px]: 30 m ahead, 10 m behind, 24 m across
                 "ego_row_fraction": 0.75,  # the car's row, from the top
             },
-            "policy_frequency": 10,  # [Hz]
+            "policy_frequency": POLICY_HZ,  # [Hz]
             "simulation_frequency": 10,  # [Hz]
             "terminate_on_collision": True,  # the paper's training; CoRL2017 scoring: False
             "vehicles": None,  # None: the task's traffic (Nav. dynamic: 20 in town1, 15 in town2)

@@ -19,6 +19,8 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from cirl_trl.envs.town_env import POLICY_HZ
+
 
 class SteeringPerturbation(TensorDictModuleBase):
     """The collection policy: the expert's action, with steering perturbations injected.
@@ -36,7 +38,7 @@ class SteeringPerturbation(TensorDictModuleBase):
 
     def __init__(self, fraction: float = 0.15, duration_s: tuple[float, float] = (0.5, 2.0),
                  peak_steer: tuple[float, float] = (0.2, 0.6),
-                 policy_frequency: float = 10.0) -> None:
+                 policy_frequency: float = POLICY_HZ) -> None:
         super().__init__()
         if not 0.0 <= fraction < 1.0:
             raise ValueError(f"perturbation fraction={fraction} must be in [0, 1)")
@@ -114,7 +116,7 @@ class StopPerturbation(TensorDictModuleBase):
     """[km/h] below this the car counts as standing, and the hold begins."""
 
     def __init__(self, every_s: float = 20.0, hold_s: tuple[float, float] = (0.5, 3.0),
-                 min_speed_kmh: float = 10.0, policy_frequency: float = 10.0) -> None:
+                 min_speed_kmh: float = 10.0, policy_frequency: float = POLICY_HZ) -> None:
         super().__init__()
         if not (isinstance(every_s, (int, float)) and every_s >= 0):
             raise ValueError(f"stops every_s={every_s!r} must be a number of seconds >= 0 "

@@ -18,6 +18,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from cirl_trl.envs.town_env import POLICY_HZ
 from cirl_trl.modular.rules import (
     CameraGeometry,
     RuleDriver,
@@ -33,7 +34,7 @@ class ModularPolicy(TensorDictModuleBase):
     """Perception (``net``, or the renderer's labels if None) followed by ``RuleDriver``."""
 
     def __init__(self, camera: Mapping[str, Any], net: SegmentationNet | None = None,
-                 settings: RuleSettings | None = None, dt_s: float = 0.1) -> None:
+                 settings: RuleSettings | None = None, dt_s: float = 1 / POLICY_HZ) -> None:
         super().__init__()
         geometry = CameraGeometry(int(camera["height_px"]), int(camera["width_px"]),
                                   float(camera["m_per_px"]), float(camera["ego_row_fraction"]))

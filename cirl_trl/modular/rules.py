@@ -31,7 +31,7 @@ import numpy as np
 
 from cirl_trl.envs.commands import Command
 from cirl_trl.envs.raster import SemanticClass
-from cirl_trl.envs.town_env import MAX_STEER_RAD, EgoCar
+from cirl_trl.envs.town_env import MAX_STEER_RAD, POLICY_HZ, EgoCar
 from cirl_trl.envs.towns import LANE_WIDTH_M, NODE_HALF_SIZE_M
 
 DRIVABLE = np.zeros(len(SemanticClass), dtype=bool)
@@ -180,7 +180,7 @@ class RuleDriver:
     """The rules for a camera of ``geometry`` at ``dt_s`` seconds a step."""
 
     def __init__(self, geometry: CameraGeometry, settings: RuleSettings | None = None,
-                 dt_s: float = 0.1) -> None:
+                 dt_s: float = 1 / POLICY_HZ) -> None:
         self.geometry = geometry
         self.settings = settings or RuleSettings()
         self.dt_s = dt_s
