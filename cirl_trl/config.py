@@ -25,6 +25,7 @@ from cirl_trl.benchmark.suite import CONDITIONS, EXTRA_CONDITIONS
 from cirl_trl.benchmark.videos import MAX_FRAME_EVERY
 from cirl_trl.envs.pose_pairs import POSES_PER_TASK
 from cirl_trl.envs.tasks import TASK_NAMES
+from cirl_trl.envs.torchrl_env import is_town
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHER_IDS
 
@@ -489,11 +490,6 @@ def _check_town(cfg: DictConfig) -> None:
             f"{camera.height_px} x {camera.width_px} image")
 
 
-def _is_town(cfg: DictConfig) -> bool:
-    env = cfg.get("env")
-    return env is not None and "town" in env.get("base_env", {}).get("config", {})
-
-
 def _check_lists(cfg: DictConfig) -> None:
     """The top-level training weathers and tasks of the RL recipe."""
     for name, valid in (("weathers", WEATHER_NAMES), ("tasks", TASK_NAMES)):
@@ -547,7 +543,7 @@ def _check_collection_towns(cfg: DictConfig) -> None:
 def check_config(cfg: DictConfig, recipe: str) -> None:
     """Check the composed config of ``recipe`` (``train_rl``, ``evaluate``, ...) before
     anything is built; raises ConfigError naming the key, its value and what is allowed."""
-    town = _is_town(cfg)
+    town = is_town(cfg.get("env"))
     if recipe in ("collect_demos", "evaluate", "fuzz_env", "train_perception"):
         check_group(cfg, recipe, "")
         if recipe == "collect_demos":

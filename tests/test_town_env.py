@@ -15,6 +15,7 @@ from torchrl.envs.utils import check_env_specs
 
 from cirl_trl.envs import ENV_ID, register_envs
 from cirl_trl.envs.tasks import TASK_NAMES
+from cirl_trl.envs.torchrl_env import is_town
 from cirl_trl.envs.town_env import INFO_KEYS, TownEnv
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHERS
@@ -59,6 +60,25 @@ def test_registration_is_idempotent():
     register_envs()
     register_envs()
     assert ENV_ID in gym.registry
+
+
+TOWN_TARGET = {"base_env": {"_target_": "cirl_trl.envs.torchrl_env.TownBatchEnv"}}
+
+
+@pytest.mark.parametrize("env_cfg, town", [
+    (ENV_CONF, True),                       # conf/env/town.yaml, as the config checks see it
+    ("conf/env/gymnasium.yaml", False),
+    (TOWN_TARGET, True),                    # the batch env named directly
+    ({"base_env": {"_target_": "torchrl.envs.GymEnv", "env_name": "Pendulum-v1"}}, False),
+    ({"base_env": {}}, False),              # no target: nothing says it is a town
+    (None, False),                          # a recipe without an env (fuzz_env, ...)
+])
+def test_is_town_tells_town_configs_from_the_others(env_cfg, town):
+    if isinstance(env_cfg, str):
+        loaded = OmegaConf.load(env_cfg)
+        assert is_town(loaded) is town
+        env_cfg = OmegaConf.to_container(loaded)  # plain, as the RL stage's workers see it
+    assert is_town(env_cfg) is town
 
 
 def test_observation_and_info():

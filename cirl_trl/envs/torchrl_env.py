@@ -163,6 +163,13 @@ def make_town_env(config: Mapping[str, Any] | None = None, num_envs: int = 1,
     return TownBatchEnv(config, num_envs, device, variations)
 
 
+def is_town(env_cfg: Mapping[str, Any] | None) -> bool:
+    """Whether an env config (``conf/env/*``; None for a recipe without one) builds
+    TownBench towns: the RL stage and the config checks take the town paths on it."""
+    base = (env_cfg or {}).get("base_env") or {}
+    return str(base.get("_target_", "")).endswith(("make_town_env", "TownBatchEnv"))
+
+
 def make_env(base_env: EnvBase, transforms: Mapping[str, Transform | None] | None = None
              ) -> TransformedEnv:
     """``base_env`` with ``transforms`` applied in order.

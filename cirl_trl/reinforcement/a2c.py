@@ -55,12 +55,13 @@ from tqdm import tqdm
 
 from cirl_trl.config import ConfigError
 from cirl_trl.envs.commands import NUM_COMMANDS
+from cirl_trl.envs.torchrl_env import is_town
 from cirl_trl.guards import FiniteActions, FiniteGuard
 from cirl_trl.imitation.checkpoint import read_checkpoint, save_checkpoint
 from cirl_trl.loggers import make_logger
 from cirl_trl.models import BranchedActorNet, FeatureEncoder, build_actor, make_actor
 from cirl_trl.reinforcement.collectors import make_collector
-from cirl_trl.reinforcement.envs import is_town, make_parallel_env, make_training_env, probe_specs
+from cirl_trl.reinforcement.envs import make_parallel_env, make_training_env, probe_specs
 from cirl_trl.reinforcement.networks import DDPGNetworks, check_continuous
 from cirl_trl.reinforcement.stage import (
     Evaluator,

@@ -24,11 +24,7 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
-
-def is_town(env_cfg: Mapping[str, Any]) -> bool:
-    """Whether an env config (``conf/env/*``) builds TownBench towns."""
-    target = str(env_cfg["base_env"].get("_target_", ""))
-    return target.endswith(("make_town_env", "TownBatchEnv"))
+from cirl_trl.envs.torchrl_env import is_town
 
 
 def make_training_env(env_cfg: Mapping[str, Any], base_overrides: Mapping[str, Any],
