@@ -144,6 +144,7 @@ def test_bad_a2c_settings_are_refused_naming_the_key(tmp_path, override, message
     assert not (tmp_path / "checkpoints").exists()
 
 
+@pytest.mark.slow
 def test_the_recipe_exits_with_one_line_on_a_bad_value(tmp_path):
     result = subprocess.run([sys.executable, "recipes/train_a2c.py", "a2c.workers=0",
                              f"hydra.run.dir={tmp_path}"], cwd=ROOT, capture_output=True,

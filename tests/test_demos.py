@@ -158,6 +158,7 @@ def _recipe(path: Path, frames: int, run_dir: Path) -> list[str]:
             f"hydra.run.dir={run_dir}"]
 
 
+@pytest.mark.slow
 def test_sigkill_leaves_a_readable_resumable_data_set(tmp_path):
     path = tmp_path / "d"
     log = tmp_path / "stderr.txt"

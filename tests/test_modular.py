@@ -90,6 +90,7 @@ def test_a_perception_checkpoint_loads_as_the_mp_policy(perception_checkpoint):
     assert oracle.module.in_keys[0] == "labels" and oracle.env_config == {"labels": True}
 
 
+@pytest.mark.slow
 def test_the_evaluate_recipe_scores_mp_through_the_suite_and_shows_its_iou(
         perception_checkpoint, tmp_path):
     out = tmp_path / "score"

@@ -102,6 +102,7 @@ def test_the_batched_env_observes_labels_only_when_asked():
     assert "labels" not in make_town_env(num_envs=1).reset()
 
 
+@pytest.mark.slow
 def test_a_tiny_run_writes_the_net_and_the_iou_of_every_condition(tiny_run, tmp_path):
     net, payload = load_perception(tiny_run / "checkpoints" / "perception.pt")
     assert not net.training and payload["steps"] == 40
@@ -122,6 +123,7 @@ def test_a_tiny_run_writes_the_net_and_the_iou_of_every_condition(tiny_run, tmp_
     assert torch.equal(predict_labels(again, held_out["image"]), predicted)
 
 
+@pytest.mark.slow
 def test_a_tiny_run_learns_the_labels(tiny_run):
     train = np.load(tiny_run / "frames" / "train.npz")
     net, _ = load_perception(tiny_run / "checkpoints" / "perception.pt")
@@ -152,6 +154,7 @@ def test_a_bad_value_is_refused_naming_the_key(override, message):
         check_config(_compose(override), "train_perception")
 
 
+@pytest.mark.slow
 def test_a_killed_run_resumes_to_the_same_net_and_a_finished_one_stays(tiny_run, tmp_path):
     shutil.copytree(tiny_run / "frames", tmp_path / "frames")  # the same frames, reused
     last = tmp_path / "checkpoints" / "last.pt"

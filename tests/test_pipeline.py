@@ -79,6 +79,7 @@ def test_unknown_ablations_and_a_missing_checkpoint_are_refused(tmp_path):
         ablation_stages(["none"], tmp_path, tmp_path / "best.pt", tmp_path, [], [], CONF)
 
 
+@pytest.mark.slow
 def test_an_unknown_preset_lists_the_valid_ones(tmp_path):
     result = subprocess.run([sys.executable, "recipes/pipeline.py", "preset=fast",
                              f"hydra.run.dir={tmp_path}"], cwd=ROOT, capture_output=True,
@@ -88,6 +89,7 @@ def test_an_unknown_preset_lists_the_valid_ones(tmp_path):
                                              for p in ("quick", "default", "paper"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stored", [None, {"kind": "cirl_trl/ddpg-state", "version": 1}])
 def test_a_missing_or_foreign_policy_file_is_a_clear_error(tmp_path, stored):
     policy = tmp_path / "policy.pt"
@@ -101,6 +103,7 @@ def test_a_missing_or_foreign_policy_file_is_a_clear_error(tmp_path, stored):
     assert expected in result.stderr and "valid: autopilot" in result.stderr
 
 
+@pytest.mark.slow
 def test_a_failed_stage_is_named_and_the_finished_ones_stay(tmp_path):
     tiny = ["conditions=[training]", "tasks=[straight]", "poses=1", "weathers=[ClearNoon]",
             "workers=1", "videos.per_condition=0"]
@@ -280,6 +283,7 @@ def test_an_unknown_launcher_lists_the_valid_ones():
         compose("train_rl", overrides=["hydra/launcher=pbs"], return_hydra_config=True)
 
 
+@pytest.mark.slow
 def test_help_shows_the_project_groups_and_the_config():
     result = subprocess.run([sys.executable, "recipes/evaluate.py", "--help"], cwd=ROOT,
                             capture_output=True, text=True, timeout=120)

@@ -122,6 +122,7 @@ def test_the_shipped_configs_pass(recipe):
     check_config(_compose(recipe), recipe)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, message", [
     (["recipes/train_rl.py", "rl.loss.gamma=2"], "train_rl: rl.loss.gamma=2.0: must be in"),
     (["recipes/train_il.py", "data_path=/nowhere/demos"],
@@ -193,6 +194,7 @@ def _limited(code: str, limit_bytes: int, cwd: Path) -> subprocess.CompletedProc
                           env={**os.environ, "PYTHONPATH": str(ROOT)})
 
 
+@pytest.mark.slow
 def test_a_checkpoint_write_on_a_full_disk_keeps_the_previous_file(tmp_path):
     path = _checkpoint(tmp_path)
     before = path.read_bytes()
@@ -247,6 +249,7 @@ def test_an_append_unseals_and_a_finished_collection_seals(tmp_path):
     assert manifest["frames"] == 60 and set(manifest["sha256"]) == set(manifest["file_bytes"])
 
 
+@pytest.mark.slow
 def test_growing_a_data_set_past_a_full_disk_loses_nothing(tmp_path):
     writer = DemoWriter(tmp_path / "d", 40)
     writer.append(_frames(40))
@@ -264,6 +267,7 @@ def test_growing_a_data_set_past_a_full_disk_loses_nothing(tmp_path):
     assert torch.equal(frames.get("image"), before.get("image"))
 
 
+@pytest.mark.slow
 def test_a_manifest_write_on_a_full_disk_keeps_the_frames_of_the_last_write(tmp_path):
     writer = DemoWriter(tmp_path / "d", 400)  # frames allocated in full now
     writer.append(_frames(40))
@@ -407,6 +411,7 @@ def test_the_same_seed_scores_the_same_bit_for_bit():
 
 # --- kills ------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_imitation_killed_mid_run_resumes_to_the_same_step(demos, tmp_path):
     run = tmp_path / "run"
     args = [sys.executable, "recipes/train_il.py", f"data_path={demos}", "il.steps=200",

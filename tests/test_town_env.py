@@ -47,6 +47,7 @@ def test_torchrl_check_env_specs_through_the_hydra_config(town, task):
         assert ("next", "reward_terms", term) in rollout.keys(True)
 
 
+@pytest.mark.slow
 def test_importing_the_package_registers_the_env():
     # a fresh interpreter: in this one the tests' own imports have registered it already
     code = ("import gymnasium, cirl_trl; env = gymnasium.make('cirl_trl/Town-v0'); "
