@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import logging
 
 import numpy as np
 import pytest
@@ -90,6 +91,25 @@ def test_a_rerun_resumes_from_the_last_checkpoint(demos, tmp_path):
     second, _ = train_imitation(demos, tmp_path / "run", SMALL, _transforms(), _il(steps=30),
                                 progress=False)
     assert first["steps"] == 10 and second["steps"] == 30 and second["steps_this_run"] == 20
+
+
+def test_the_job_log_tells_the_start_each_checkpoint_the_resume_and_the_end(demos, tmp_path,
+                                                                           caplog):
+    caplog.set_level(logging.INFO, logger="cirl_trl")
+    run = tmp_path / "run"
+    train_imitation(demos, run, SMALL, _transforms(), _il(steps=10), progress=False)
+    train_imitation(demos, run, SMALL, _transforms(), _il(steps=20), progress=False)
+    lines = [r.getMessage() for r in caplog.records if r.name == "cirl_trl.imitation.train"]
+    assert len(lines) == 7, lines
+    assert lines[0].startswith(f"imitation in {run}: 10 steps of batch 16, device=cpu; {demos}: ")
+    assert lines[1].startswith("step 10 of 10: validation loss ")
+    assert lines[1].endswith(f"the best so far (best.pt); checkpoint {run}/checkpoints/last.pt")
+    assert lines[2].startswith("imitation finished at step 10 (10 this run, ")
+    assert lines[3].startswith(f"imitation in {run}: 20 steps")
+    assert lines[4].startswith(f"resumed from {run}/checkpoints/last.pt at step 10 (best ")
+    assert lines[5].startswith("step 20 of 20: validation loss ")
+    assert lines[6].startswith("imitation finished at step 20 (10 this run, ")
+    assert lines[6].endswith(f"in {run}/checkpoints/best.pt")
 
 
 def test_training_seeds_share_the_validation_episodes_of_one_split_seed(demos, tmp_path):

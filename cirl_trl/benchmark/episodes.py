@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import multiprocessing
 import os
@@ -45,6 +46,8 @@ MEASURED = ("distance_to_goal_m", "time_left_s", "distance_driven_m", *CONTACT_K
 """The measurements an episode's result is made of, kept every step."""
 EPISODE_MEANS = ("route_completion", "average_speed_kmh", "driving_score")
 """The figures of an episode that a cell of results gives the mean of."""
+
+logger = logging.getLogger(__name__)
 
 
 def autopilot_policy() -> TensorDictModule:
@@ -156,6 +159,8 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
         if not results:
             journal.write_text(json.dumps({"signature": signature}) + "\n")
         else:  # drop a last line cut short by a kill
+            logger.info("resumed from %s: %d of %d episodes driven before", journal,
+                        sum(map(len, results.values())), len(episodes))
             kept = [json.dumps({"signature": signature})] + [
                 json.dumps({"start": s, "results": r}) for s, r in sorted(results.items())]
             journal.write_text("\n".join(kept) + "\n")
@@ -170,6 +175,8 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
             log.write(json.dumps({"start": start, "results": outcome}) + "\n")
             log.flush()
             os.fsync(log.fileno())
+            logger.info("%d of %d episodes driven, journaled in %s",
+                        sum(map(len, results.values())), len(episodes), journal)
         bar.update(len(batches[start]))
 
     init = (policy, dict(config), list(transforms), expert)

@@ -9,6 +9,7 @@ Table 3), New weather2 (Table 3) and the per-weather Navigation table (Table 4).
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,8 @@ NAVIGATION_TASKS = ("navigation", "navigation_dynamic")
 WEATHER_TABLE_WEATHERS = ("CloudyNoon", "MidRainyNoon", "CloudySunset", "WetCloudySunset",
                           "HardRainSunset")
 """The five weathers of the paper's per-weather table (its Table 4)."""
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -127,6 +130,9 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
     ``weathers`` and ``weathers_per_condition``: see ``suite_episodes``.
     """
     cells = suite_episodes(conditions, tasks, poses, weathers, weathers_per_condition)
+    logger.info("scoring %d episodes (conditions %s, tasks %s, %d pose pairs): workers=%d, "
+                "seed=%d, journal %s", len(cells), ", ".join(conditions), ", ".join(tasks),
+                poses, workers, seed, journal)
     outcomes = run_episodes(policy, config, [e for _, _, e in cells], transforms,
                             envs_per_worker, workers, expert, seed, progress, journal,
                             identity)
@@ -166,4 +172,9 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
                 for kind, count in cell["infractions"].items()}
             for weather in cell["by_weather"].values():
                 weather["success_rate"] = weather["successes"] / weather["episodes"]
+    for condition, cells_of_condition in results.items():
+        for task, cell in cells_of_condition.items():
+            logger.info("%s / %s: success rate %.3f over %d episodes, route completion %.3f",
+                        condition, task, cell["success_rate"], cell["episodes"],
+                        cell["route_completion"])
     return results

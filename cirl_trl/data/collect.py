@@ -11,6 +11,7 @@ extended by running it again.
 from __future__ import annotations
 
 import functools
+import logging
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,8 @@ NOT_STORED = (("next", "image"), "expert_draws", ("next", "expert_draws"),
               ("next", "expert_action"), "collector")
 """Entries left out of the data set: the next image is the next frame's, the rest is
 collection machinery."""
+
+logger = logging.getLogger(__name__)
 
 
 def frames_for(frames: int | None, hours: float | None) -> int:
@@ -74,8 +77,14 @@ def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
     writer = DemoWriter(path, frames)
     target = max(frames, writer.frames)  # a larger data set is kept whole, never cut
     remaining = target - writer.frames
+    logger.info("collecting %d frames into %s: workers=%d x envs_per_worker=%d, %d variations, "
+                "seed=%d", target, path, workers, envs_per_worker, len(variations), seed)
     if remaining <= 0:
+        logger.info("%s already holds %d frames: nothing to collect", path, writer.frames)
         return writer.manifest if writer.manifest.get("sha256") else writer.seal()
+    if writer.frames:
+        logger.info("resumed: %s holds %d frames of %d episodes, %d to go", path,
+                    writer.frames, writer.episodes, remaining)
     policy = TensorDictSequential(SteeringPerturbation(**perturbation),
                                   StopPerturbation(**(stops or {"every_s": 0.0})))
     make_env = [functools.partial(make_collection_env, dict(config), envs_per_worker,
@@ -95,12 +104,17 @@ def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
     try:
         for batch in collector:
             bar.update(writer.append(_frames(batch, first_episode), up_to=target))
+            logger.info("%d of %d frames written (%d episodes finished)", writer.frames,
+                        target, writer.episodes)
             if writer.frames >= target:
                 break
     finally:
         bar.close()
         collector.shutdown()
-    return writer.seal()
+    manifest = writer.seal()
+    logger.info("collection finished: %s holds %d frames of %d episodes (%.2f h), sealed",
+                path, manifest["frames"], manifest["episodes"], manifest["hours"])
+    return manifest
 
 
 def _frames(batch: TensorDictBase, first_episode: int) -> TensorDictBase:

@@ -10,6 +10,7 @@ loss, and picks up from its last checkpoint when rerun in the same run directory
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -30,6 +31,8 @@ from cirl_trl.loggers import make_logger
 from cirl_trl.models import BranchedActorNet, build_actor
 
 ACTIONS = ("steer", "throttle", "brake")
+
+logger = logging.getLogger(__name__)
 
 
 def imitation_loss(net: BranchedActorNet, batch: TensorDictBase, weights: Mapping[str, float]
@@ -146,12 +149,16 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, il["lr_decay_steps"],
                                                 il["lr_decay_factor"])
     step, best = 0, float("inf")
+    logger.info("imitation in %s: %d steps of batch %d, device=%s; %s: %d training frames, %d "
+                "validation frames of %d episodes", run_dir, il["steps"], il["batch_size"],
+                device, data_path, len(train_index), len(val_index), len(validation_episodes))
     if resumed is not None:
         optimizer.load_state_dict(resumed["optimizer"])
         scheduler.load_state_dict(resumed["scheduler"])
         step, best = resumed["step"], resumed["best_val_loss"]
         torch.set_rng_state(resumed["torch_rng"])
-    logger = make_logger(logger_cfg, run_dir, "imitation")
+        logger.info("resumed from %s at step %d (best validation loss %.4g)", last, step, best)
+    metrics_logger = make_logger(logger_cfg, run_dir, "imitation")
     weights = dict(il["loss_weights"])
     rng = np.random.default_rng(il["seed"] + step)
     generator = torch.Generator().manual_seed(il["seed"] + step)
@@ -176,25 +183,28 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
         trained += il["batch_size"]
         bar.update(1)
         if step % il["log_every_steps"] == 0:
-            logger.log_scalar("train/loss", loss.item(), step=step)
+            metrics_logger.log_scalar("train/loss", loss.item(), step=step)
             bar.set_postfix(loss=f"{loss.item():.4f}")
         if step % il["eval_every_steps"] == 0 or step == total:
             metrics = _validate(net, frames, val_index, preprocess, weights,
                                 il["batch_size"]) if len(val_index) else {}
             metrics["time/samples_per_s"] = trained / (time.perf_counter() - start_time)
             for key, value in metrics.items():
-                logger.log_scalar(key, value, step=step)
+                metrics_logger.log_scalar(key, value, step=step)
             val_loss = metrics.get("val/loss", loss.item())
             payload = {"model_config": net.config, "state_dict": net.state_dict(),
                        "preprocess": {k: describe_transform(t) for k, t in transforms.items()},
                        "step": step, "val_loss": val_loss, "data": str(data_path)}
-            if val_loss < best:
+            improved = val_loss < best
+            if improved:
                 best = val_loss
                 save_checkpoint(run_dir / "checkpoints" / "best.pt", payload)
             save_checkpoint(last, {**payload, "best_val_loss": best,
                                    "optimizer": optimizer.state_dict(),
                                    "scheduler": scheduler.state_dict(),
                                    "torch_rng": torch.get_rng_state()})
+            logger.info("step %d of %d: validation loss %.4g%s; checkpoint %s", step, total,
+                        val_loss, ", the best so far (best.pt)" if improved else "", last)
     bar.close()
     seconds = time.perf_counter() - start_time
     summary = {"steps": step, "best_val_loss": best, "train_frames": len(train_index),
@@ -203,4 +213,7 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
                "samples_per_s": trained / seconds if trained else 0.0,
                "skipped_batches": guard.skipped,
                "best_checkpoint": str(run_dir / "checkpoints" / "best.pt")}
+    logger.info("imitation finished at step %d (%d this run, %.0f samples/s): best validation "
+                "loss %.4g in %s", step, summary["steps_this_run"], summary["samples_per_s"],
+                best, summary["best_checkpoint"])
     return summary, net.cpu().eval()

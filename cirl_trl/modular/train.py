@@ -12,6 +12,7 @@ run directory picks up from ``checkpoints/last.pt``; at the end the net is writt
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
 from collections.abc import Mapping
@@ -46,6 +47,8 @@ from cirl_trl.modular.segmentation import (
 CONDITION_SEED_STRIDE = 100_000
 """The held-out frames of condition ``i`` are seeded ``seed + (i + 1) * stride``: routes,
 traffic and perturbations the training frames never had."""
+
+logger = logging.getLogger(__name__)
 
 
 def frame_specs(cfg: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
@@ -135,15 +138,18 @@ def train_perception(cfg: Mapping[str, Any] | DictConfig, run_dir: str | Path,
                                  weight_decay=cfg["weight_decay"])
     generator = torch.Generator().manual_seed(cfg["seed"])
     step = 0
+    logger.info("perception in %s: %d steps of batch %d on %d frames, device=%s", run_dir,
+                cfg["steps"], cfg["batch_size"], len(train["image"]), device)
     if resumed is not None:
         net.load_state_dict(resumed["state_dict"])
         optimizer.load_state_dict(resumed["optimizer"])
         generator.set_state(resumed["generator"])
         step = resumed["step"]
+        logger.info("resumed from %s at step %d", last, step)
     net.to(device).to(memory_format=torch.channels_last)  # faster convolutions on CPUs
     weights = class_weights(train["labels"], cfg["class_weight_power"]).to(device)
     images, labels = torch.from_numpy(train["image"]), torch.from_numpy(train["labels"])
-    logger = make_logger(cfg.get("logger"), run_dir, "perception")
+    metrics_logger = make_logger(cfg.get("logger"), run_dir, "perception")
     guard = FiniteGuard(cfg["nonfinite"], "perception")
     total, batch_size = cfg["steps"], cfg["batch_size"]
     bar = tqdm(total=total, initial=step, desc="perception", unit="step", disable=not progress)
@@ -173,14 +179,16 @@ def train_perception(cfg: Mapping[str, Any] | DictConfig, run_dir: str | Path,
         seconds += time.perf_counter() - start
         bar.update(1)
         if step % cfg["log_every_steps"] == 0:
-            logger.log_scalar("train/loss", loss.item(), step=step)
-            logger.log_scalar("time/samples_per_s", trained / seconds, step=step)
+            metrics_logger.log_scalar("train/loss", loss.item(), step=step)
+            metrics_logger.log_scalar("time/samples_per_s", trained / seconds, step=step)
             bar.set_postfix(loss=f"{loss.item():.3f}", samples_per_s=f"{trained / seconds:.0f}")
         if step % cfg["eval_every_steps"] == 0 or step == total:
-            logger.log_scalar("eval/mean_iou", score(net, data["training"])["mean_iou"],
-                              step=step)
+            mean_iou = score(net, data["training"])["mean_iou"]
+            metrics_logger.log_scalar("eval/mean_iou", mean_iou, step=step)
             net.train()
             checkpoint()
+            logger.info("step %d of %d: mean IoU %.3f on the training condition; checkpoint %s",
+                        step, total, mean_iou, last)
     bar.close()
     net.eval()
     trained_on = {"frames": frame_specs(cfg)["train"], "steps": step}
@@ -189,6 +197,9 @@ def train_perception(cfg: Mapping[str, Any] | DictConfig, run_dir: str | Path,
     (run_dir / "iou.json").write_text(json.dumps(results, indent=2) + "\n")
     (run_dir / "iou.md").write_text(_iou_table(results))
     samples_per_s = trained / seconds if trained else None
+    logger.info("perception finished at step %d: mean IoU %s; net in %s, IoU in %s", step,
+                ", ".join(f"{name} {r['mean_iou']:.3f}" for name, r in results.items()),
+                run_dir / "checkpoints" / "perception.pt", run_dir / "iou.json")
     if trained:
         print(f"perception: {samples_per_s:.0f} training samples/s over {trained // batch_size} "
               f"steps of batch {batch_size}")

@@ -36,6 +36,7 @@ directory goes on from there, and a rerun with a larger ``a2c.total_frames`` ext
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -80,6 +81,8 @@ STATE_KIND = "cirl_trl/a2c-state"
 """Kind stamped on the A2C stage's resumable checkpoint (``checkpoints/last.pt``)."""
 RAW_ACTION = "raw_action"
 """Where the policy writes its unclipped Gaussian sample, the action the loss scores."""
+
+logger = logging.getLogger(__name__)
 
 
 class CommandValueHeads(nn.Module):
@@ -247,6 +250,8 @@ def train_a2c(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> di
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimiser, decay)
 
     state_path = run_dir / "checkpoints" / "last.pt"
+    logger.info("a2c for %s in %s: %d frames, workers=%d, device=%s", METHOD, run_dir, total,
+                a2c["workers"], device)
     run = StageProgress()
     if state_path.exists():
         state = read_checkpoint(state_path, STATE_KIND)
@@ -258,13 +263,13 @@ def train_a2c(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> di
     finished = finished_summary(run_dir, run.frames, total)
     if finished is not None:
         return finished
-    logger = make_logger(cfg.get("logger"), run_dir, "a2c")
+    metrics_logger = make_logger(cfg.get("logger"), run_dir, "a2c")
     # the evaluator reads .actor (acts), .critic (its device) and .encoder (none here)
     scoring = DDPGNetworks(nets.actor, nets.value, None, nets.net)
     evaluator = Evaluator(env_cfg, scoring, a2c)
     if not run.history:
         # the untrained policy first: a from-scratch curve starts where learning starts
-        run.evaluate(evaluator, logger, a2c)
+        run.evaluate(evaluator, metrics_logger, a2c)
     remaining = total - run.frames
     if remaining > 0:
         collector = make_collector(
@@ -293,17 +298,18 @@ def train_a2c(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> di
                            "train/lr": optimiser.param_groups[0]["lr"],
                            "train/policy_std": nets.std.mean().item()}
                 for key, value in metrics.items():
-                    logger.log_scalar(key, value, step=run.frames)
+                    metrics_logger.log_scalar(key, value, step=run.frames)
                 collector.update_policy_weights_()
                 bar.update(n)
                 if run.frames >= next_eval or run.frames >= total:
-                    run.evaluate(evaluator, logger, a2c, bar)
+                    run.evaluate(evaluator, metrics_logger, a2c, bar)
                     next_eval += every
                     save_checkpoint(state_path, {
                         "loss": loss.state_dict(), "optimizer": optimiser.state_dict(),
                         "scheduler": scheduler.state_dict(), **run.state(),
                         "signature": _resume_signature(cfg)}, kind=STATE_KIND)
                     save_policy(run_dir, scoring, cfg, run.frames, METHOD)
+                    logger.info("checkpoint at %d frames: %s", run.frames, state_path)
                 if run.frames >= total:
                     break
                 tick = time.perf_counter()

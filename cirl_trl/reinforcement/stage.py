@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import json
+import logging
 import math
 import time
 from collections.abc import Callable, Mapping
@@ -33,6 +34,11 @@ from cirl_trl.imitation.checkpoint import describe_transform, save_checkpoint
 from cirl_trl.reinforcement.envs import probe_specs, town_overrides
 from cirl_trl.reinforcement.networks import DDPGNetworks
 from cirl_trl.transforms import REWARD_TERMS
+
+logger = logging.getLogger(__name__)
+
+HEADLINE_SCORES = ("eval/success_rate", "eval/mean_return")
+"""The evaluation figures the progress bar and the job log show (towns, gym envs)."""
 
 
 @dataclass
@@ -100,16 +106,16 @@ class Evaluator:
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             return self._town(actor, seed) if self.town else self._gym(actor, seed)
 
-    def video(self, logger: Logger, frames: int, seed: int) -> None:
+    def video(self, metrics_logger: Logger, frames: int, seed: int) -> None:
         """One episode of the first evaluation route, through torchrl's ``VideoRecorder``
-        to ``logger`` (``eval/video`` at step ``frames``); towns only."""
+        to ``metrics_logger`` (``eval/video`` at step ``frames``); towns only."""
         if not self.town:
             return
         ev = self.settings["eval"]
         config = {**plain_config(self.env_cfg["base_env"]["config"]), "town": "town1",
                   "task": ev["tasks"][0], "pose_index": ev["poses"][0],
                   "weather": ev["weather"], "terminate_on_collision": False}
-        recorder = VideoRecorder(logger, tag="eval/video", in_keys=["image"],
+        recorder = VideoRecorder(metrics_logger, tag="eval/video", in_keys=["image"],
                                  skip=ev["video_frame_every"])
         env = TransformedEnv(TownBatchEnv(config, num_envs=1), Compose(
             recorder, *eval_transforms(self.env_cfg, self.nets)))
@@ -184,6 +190,8 @@ class StageProgress:
         self.frames, self.updates = state["frames"], state["updates"]
         self.history = state["history"]
         torch.set_rng_state(state["torch_rng"])
+        logger.info("resumed at %d frames and %d updates (%d evaluations so far)",
+                    self.frames, self.updates, len(self.history))
 
     def state(self) -> dict[str, Any]:
         """The entries of a resumable checkpoint that ``restore`` reads."""
@@ -207,8 +215,8 @@ class StageProgress:
             out["time/updates_per_s"] = self.updates_this_run / self.timings["update_s"]
         return out
 
-    def evaluate(self, evaluator: Evaluator, logger: Logger, settings: Mapping[str, Any],
-                 bar: tqdm | None = None) -> dict[str, float]:
+    def evaluate(self, evaluator: Evaluator, metrics_logger: Logger,
+                 settings: Mapping[str, Any], bar: tqdm | None = None) -> dict[str, float]:
         """Score the policy now, add it to the history, log it with the times (and a video
         with ``eval.video``), show it on the progress bar."""
         tick = time.perf_counter()
@@ -216,12 +224,15 @@ class StageProgress:
         self.timings["eval_s"] += time.perf_counter() - tick
         self.history.append({"frames": self.frames, "updates": self.updates, **scores})
         for key, value in {**scores, **self.time_metrics()}.items():
-            logger.log_scalar(key, value, step=self.frames)
+            metrics_logger.log_scalar(key, value, step=self.frames)
         if settings["eval"]["video"]:
-            evaluator.video(logger, self.frames, settings["seed"])
+            evaluator.video(metrics_logger, self.frames, settings["seed"])
+        headline = {k.split("/")[-1]: round(v, 3) for k, v in scores.items()
+                    if k in HEADLINE_SCORES}
+        logger.info("evaluation at %d frames: %s", self.frames,
+                    ", ".join(f"{k} {v}" for k, v in headline.items()))
         if bar is not None:
-            bar.set_postfix({k.split("/")[-1]: round(v, 3) for k, v in scores.items()
-                             if k in ("eval/success_rate", "eval/mean_return")})
+            bar.set_postfix(headline)
         return scores
 
     def write_summary(self, run_dir: Path, method: str, town: bool) -> dict[str, Any]:
@@ -242,6 +253,11 @@ class StageProgress:
             **self.timings, "history": self.history,
         }
         atomic_write_text(run_dir / "eval.json", json.dumps(summary, indent=2))
+        value = summary["value"]
+        logger.info("%s finished at %d frames and %d updates: %s %s; this run %d frames in "
+                    "%.0f s; summary in %s", method, self.frames, self.updates,
+                    summary["metric"], value if value is None else round(value, 3),
+                    self.frames_this_run, wall_s, run_dir / "eval.json")
         return summary
 
 
@@ -251,6 +267,8 @@ def finished_summary(run_dir: Path, frames: int, total: int) -> dict[str, Any] |
     path = run_dir / "eval.json"
     if frames < total or not path.exists():
         return None
+    logger.info("%s: this run finished before (%d of %d frames), nothing is left to train",
+                path, frames, total)
     return {**json.loads(path.read_text()), "frames_this_run": 0, "updates_this_run": 0}
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import logging
 import math
 import shutil
 import time
@@ -67,6 +68,8 @@ from cirl_trl.reinforcement.stage import (
 
 STATE_KIND = "cirl_trl/ddpg-state"
 """Kind stamped on the RL stage's resumable checkpoint (``checkpoints/last.pt``)."""
+
+logger = logging.getLogger(__name__)
 
 
 def budget_frames(rl: Mapping[str, Any]) -> int:
@@ -161,6 +164,8 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
         buffer.extend(demos)
 
     state_path = run_dir / "checkpoints" / "last.pt"
+    logger.info("ddpg for %s (init=%s) in %s: %d frames, workers=%d, device=%s", method,
+                cfg.init, run_dir, total, rl["workers"], device)
     run = StageProgress()
     if state_path.exists():
         state = read_checkpoint(state_path, STATE_KIND)
@@ -177,7 +182,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     finished = finished_summary(run_dir, run.frames, total)
     if finished is not None:
         return finished
-    logger = make_logger(cfg.get("logger"), run_dir, "ddpg")
+    metrics_logger = make_logger(cfg.get("logger"), run_dir, "ddpg")
     evaluator = Evaluator(env_cfg, nets, rl)
     batch_frames = setup.batch_frames
     remaining = total - run.frames
@@ -217,17 +222,18 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                     owed -= int(owed)
                     run.updated(int(losses.pop("updates")))
                     for key, value in losses.items():
-                        logger.log_scalar(key, value, step=run.frames)
+                        metrics_logger.log_scalar(key, value, step=run.frames)
                 run.timings["update_s"] += time.perf_counter() - tick
                 for key, value in batch_metrics(batch).items():
-                    logger.log_scalar(key, value, step=run.frames)
-                logger.log_scalar("train/exploration_rate", noise.eps.item(), step=run.frames)
-                logger.log_scalar("train/actor_lr", actor_opt.param_groups[0]["lr"],
-                                  step=run.frames)
+                    metrics_logger.log_scalar(key, value, step=run.frames)
+                metrics_logger.log_scalar("train/exploration_rate", noise.eps.item(),
+                                          step=run.frames)
+                metrics_logger.log_scalar("train/actor_lr", actor_opt.param_groups[0]["lr"],
+                                          step=run.frames)
                 collector.update_policy_weights_()
                 bar.update(n)
                 if run.frames >= next_eval or run.frames >= total:
-                    run.evaluate(evaluator, logger, rl, bar)
+                    run.evaluate(evaluator, metrics_logger, rl, bar)
                     next_eval += every
                     replay = _save_replay(state_path.parent, buffer, run.frames) if rl[
                         "checkpoint_replay"] else None
@@ -235,6 +241,8 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                                 run, cfg, replay)
                     _drop_old_replays(state_path.parent, keep=replay)
                     save_policy(run_dir, nets, cfg, run.frames, method)
+                    logger.info("checkpoint at %d frames: %s (replay: %s)", run.frames,
+                                state_path, replay or "not saved")
                 if run.frames >= total:
                     break
                 tick = time.perf_counter()
