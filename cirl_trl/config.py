@@ -28,6 +28,7 @@ from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.torchrl_env import is_town
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHER_IDS
+from cirl_trl.models.control import CONTROLS
 
 
 class ConfigError(ValueError):
@@ -375,6 +376,7 @@ class EvaluateSchema:
     """``conf/evaluate.yaml``."""
 
     policy: str = key()
+    control: str = key(one_of(CONTROLS))
     conditions: list[str] = key(each_of(ALL_CONDITIONS))
     tasks: list[str] = key(each_of(TASK_NAMES))
     poses: int = key(within(1, POSES_PER_TASK))

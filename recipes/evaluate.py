@@ -39,7 +39,7 @@ def main(cfg: DictConfig) -> None:
     source = policy_source(cfg.policy)  # a word, or a checkpoint file
     if isinstance(source, Path):
         source = Path(hydra.utils.to_absolute_path(str(source)))
-    loaded = load_policy(source, config, fallback)
+    loaded = load_policy(source, config, fallback, cfg.control)
     policy, transforms, method, expert = (loaded.module, loaded.transforms, loaded.method,
                                           loaded.expert)
     config.update(loaded.env_config)

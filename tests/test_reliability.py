@@ -92,6 +92,7 @@ BAD_VALUES = [
     ("evaluate", "poses=26", r"poses=26: must be in \[1, 25\]"),
     ("evaluate", "weathers=[Foggy]", r"weathers=\['Foggy'\]: must be null or"),
     ("evaluate", "workers=0", r"workers=0: must be >= 1"),
+    ("evaluate", "control=pid", r"control='pid': must be one of cil, raw"),
     ("evaluate", "weathers_per_condition=0", r"weathers_per_condition=0: must be null or >= 1"),
     ("evaluate", "videos.frame_every=0", r"videos\.frame_every=0: must be in \[1, 6553\]"),
     ("evaluate", "videos.frame_every=10000", r"videos\.frame_every=10000: must be in "),

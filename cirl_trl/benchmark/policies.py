@@ -19,7 +19,7 @@ from torchrl.envs import Transform
 from cirl_trl.benchmark.episodes import autopilot_policy
 from cirl_trl.benchmark.shipped import shipped_checkpoint, shipped_manifest
 from cirl_trl.imitation.checkpoint import CheckpointError, load_actor, preprocess_transforms
-from cirl_trl.models import make_actor
+from cirl_trl.models import make_actor, with_control
 from cirl_trl.modular.policy import ModularPolicy
 from cirl_trl.modular.segmentation import PERCEPTION_KIND, load_perception
 
@@ -65,9 +65,14 @@ def policy_source(spec: str | Path) -> str | Path:
 
 
 def load_policy(spec: str | Path, env_config: Mapping[str, Any],
-                fallback_transforms: list[Transform] | None = None) -> LoadedPolicy:
+                fallback_transforms: list[Transform] | None = None,
+                control: str = "cil") -> LoadedPolicy:
     """The policy ``spec`` names (see ``policy_source``), for towns of ``env_config`` (its
     camera).
+
+    ``control``: how an actor's controls reach the car (``models/control.py``: ``cil``,
+    through the rules of CIL's agent; ``raw``, as the net outputs them); the autopilot and
+    MP have their own.
 
     ``fallback_transforms``: for an actor checkpoint written before checkpoints recorded
     their preprocessing. Raises CheckpointError naming the file and what is valid.
@@ -93,5 +98,5 @@ def load_policy(spec: str | Path, env_config: Mapping[str, Any],
         raise CheckpointError(f"policy={spec}: {err}; {valid}") from None
     transforms = preprocess_transforms(payload)
     # imitation checkpoints are "il"; the RL stages' actor.pt say which row they are
-    return LoadedPolicy(make_actor(net), payload.get("method", "il"),
+    return LoadedPolicy(with_control(make_actor(net), control), payload.get("method", "il"),
                         transforms if transforms is not None else list(fallback_transforms or []))

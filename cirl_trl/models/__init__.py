@@ -1,4 +1,5 @@
-"""The networks of CIRL: the branched actor (controllable imitation network)."""
+"""The networks of CIRL: the branched actor (controllable imitation network), and the
+rules CIL's agent drives its controls through."""
 
 from cirl_trl.models.branched import (
     ACTION_DIM,
@@ -8,6 +9,7 @@ from cirl_trl.models.branched import (
     build_actor,
     make_actor,
 )
+from cirl_trl.models.control import CIL_RULES, CONTROLS, CILControl, with_control
 
-__all__ = ["ACTION_DIM", "BranchedActorNet", "CommandBranches", "FeatureEncoder", "build_actor",
-           "make_actor"]
+__all__ = ["ACTION_DIM", "CIL_RULES", "CONTROLS", "BranchedActorNet", "CILControl",
+           "CommandBranches", "FeatureEncoder", "build_actor", "make_actor", "with_control"]
