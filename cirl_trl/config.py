@@ -282,6 +282,7 @@ class RLSchema:
     anchor_weight: float = key(COUNT)
     updates_per_frame: float = key(Allowed(lambda v: _number(v) and 0 < v <= 64, "in (0, 64]"))
     encoder: str = key(one_of(("frozen", "finetune")))
+    control: str = key(one_of(CONTROLS))
     critic_cells: list[int] = key(each(POSITIVE))
     workers: int = key(POSITIVE)
     envs_per_worker: int = key(POSITIVE)

@@ -9,7 +9,8 @@ policy: autopilot           # autopilot | mp_oracle (MP's rules on true labels) 
                             # (cirl_trl/benchmark/shipped/manifest.json: il, cirl) | a checkpoint:
                             # train_il's best.pt, an RL actor.pt, train_perception's perception.pt (mp)
 control: cil                # an actor's controls: cil, through the rules of CIL's released agent
-                            # (models/control.py; EXPERIMENTS E18) | raw: as the net outputs them
+                            # (models/control.py; EXPERIMENTS E18) | raw: as the net outputs them;
+                            # the RL baselines from scratch always raw (untrained speed heads)
 conditions: [training, new_town, new_weather, new_town_weather]
                             # or the paper's extras: new_path, new_town_path2, new_weather2,
                             # new_town_weather2 (its Table 3), weathers_town1, weathers_town2 (Table 4)

@@ -449,3 +449,53 @@ def test_a_fresh_actor_releases_its_brake_so_its_car_moves():
         rollout = env.rollout(30, nets.actor, break_when_any_done=False)
     assert float(rollout.get("action")[..., 2].max()) < 0.1
     assert float(rollout.get(("next", "speed")).max()) > 5.0  # km/h
+
+
+def _standing_il_checkpoint(tmp_path):
+    """An imitation actor that outputs no throttle and no brake, whose speed head says the
+    scene is one to drive in (30 km/h): it stands unless CIL's agent rules restart it."""
+    net = build_actor(SMALL).eval()
+    with torch.no_grad():
+        for branch in net.branches:
+            branch[-1].weight.zero_()
+            branch[-1].bias.copy_(torch.tensor([0.0, -10.0, -10.0]))
+        net.speed_head[-1].weight.zero_()
+        net.speed_head[-1].bias.fill_(30.0 / net.speed_scale_kmh)
+    return save_checkpoint(tmp_path / "standing.pt", {"model_config": net.config,
+                                                      "state_dict": net.state_dict()})
+
+
+def test_the_frozen_encoder_gives_cil_rules_the_speed_head_and_they_restart_the_car(tmp_path):
+    from tensordict.nn import TensorDictSequential
+
+    from cirl_trl.models import CILControl
+
+    nets = town_networks(SMALL, "il", "frozen", [64], _standing_il_checkpoint(tmp_path))
+    env = make_training_env(ENV, {"num_envs": 2, "variations": [{"task": "straight"}]},
+                            [nets.encoder])
+    speeds = {}
+    for name, policy in (("raw", nets.actor),
+                         ("cil", TensorDictSequential(nets.actor, CILControl()))):
+        env.set_seed(0)
+        with torch.no_grad():
+            rollout = env.rollout(30, policy, break_when_any_done=False)
+        torch.testing.assert_close(rollout.get("speed_pred"), torch.full((2, 30, 1), 30.0))
+        speeds[name] = float(rollout.get(("next", "speed")).max())
+    assert speeds["raw"] < 0.1 and speeds["cil"] > 3.0, speeds
+
+
+@pytest.mark.parametrize("control", ["raw", "cil"])
+def test_the_rl_stage_collects_and_evaluates_as_the_agent_scoring_drives(tmp_path, control):
+    cfg = _cfg(*TINY_TOWN, "init=il", f"il_checkpoint={_standing_il_checkpoint(tmp_path)}",
+               f"rl.control={control}")
+    train_ddpg(cfg, tmp_path / "run", progress=False)
+    (dump,) = (tmp_path / "run").glob("checkpoints/replay_*")
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(4000))
+    buffer.loads(dump)
+    brake = buffer[:].get("action")[..., 2]  # the actor's 4.5e-5, under noise of sigma 0
+    speed_kmh = json.loads((tmp_path / "run" / "eval.json").read_text())["history"][-1][
+        "eval/average_speed_kmh"]
+    if control == "cil":  # a faint brake released, the standing car restarted
+        assert bool((brake == 0).all()) and speed_kmh > 3.0
+    else:
+        assert bool((brake > 0).all()) and speed_kmh < 0.1

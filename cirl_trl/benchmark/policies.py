@@ -23,6 +23,9 @@ from cirl_trl.models import make_actor, with_control
 from cirl_trl.modular.policy import ModularPolicy
 from cirl_trl.modular.segmentation import PERCEPTION_KIND, load_perception
 
+IMITATION_SPEED_HEAD = ("il", "cirl")
+"""Methods whose actors carry an imitation-trained speed head, so ``control=cil`` applies;
+the RL baselines from scratch (``rl_scratch``, ``rl_a3c``) always drive raw."""
 NAMED_POLICIES = ("autopilot", "mp_oracle")
 """Policies named by a word; so are the shipped ones; any other ``policy=`` value is a
 checkpoint file."""
@@ -98,5 +101,8 @@ def load_policy(spec: str | Path, env_config: Mapping[str, Any],
         raise CheckpointError(f"policy={spec}: {err}; {valid}") from None
     transforms = preprocess_transforms(payload)
     # imitation checkpoints are "il"; the RL stages' actor.pt say which row they are
-    return LoadedPolicy(with_control(make_actor(net), control), payload.get("method", "il"),
+    method = payload.get("method", "il")
+    if method not in IMITATION_SPEED_HEAD:
+        control = "raw"  # a speed head no stage trained: CIL's rules would read noise
+    return LoadedPolicy(with_control(make_actor(net), control), method,
                         transforms if transforms is not None else list(fallback_transforms or []))

@@ -31,6 +31,7 @@ from cirl_trl.config import ConfigError, check_group, resolve_device
 from cirl_trl.envs.torchrl_env import TownBatchEnv, is_town, plain_config
 from cirl_trl.files import atomic_write_text
 from cirl_trl.imitation.checkpoint import describe_transform, save_checkpoint
+from cirl_trl.models import with_control
 from cirl_trl.reinforcement.envs import probe_specs, town_overrides
 from cirl_trl.reinforcement.networks import DDPGNetworks
 from cirl_trl.transforms import REWARD_TERMS
@@ -90,16 +91,20 @@ class Evaluator:
     """Scores the deterministic actor: towns on fixed routes, gym envs by mean return.
 
     ``settings``: the stage's group with ``eval`` and ``workers`` (``cfg.rl`` or ``cfg.a2c``);
-    ``nets``: reads ``.actor`` (acts), ``.critic`` (its device) and ``.encoder``."""
+    ``nets``: reads ``.actor`` (acts), ``.critic`` (its device) and ``.encoder``;
+    ``control``: the agent the actor drives as (``models/control.py``)."""
 
-    def __init__(self, env_cfg: dict, nets: DDPGNetworks, settings: Mapping[str, Any]) -> None:
+    def __init__(self, env_cfg: dict, nets: DDPGNetworks, settings: Mapping[str, Any],
+                 control: str = "raw") -> None:
         self.env_cfg, self.nets, self.settings = env_cfg, nets, settings
         self.town = is_town(env_cfg)
+        self.control = control
 
     def _cpu_actor(self) -> TensorDictModuleBase:
         # episodes run on the CPU, in worker processes: a copy there of a GPU actor
         on_cpu = next(self.nets.critic.parameters()).device.type == "cpu"
-        return self.nets.actor if on_cpu else copy.deepcopy(self.nets.actor).cpu()
+        actor = self.nets.actor if on_cpu else copy.deepcopy(self.nets.actor).cpu()
+        return with_control(actor, self.control)
 
     def __call__(self, seed: int) -> dict[str, float]:
         actor = self._cpu_actor()

@@ -39,6 +39,7 @@ from cirl_trl.files import atomic_path
 from cirl_trl.guards import FiniteActions, FiniteGuard, gradient_norm
 from cirl_trl.imitation.checkpoint import read_checkpoint, save_checkpoint
 from cirl_trl.loggers import make_logger
+from cirl_trl.models import CILControl
 from cirl_trl.reinforcement.collectors import make_collector
 from cirl_trl.reinforcement.envs import make_parallel_env, make_training_env, probe_specs
 from cirl_trl.reinforcement.exploration import ou_exploration
@@ -130,7 +131,11 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     noise = ou_exploration(probe.action_spec_unbatched, total, **rl["exploration"])
     probe.close()
     finite_actions = FiniteActions()
-    policy = TensorDictSequential(nets.actor, noise, finite_actions)
+    # the agent scoring drives (CIL's rules on the actor's controls) also collects; a
+    # scratch actor's speed head is never trained, so it drives bare
+    control = rl["control"] if cfg.init == "il" and is_town(env_cfg) else "raw"
+    rules = [CILControl()] if control == "cil" else []
+    policy = TensorDictSequential(nets.actor, noise, *rules, finite_actions)
     guard = FiniteGuard(rl["nonfinite"], "ddpg update")
     loss = instantiate(cfg.rl.loss, actor_network=nets.actor, value_network=nets.critic)
     # copied before a resume loads the trained weights: it holds the imitation actor
@@ -183,7 +188,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     if finished is not None:
         return finished
     metrics_logger = make_logger(cfg.get("logger"), run_dir, "ddpg")
-    evaluator = Evaluator(env_cfg, nets, rl)
+    evaluator = Evaluator(env_cfg, nets, rl, control)
     batch_frames = setup.batch_frames
     remaining = total - run.frames
     if remaining > 0:

@@ -22,7 +22,8 @@ from cirl_trl.models import build_actor
 
 
 class FrozenEncoder(Transform):
-    """Writes ``out_key`` = the branched network's joint features of image and speed.
+    """Writes ``out_key``, the branched network's joint features of image and speed, and
+    ``speed_pred_key``, its speed head's prediction.
 
     Args:
         model_config: the ``BranchedActorNet`` config (``net.config``).
@@ -30,6 +31,8 @@ class FrozenEncoder(Transform):
             scratch); the command branches are ignored.
         image_key, speed_key: the preprocessed image (C x H x W float) and the speed [km/h].
         out_key: where the (feature_dim,) float32 features go.
+        speed_pred_key: where the speed head's (1,) prediction [km/h] goes (what CIL's agent
+            rules read, ``models/control.py``).
 
     The network runs in eval mode (batch norm with its imitation statistics) without
     gradients; the transform is rebuilt from plain tensors, so it pickles into workers.
@@ -37,8 +40,9 @@ class FrozenEncoder(Transform):
 
     def __init__(self, model_config: Mapping[str, Any], state_dict: Mapping[str, torch.Tensor],
                  image_key: NestedKey = "image", speed_key: NestedKey = "speed",
-                 out_key: NestedKey = "features") -> None:
-        super().__init__(in_keys=[image_key, speed_key], out_keys=[out_key])
+                 out_key: NestedKey = "features",
+                 speed_pred_key: NestedKey = "speed_pred") -> None:
+        super().__init__(in_keys=[image_key, speed_key], out_keys=[out_key, speed_pred_key])
         self.net = build_actor(model_config)
         self.net.load_state_dict(state_dict)
         self.net.eval().requires_grad_(False)
@@ -46,9 +50,10 @@ class FrozenEncoder(Transform):
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         image_key, speed_key = self.in_keys
         with torch.no_grad():
-            features = self.net.features(next_tensordict.get(image_key),
-                                         next_tensordict.get(speed_key))
+            features, speed_pred = self.net.encode(next_tensordict.get(image_key),
+                                                   next_tensordict.get(speed_key))
         next_tensordict.set(self.out_keys[0], features)
+        next_tensordict.set(self.out_keys[1], speed_pred)
         return next_tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -61,7 +66,7 @@ class FrozenEncoder(Transform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         speed_spec = observation_spec[self.in_keys[1]]
-        observation_spec[self.out_keys[0]] = Unbounded(
-            shape=(*observation_spec.shape, self.net.feature_dim), dtype=torch.float32,
-            device=speed_spec.device)
+        for key, size in zip(self.out_keys, (self.net.feature_dim, 1), strict=True):
+            observation_spec[key] = Unbounded(shape=(*observation_spec.shape, size),
+                                              dtype=torch.float32, device=speed_spec.device)
         return observation_spec

@@ -22,6 +22,9 @@ anchor_weight: 4.0            # the actor's loss also pulls it towards the imita
 updates_per_frame: 0.25       # gradient updates per collected env frame (x batch 256: 64
                               # samples per frame; 300k frames -> 75k updates)
 encoder: frozen               # frozen: imitation encoder in the env pipeline | finetune: train all
+control: cil                  # init=il: the collector and the evaluations drive the actor through
+                              # CIL's agent rules, as scoring does (models/control.py) | raw;
+                              # init=scratch drives raw (its speed head is never trained)
 critic_cells: [256, 256]      # hidden widths of the critic head
 workers: 2                    # env processes (one per core)
 envs_per_worker: 8            # towns stepped together in each process
