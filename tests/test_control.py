@@ -76,3 +76,14 @@ def test_an_actor_that_stands_drives_off_through_the_rules(tmp_path):
                                 workers=1, progress=False)
         speeds[control] = outcome["average_speed_kmh"]
     assert speeds["raw"] < 0.1 and speeds["cil"] > 3.0
+
+
+def test_the_rl_baselines_from_scratch_drive_raw(tmp_path):
+    # their speed heads were never trained, so CIL's rules would act on noise
+    net = build_actor(SMALL).eval()
+    payload = {"model_config": net.config, "state_dict": net.state_dict()}
+    config = ENV["base_env"]["config"]
+    for method, ruled in (("il", True), ("cirl", True), ("rl_scratch", False), ("rl_a3c", False)):
+        path = save_checkpoint(tmp_path / f"{method}.pt", {**payload, "method": method})
+        module = load_policy(path, config).module
+        assert any(isinstance(m, CILControl) for m in module.modules()) == ruled, method
