@@ -12,7 +12,7 @@ from omegaconf import DictConfig, OmegaConf
 from PIL import Image
 
 from cirl_trl.config import recipe
-from cirl_trl.envs.overview import town_sheet, weather_sheet
+from cirl_trl.envs.sheets import town_sheet, weather_sheet
 from cirl_trl.envs.towns import TOWN_NAMES
 
 

@@ -290,7 +290,8 @@ def demos(tmp_path_factory):
 def test_demonstrations_become_transitions_with_the_next_frames_features(demos):
     from cirl_trl.data import load_demos
     from cirl_trl.reinforcement import demo_transitions
-    from cirl_trl.transforms import CommandOneHot, CropResize, FrozenEncoder
+    from cirl_trl.reinforcement.encoder import FrozenEncoder
+    from cirl_trl.transforms import CommandOneHot, CropResize
 
     net = build_actor(SMALL).eval()
     transforms = [instantiate(ENV["transforms"]["image"]), CropResize(0, 0, 64, 96),

@@ -1,0 +1,63 @@
+"""The documentation sheets ``render_sheets`` writes: the camera under every weather, and
+every town's overview.
+
+Kept apart from ``overview``, which ``TownEnv.render()`` imports: the weather sheet builds a
+``TownEnv``, so here the import runs one way.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from cirl_trl.envs.overview import OVERVIEW_M_PER_PX
+from cirl_trl.envs.raster import PX_PER_M, town_raster
+from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.envs.weathers import WEATHERS, Weather
+
+
+def _labelled(image: np.ndarray, label: str, scale: int) -> Image.Image:
+    tile = Image.fromarray(image).resize((image.shape[1] * scale, image.shape[0] * scale),
+                                         Image.NEAREST)
+    sheet = Image.new("RGB", (tile.width, tile.height + 14), (20, 20, 24))
+    sheet.paste(tile, (0, 14))
+    ImageDraw.Draw(sheet).text((3, 1), label, fill=(235, 235, 235))
+    return sheet
+
+
+def _grid(tiles: Sequence[Image.Image], columns: int) -> np.ndarray:
+    w, h = tiles[0].size
+    rows = (len(tiles) + columns - 1) // columns
+    sheet = Image.new("RGB", (columns * (w + 4), rows * (h + 4)), (20, 20, 24))
+    for k, tile in enumerate(tiles):
+        sheet.paste(tile, ((k % columns) * (w + 4), (k // columns) * (h + 4)))
+    return np.asarray(sheet)
+
+
+def weather_sheet(config: dict, seed: int, warmup_steps: int, columns: int = 7,
+                  scale: int = 2) -> np.ndarray:
+    """The same camera view under every weather, labelled with the weather's name."""
+    env = TownEnv(config)
+    env.reset(seed=seed)
+    for _ in range(warmup_steps):  # drive a little, so the view shows a junction or traffic
+        env.step(np.array([0.0, 0.4, 0.0]))
+    clear = env.camera.render(env.raster, env.ego.position, env.ego.heading,
+                              env.traffic.vehicle_boxes(), env.traffic.pedestrian_dots())
+    tiles = [_labelled(Weather.from_name(name, env.camera.shape).apply(clear, env.frame),
+                       f"{wid} {name}", scale) for wid, name in WEATHERS.items()]
+    return _grid(tiles, columns)
+
+
+def town_sheet(names: Sequence[str]) -> np.ndarray:
+    """The overview of every town, labelled, at 1 m per pixel."""
+    step = int(PX_PER_M * OVERVIEW_M_PER_PX)
+    tiles = [_labelled(town_raster(name).colours[::step, ::step], name, 1) for name in names]
+    height = max(t.height for t in tiles)
+    sheet = Image.new("RGB", (sum(t.width + 6 for t in tiles), height), (20, 20, 24))
+    x = 0
+    for tile in tiles:
+        sheet.paste(tile, (x, 0))
+        x += tile.width + 6
+    return np.asarray(sheet)
