@@ -28,11 +28,8 @@ from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.torchrl_env import is_town
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHER_IDS
+from cirl_trl.errors import RECIPE_ERRORS, ConfigError
 from cirl_trl.models.control import CONTROLS
-
-
-class ConfigError(ValueError):
-    """A config value that cannot work, with its key, its value and what is allowed."""
 
 
 @dataclass(frozen=True)
@@ -581,10 +578,6 @@ def recipe(name: str) -> Callable[[Callable[[DictConfig], Any]], Callable[[DictC
     """Decorates a recipe's main (under ``@hydra.main``): its config is checked first, and a
     user's mistake (a bad value, a damaged or foreign file, a run gone non-finite) exits
     with one line naming it instead of a traceback; anything else propagates as a bug."""
-    from cirl_trl.data.demos import DatasetError
-    from cirl_trl.guards import NumericalError
-    from cirl_trl.imitation.checkpoint import CheckpointError
-
     def decorate(main: Callable[[DictConfig], Any]) -> Callable[[DictConfig], Any]:
         @functools.wraps(main)  # hydra unwraps it to find the recipe's file
         def run(cfg: DictConfig) -> Any:
@@ -592,7 +585,7 @@ def recipe(name: str) -> Callable[[Callable[[DictConfig], Any]], Callable[[DictC
                 if name in RECIPE_CHECKS:
                     check_config(cfg, name)
                 return main(cfg)
-            except (ConfigError, DatasetError, CheckpointError, NumericalError) as err:
+            except RECIPE_ERRORS as err:
                 sys.exit(f"{name}: {err}")
 
         return run

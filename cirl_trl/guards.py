@@ -14,12 +14,10 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from cirl_trl.errors import NumericalError
+
 MAX_SKIPS_IN_A_ROW = 100
 NONFINITE_POLICIES = ("stop", "skip")
-
-
-class NumericalError(RuntimeError):
-    """A NaN or an Inf in a loss, a gradient or an action, with the step and the term."""
 
 
 def gradient_norm(parameters: Iterable[torch.nn.Parameter]) -> torch.Tensor:

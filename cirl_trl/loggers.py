@@ -21,7 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import Logger
 from torchrl.record.loggers.csv import CSVLogger
 
-from cirl_trl.config import ConfigError
+from cirl_trl.errors import ConfigError
 
 PACKAGES = {"TensorboardLogger": "tensorboard", "wandb": "wandb", "MLFlowLogger": "mlflow-skinny"}
 """The pip package each backend needs, by a part of its ``_target_``."""

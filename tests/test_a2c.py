@@ -18,10 +18,11 @@ from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from cirl_trl.benchmark import evaluate
-from cirl_trl.config import ConfigError, check_config
-from cirl_trl.imitation import load_actor, preprocess_transforms
-from cirl_trl.imitation.checkpoint import read_checkpoint
+from cirl_trl.checkpoints import read_checkpoint
+from cirl_trl.config import check_config
+from cirl_trl.errors import ConfigError
 from cirl_trl.models import make_actor
+from cirl_trl.models.checkpoint import load_actor, preprocess_transforms
 from cirl_trl.reinforcement import train_a2c
 from cirl_trl.reinforcement.a2c import STATE_KIND, town_a2c_networks
 

@@ -11,7 +11,7 @@ import torch
 from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModule
 
-from cirl_trl.config import ConfigError
+from cirl_trl.errors import ConfigError
 from cirl_trl.reinforcement.collectors import make_collector
 from cirl_trl.reinforcement.envs import make_training_env, town_overrides
 

@@ -20,7 +20,6 @@ from tensordict import TensorDict, TensorDictBase
 from cirl_trl.data.collect import collect_demos, frames_for
 from cirl_trl.data.demos import (
     MANIFEST,
-    DatasetError,
     DemoWriter,
     episode_split,
     load_demos,
@@ -29,6 +28,7 @@ from cirl_trl.data.demos import (
 from cirl_trl.envs.commands import COMMAND_NAMES
 from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.weathers import WEATHERS
+from cirl_trl.errors import DatasetError
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = {"town": "town1"}

@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 import torch
 
+from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
+from cirl_trl.errors import CheckpointError
 from cirl_trl.files import atomic_path, atomic_write_text
-from cirl_trl.imitation.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from cirl_trl.reinforcement.stage import StageProgress
 
 

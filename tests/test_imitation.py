@@ -11,10 +11,12 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from cirl_trl.data import DatasetError, load_demos
+from cirl_trl.data import load_demos
 from cirl_trl.data.collect import collect_demos
-from cirl_trl.imitation import CheckpointError, load_actor, train_imitation
+from cirl_trl.errors import CheckpointError, DatasetError
+from cirl_trl.imitation import train_imitation
 from cirl_trl.imitation.train import _preprocess, batch_sampler
+from cirl_trl.models.checkpoint import load_actor
 
 IL = OmegaConf.to_container(OmegaConf.load("conf/il/default.yaml"))
 SMALL = OmegaConf.to_container(OmegaConf.load("conf/model/cil_small.yaml"))

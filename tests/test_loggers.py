@@ -7,7 +7,7 @@ import pytest
 import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
 from hydra import compose, initialize
 
-from cirl_trl.config import ConfigError
+from cirl_trl.errors import ConfigError
 from cirl_trl.loggers import make_logger
 
 

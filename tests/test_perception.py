@@ -17,10 +17,11 @@ from hydra import compose, initialize
 from torchrl.envs.utils import check_env_specs
 
 from cirl_trl.benchmark.suite import CONDITIONS
-from cirl_trl.config import ConfigError, check_config
+from cirl_trl.config import check_config
 from cirl_trl.envs.raster import CLASS_COLOURS, SemanticClass
 from cirl_trl.envs.torchrl_env import make_town_env
 from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.errors import ConfigError
 from cirl_trl.modular.segmentation import (
     CLASS_NAMES,
     NUM_CLASSES,

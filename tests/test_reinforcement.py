@@ -20,8 +20,8 @@ from tensordict import TensorDict
 from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import GymEnv
 
-from cirl_trl.imitation import CheckpointError
-from cirl_trl.imitation.checkpoint import read_checkpoint, save_checkpoint
+from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
+from cirl_trl.errors import CheckpointError
 from cirl_trl.models import build_actor
 from cirl_trl.reinforcement import (
     PAPER_OU_MU,
@@ -335,7 +335,7 @@ def test_demo_replay_trains_on_demonstrations_beside_the_agents_transitions(demo
 
 @pytest.mark.parametrize("encoder", ["frozen", "finetune"])
 def test_the_encoder_mode_decides_what_ddpg_trains(tmp_path, encoder):
-    from cirl_trl.imitation import load_actor
+    from cirl_trl.models.checkpoint import load_actor
 
     cfg = _cfg(*TINY_TOWN, f"rl.encoder={encoder}", "rl.critic_warmup_frames=0",
                "rl.actor_optimizer.lr=1e-3")
@@ -414,7 +414,7 @@ def test_a_demo_replay_buffer_dumps_and_loads_whole(tmp_path):
 
 def _branch_shift(tmp_path, il_path, il_net, anchor_weight: float) -> float:
     """How far a short DDPG run with a large actor learning rate moves the branches."""
-    from cirl_trl.imitation import load_actor
+    from cirl_trl.models.checkpoint import load_actor
 
     cfg = _cfg(*TINY_TOWN, "init=il", f"il_checkpoint={il_path}", "rl.critic_warmup_frames=0",
                "rl.actor_optimizer.lr=1e-3", f"rl.anchor_weight={anchor_weight}")

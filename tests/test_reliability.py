@@ -25,14 +25,15 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from cirl_trl.benchmark import evaluate
-from cirl_trl.config import RECIPE_CHECKS, ConfigError, check_config
+from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
+from cirl_trl.config import RECIPE_CHECKS, check_config
 from cirl_trl.data.collect import collect_demos
-from cirl_trl.data.demos import MANIFEST, DatasetError, DemoWriter, load_demos
+from cirl_trl.data.demos import MANIFEST, DemoWriter, load_demos
 from cirl_trl.envs.fuzz import DRIVERS, check_step, fuzz
 from cirl_trl.envs.town_env import TownEnv
-from cirl_trl.guards import MAX_SKIPS_IN_A_ROW, FiniteActions, NumericalError
-from cirl_trl.imitation import CheckpointError, train_imitation
-from cirl_trl.imitation.checkpoint import read_checkpoint, save_checkpoint
+from cirl_trl.errors import CheckpointError, ConfigError, DatasetError, NumericalError
+from cirl_trl.guards import MAX_SKIPS_IN_A_ROW, FiniteActions
+from cirl_trl.imitation import train_imitation
 from cirl_trl.models import build_actor, make_actor
 from cirl_trl.reinforcement import train_ddpg
 
@@ -202,7 +203,8 @@ def test_a_checkpoint_write_on_a_full_disk_keeps_the_previous_file(tmp_path):
     before = path.read_bytes()
     result = _limited(f"""
         import torch
-        from cirl_trl.imitation.checkpoint import CheckpointError, save_checkpoint
+        from cirl_trl.checkpoints import save_checkpoint
+        from cirl_trl.errors import CheckpointError
         try:
             save_checkpoint({str(path)!r}, {{"w": torch.zeros(1_000_000)}})
         except CheckpointError as err:
@@ -257,7 +259,8 @@ def test_growing_a_data_set_past_a_full_disk_loses_nothing(tmp_path):
     writer.append(_frames(40))
     before = load_demos(tmp_path / "d")[0].clone()
     result = _limited(f"""
-        from cirl_trl.data.demos import DatasetError, DemoWriter
+        from cirl_trl.data.demos import DemoWriter
+        from cirl_trl.errors import DatasetError
         try:
             DemoWriter({str(tmp_path / "d")!r}, 100_000)   # ~29 MB of images
         except DatasetError as err:
@@ -276,7 +279,8 @@ def test_a_manifest_write_on_a_full_disk_keeps_the_frames_of_the_last_write(tmp_
     result = _limited(f"""
         import torch
         from tensordict import TensorDict
-        from cirl_trl.data.demos import DatasetError, DemoWriter
+        from cirl_trl.data.demos import DemoWriter
+        from cirl_trl.errors import DatasetError
         n = 40
         done = torch.zeros(n, 1, dtype=torch.bool); done[-1] = True
         batch = TensorDict({{"image": torch.zeros(n, 8, 12, 3, dtype=torch.uint8),

@@ -11,8 +11,10 @@ from omegaconf import OmegaConf
 from cirl_trl.benchmark.policies import load_policy
 from cirl_trl.benchmark.shipped import ship_checkpoint, shipped_checkpoint, shipped_manifest
 from cirl_trl.benchmark.suite import evaluate
-from cirl_trl.imitation.checkpoint import CheckpointError, load_actor, save_checkpoint
+from cirl_trl.checkpoints import save_checkpoint
+from cirl_trl.errors import CheckpointError
 from cirl_trl.models import build_actor
+from cirl_trl.models.checkpoint import load_actor
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = OmegaConf.to_container(OmegaConf.load(ROOT / "conf/model/cil_small.yaml"))

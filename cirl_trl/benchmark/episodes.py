@@ -36,6 +36,7 @@ from cirl_trl.benchmark.infractions import (
 )
 from cirl_trl.envs.torchrl_env import TownBatchEnv
 from cirl_trl.envs.town_env import POLICY_HZ
+from cirl_trl.errors import ConfigError
 from cirl_trl.expert.env import ExpertTownEnv
 from cirl_trl.models.branched import ACTION_DIM
 
@@ -105,8 +106,6 @@ def _read_journal(path: Path, signature: Mapping[str, Any]) -> dict[int, list[di
     lines = path.read_text().splitlines()
     if not lines:
         return {}
-    from cirl_trl.config import ConfigError  # here: the config module imports the benchmark
-
     saved = json.loads(lines[0])["signature"]
     for key in signature:
         if saved.get(key) != signature[key]:

@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from cirl_trl.data.demos import file_sha256
+from cirl_trl.errors import CheckpointError
 from cirl_trl.files import atomic_path, atomic_write_text
-from cirl_trl.imitation.checkpoint import CheckpointError
 
 SHIPPED_DIR = Path(__file__).with_name("shipped")
 MANIFEST = "manifest.json"

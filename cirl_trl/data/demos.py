@@ -40,15 +40,12 @@ from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.town_env import POLICY_HZ
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHERS
+from cirl_trl.errors import DatasetError
 from cirl_trl.files import atomic_write_text
 
 FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
 FRAMES = "frames"
-
-
-class DatasetError(ValueError):
-    """A data set path that cannot be used, with the file and what is wrong."""
 
 
 def _write_json(path: Path, data: Mapping[str, Any]) -> None:

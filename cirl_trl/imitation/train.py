@@ -22,13 +22,15 @@ from tensordict import TensorDictBase
 from torchrl.envs import Compose, Transform
 from tqdm import tqdm
 
-from cirl_trl.data.demos import DatasetError, episode_split, load_demos
+from cirl_trl.checkpoints import save_checkpoint
+from cirl_trl.data.demos import episode_split, load_demos
 from cirl_trl.envs.commands import COMMAND_NAMES, NUM_COMMANDS
+from cirl_trl.errors import DatasetError
 from cirl_trl.guards import FiniteGuard, gradient_norm
 from cirl_trl.imitation.augment import photometric_augment
-from cirl_trl.imitation.checkpoint import describe_transform, load_actor, save_checkpoint
 from cirl_trl.loggers import make_logger
 from cirl_trl.models import BranchedActorNet, build_actor
+from cirl_trl.models.checkpoint import describe_transform, load_actor
 
 ACTIONS = ("steer", "throttle", "brake")
 

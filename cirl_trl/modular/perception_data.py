@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from cirl_trl.data.collect import make_collection_env
-from cirl_trl.data.demos import DatasetError
+from cirl_trl.errors import DatasetError
 from cirl_trl.expert.noise import SteeringPerturbation
 from cirl_trl.files import atomic_path
 

@@ -19,8 +19,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.envs.raster import SemanticClass
-from cirl_trl.imitation.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from cirl_trl.errors import CheckpointError
 
 NUM_CLASSES = len(SemanticClass)
 CLASS_NAMES = tuple(c.name.lower() for c in SemanticClass)

@@ -26,10 +26,11 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from cirl_trl.benchmark.suite import CONDITIONS
+from cirl_trl.checkpoints import read_checkpoint
 from cirl_trl.config import resolve_device
+from cirl_trl.errors import CheckpointError
 from cirl_trl.guards import FiniteGuard, gradient_norm
 from cirl_trl.imitation.augment import photometric_augment
-from cirl_trl.imitation.checkpoint import CheckpointError, read_checkpoint
 from cirl_trl.loggers import make_logger
 from cirl_trl.modular.perception_data import load_or_collect
 from cirl_trl.modular.segmentation import (

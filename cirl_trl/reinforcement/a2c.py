@@ -54,11 +54,11 @@ from torchrl.envs import EnvBase
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, TanhModule, ValueOperator
 from tqdm import tqdm
 
-from cirl_trl.config import ConfigError
+from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.envs.commands import NUM_COMMANDS
 from cirl_trl.envs.torchrl_env import is_town
+from cirl_trl.errors import ConfigError
 from cirl_trl.guards import FiniteActions, FiniteGuard
-from cirl_trl.imitation.checkpoint import read_checkpoint, save_checkpoint
 from cirl_trl.loggers import make_logger
 from cirl_trl.models import BranchedActorNet, FeatureEncoder, build_actor, make_actor
 from cirl_trl.reinforcement.collectors import make_collector

@@ -14,7 +14,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 
-from cirl_trl.config import ConfigError
+from cirl_trl.errors import ConfigError
 
 BACKENDS = ("local", "ray")
 

@@ -28,8 +28,8 @@ from torchrl.data import Composite, TensorSpec
 from torchrl.modules import MLP, TanhModule, ValueOperator
 
 from cirl_trl.envs.commands import NUM_COMMANDS
-from cirl_trl.imitation.checkpoint import load_actor
 from cirl_trl.models import ACTION_DIM, BranchedActorNet, FeatureEncoder, build_actor, make_actor
+from cirl_trl.models.checkpoint import load_actor
 from cirl_trl.reinforcement.encoder import FrozenEncoder
 
 INITS = ("il", "scratch")

@@ -27,11 +27,13 @@ from tqdm import tqdm
 
 from cirl_trl.benchmark.episodes import EPISODE_MEANS, episode_steps, run_episodes
 from cirl_trl.benchmark.infractions import INFRACTION_KINDS
-from cirl_trl.config import ConfigError, check_group, resolve_device
+from cirl_trl.checkpoints import save_checkpoint
+from cirl_trl.config import check_group, resolve_device
 from cirl_trl.envs.torchrl_env import TownBatchEnv, is_town, plain_config
+from cirl_trl.errors import ConfigError
 from cirl_trl.files import atomic_write_text
-from cirl_trl.imitation.checkpoint import describe_transform, save_checkpoint
 from cirl_trl.models import with_control
+from cirl_trl.models.checkpoint import describe_transform
 from cirl_trl.reinforcement.envs import probe_specs, town_overrides
 from cirl_trl.reinforcement.networks import DDPGNetworks
 from cirl_trl.transforms import REWARD_TERMS

@@ -34,10 +34,10 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import DDPGLoss
 from tqdm import tqdm
 
+from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.envs.torchrl_env import is_town
 from cirl_trl.files import atomic_path
 from cirl_trl.guards import FiniteActions, FiniteGuard, gradient_norm
-from cirl_trl.imitation.checkpoint import read_checkpoint, save_checkpoint
 from cirl_trl.loggers import make_logger
 from cirl_trl.models import CILControl
 from cirl_trl.reinforcement.collectors import make_collector

@@ -1,11 +1,13 @@
-"""Imitation checkpoints: the actor's weights with the config that rebuilds it.
+"""Checkpoints: plain dicts of tensors and Python values, stamped with their kind, checked.
 
-A checkpoint is a plain dict of tensors and Python values saved with ``torch.save`` and
-read back with ``weights_only=True``, so loading one never runs code. It carries the
-SHA-256 of its contents, checked on every load: torch's zip format does not notice a
-flipped byte inside a tensor, this does. It records the
-model config (``BranchedActorNet.config``) and the image preprocessing the actor was
-trained with, so the RL stage and the benchmark rebuild the same actor from the file.
+A checkpoint is saved with ``torch.save`` and read back with ``weights_only=True``, so
+loading one never runs code. It carries the SHA-256 of its contents, checked on every load:
+torch's zip format does not notice a flipped byte inside a tensor, this does. Its ``kind``
+says what it holds, so a file of another kind is an error naming both: the branched actor
+(``CHECKPOINT_KIND``: imitation's ``best.pt``, the RL stages' ``actor.pt``; read back by
+``models.checkpoint``), the RL stages' resume states and the perception network. Every
+stage writes its checkpoints through here, so this module sits below them all and imports
+only ``files`` and ``errors``.
 """
 
 from __future__ import annotations
@@ -16,19 +18,13 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from torchrl.envs import ToTensorImage, Transform
 
+from cirl_trl.errors import CheckpointError
 from cirl_trl.files import atomic_path
-from cirl_trl.models import BranchedActorNet, build_actor
-from cirl_trl.transforms import CropResize
 
 CHECKPOINT_KIND = "cirl_trl/imitation-actor"
 CHECKPOINT_VERSION = 2
 READABLE_VERSIONS = (1, 2)  # version 1: the same contents, written without a checksum
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be used, with the file and what is wrong."""
 
 
 def _digest(value: Any, sha: Any) -> None:
@@ -95,62 +91,3 @@ def read_checkpoint(path: str | Path, kind: str = CHECKPOINT_KIND) -> dict[str, 
                               "was written with")
     payload.pop("sha256", None)
     return payload
-
-
-def load_actor(path: str | Path, model_config: Mapping[str, Any] | None = None
-               ) -> tuple[BranchedActorNet, dict[str, Any]]:
-    """The actor stored at ``path`` (in eval mode) and the checkpoint's other entries.
-
-    With ``model_config``, the file must hold that architecture: a checkpoint of another
-    one is an error naming the file and the first difference.
-    """
-    payload = read_checkpoint(path)
-    stored = payload["model_config"]
-    if model_config is not None:
-        wanted = {k: v for k, v in dict(model_config).items() if k != "_target_"}
-        wanted = build_actor(wanted).config
-        for key in sorted(set(stored) | set(wanted)):
-            if stored.get(key) != wanted.get(key):
-                raise CheckpointError(
-                    f"{path} holds another architecture: {key}={stored.get(key)!r} in the "
-                    f"file, {wanted.get(key)!r} asked for")
-    net = build_actor(stored)
-    try:
-        net.load_state_dict(payload["state_dict"])
-    except RuntimeError as err:
-        raise CheckpointError(f"{path}: weights do not fit the stored architecture: {err}"
-                              ) from err
-    net.eval()
-    return net, payload
-
-
-_PREPROCESS_FIELDS = ("top", "left", "height", "width", "out_size")
-
-
-def describe_transform(transform: Transform | None) -> dict[str, Any] | None:
-    """An image transform's settings as plain values, recorded in a checkpoint."""
-    if transform is None:
-        return None
-    return {"class": type(transform).__name__,
-            **{k: getattr(transform, k) for k in _PREPROCESS_FIELDS if hasattr(transform, k)}}
-
-
-def preprocess_transforms(payload: Mapping[str, Any]) -> list[Transform] | None:
-    """The image transforms recorded in a checkpoint (``None`` where it records none)."""
-    recorded = payload.get("preprocess")
-    if recorded is None:
-        return None
-    transforms: list[Transform] = []
-    for name, entry in recorded.items():
-        if entry is None:
-            continue
-        if entry["class"] == "ToTensorImage":
-            transforms.append(ToTensorImage(in_keys=["image"]))
-        elif entry["class"] == "CropResize":
-            out = entry.get("out_size") or (None, None)
-            transforms.append(CropResize(entry["top"], entry["left"], entry["height"],
-                                         entry["width"], out[0], out[1]))
-        else:
-            raise CheckpointError(f"checkpoint preprocess {name!r}: unknown transform "
-                                  f"{entry['class']!r}; known: ToTensorImage, CropResize")
-    return transforms
