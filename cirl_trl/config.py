@@ -5,7 +5,11 @@ fields are the keys this project owns (torchrl's own config nodes keep their own
 schemas), typed for OmegaConf, each with the values it allows. ``check_config`` checks a
 recipe's composed config against them before anything is built, so a mistyped override
 fails in a second with the key, the value and what is allowed; ``recipe`` turns such
-plain user mistakes into a one-line exit instead of a traceback.
+plain user mistakes (``errors.RECIPE_ERRORS``) into a one-line exit instead of a traceback.
+
+The allowed values come from the modules that define them (the envs' names, the models'
+controls, the videos' frame limit), so this module sits just above those, and the stages
+that check their own groups (the RL stages, perception) import it.
 """
 
 from __future__ import annotations
@@ -17,19 +21,20 @@ from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
 
+import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from cirl_trl.benchmark.suite import CONDITIONS, EXTRA_CONDITIONS
-from cirl_trl.benchmark.videos import MAX_FRAME_EVERY
+from cirl_trl.envs.conditions import ALL_CONDITIONS
 from cirl_trl.envs.pose_pairs import POSES_PER_TASK
 from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.torchrl_env import is_town
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHER_IDS
 from cirl_trl.errors import RECIPE_ERRORS, ConfigError
-from cirl_trl.models.control import CONTROLS
+from cirl_trl.evaluation.videos import MAX_FRAME_EVERY
+from cirl_trl.models import CONTROLS, build_actor
 
 
 @dataclass(frozen=True)
@@ -98,7 +103,6 @@ COUNT = at_least(0)
 PROBABILITY = within(0.0, 1.0, high_open=True)
 POSE = within(0, POSES_PER_TASK - 1)
 WEATHER_NAMES = tuple(WEATHER_IDS)
-ALL_CONDITIONS = (*CONDITIONS, *EXTRA_CONDITIONS)
 
 
 # -- env ---------------------------------------------------------------------------------
@@ -458,8 +462,6 @@ def check_group(values: Mapping[str, Any] | DictConfig, name: str, prefix: str) 
 
 def _check_model(cfg: DictConfig) -> None:
     """The model builds, and takes the images the env's crop makes."""
-    from cirl_trl.models import build_actor  # the models import torch: only when checked
-
     model = OmegaConf.to_container(cfg.model, resolve=True)
     if not str(model.get("_target_", "")).endswith("BranchedActorNet"):
         return
@@ -515,8 +517,6 @@ DEVICE = Allowed(lambda v: isinstance(v, str) and (v in ("auto", "cpu", "cuda") 
 
 def resolve_device(name: str) -> Any:
     """The torch device ``name`` means: ``auto`` is the GPU where there is one."""
-    import torch
-
     if not DEVICE.test(name):
         raise ConfigError(f"device={name!r}: must be {DEVICE.text}")
     if name == "auto":

@@ -23,9 +23,9 @@ from omegaconf import DictConfig, OmegaConf
 from cirl_trl.benchmark import evaluate, results_markdown
 from cirl_trl.benchmark.policies import load_policy, policy_source
 from cirl_trl.benchmark.tables import perception_table
-from cirl_trl.benchmark.videos import record_episodes, video_episodes
 from cirl_trl.config import recipe
 from cirl_trl.data.demos import file_sha256
+from cirl_trl.evaluation.videos import record_episodes, video_episodes
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")

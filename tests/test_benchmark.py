@@ -14,23 +14,19 @@ from _kill import kill_when
 from PIL import Image
 from tensordict.nn import TensorDictModule
 
-from cirl_trl.benchmark import (
-    ALL_CONDITIONS,
-    autopilot_policy,
-    evaluate,
-    results_markdown,
-    run_episodes,
-)
-from cirl_trl.benchmark.infractions import INFRACTION_KINDS
+from cirl_trl.benchmark import evaluate, results_markdown
 from cirl_trl.benchmark.report import write_report
 from cirl_trl.benchmark.suite import suite_episodes
-from cirl_trl.benchmark.videos import (
+from cirl_trl.envs.conditions import ALL_CONDITIONS
+from cirl_trl.envs.overview import write_gif
+from cirl_trl.evaluation import autopilot_policy, run_episodes
+from cirl_trl.evaluation.infractions import INFRACTION_KINDS
+from cirl_trl.evaluation.videos import (
     MAX_FRAME_EVERY,
     record_episode,
     record_episodes,
     video_episodes,
 )
-from cirl_trl.envs.overview import write_gif
 
 ROUTES = [
     {"town": "town1", "task": "one_turn", "pose_index": 3},

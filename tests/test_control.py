@@ -10,9 +10,9 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
-from cirl_trl.benchmark.episodes import run_episodes
 from cirl_trl.benchmark.policies import load_policy
 from cirl_trl.checkpoints import save_checkpoint
+from cirl_trl.evaluation.episodes import run_episodes
 from cirl_trl.models import CILControl, build_actor, with_control
 
 ROOT = Path(__file__).resolve().parents[1]

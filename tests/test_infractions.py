@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cirl_trl.benchmark.infractions import (
+from cirl_trl.evaluation.infractions import (
     INFRACTION_KINDS,
     INFRACTION_RULES,
     OFFROAD_RULE,

@@ -7,14 +7,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cirl_trl.benchmark.infractions import (
+from cirl_trl.envs.measurements import EGO_MASS_KG, box_circles_overlap, boxes_overlap
+from cirl_trl.envs.raster import POLE_RADIUS_M, town_raster
+from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.evaluation.infractions import (
     STATIC_COLLISION_RULE,
     VEHICLE_COLLISION_RULE,
     count_infractions,
 )
-from cirl_trl.envs.measurements import EGO_MASS_KG, box_circles_overlap, boxes_overlap
-from cirl_trl.envs.raster import POLE_RADIUS_M, town_raster
-from cirl_trl.envs.town_env import TownEnv
 
 FORWARD = np.array([0.0, 0.6, 0.0])
 

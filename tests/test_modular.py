@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 import torch
 
-from cirl_trl.benchmark import run_episodes
 from cirl_trl.benchmark.policies import load_policy
 from cirl_trl.envs.commands import Command
 from cirl_trl.envs.town_env import TownEnv
 from cirl_trl.errors import CheckpointError
+from cirl_trl.evaluation import run_episodes
 from cirl_trl.modular.policy import ModularPolicy
 from cirl_trl.modular.rules import (
     LEFT_TURN_RADIUS_M,

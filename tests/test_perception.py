@@ -16,8 +16,8 @@ import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's lo
 from hydra import compose, initialize
 from torchrl.envs.utils import check_env_specs
 
-from cirl_trl.benchmark.suite import CONDITIONS
 from cirl_trl.config import check_config
+from cirl_trl.envs.conditions import CONDITIONS
 from cirl_trl.envs.raster import CLASS_COLOURS, SemanticClass
 from cirl_trl.envs.torchrl_env import make_town_env
 from cirl_trl.envs.town_env import TownEnv

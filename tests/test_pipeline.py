@@ -13,9 +13,9 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from PIL import Image
 
-from cirl_trl.benchmark.infractions import INFRACTION_KINDS
 from cirl_trl.benchmark.report import ordering_findings
 from cirl_trl.benchmark.tables import ablation_tables
+from cirl_trl.evaluation.infractions import INFRACTION_KINDS
 from cirl_trl.pipeline import ABLATIONS, Stage, StageError, ablation_stages, run_stage
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,8 +1,7 @@
-"""The CoRL2017 benchmark on TownBench: closed-loop episodes, success rates and tables."""
+"""The CoRL2017 benchmark on TownBench: the suite's success rates, its tables and report, and
+the policies a scoring names (``policy=...``). It drives its episodes through ``evaluation``."""
 
-from cirl_trl.benchmark.episodes import autopilot_policy, run_episodes
-from cirl_trl.benchmark.suite import ALL_CONDITIONS, CONDITIONS, EXTRA_CONDITIONS, evaluate
+from cirl_trl.benchmark.suite import evaluate
 from cirl_trl.benchmark.tables import results_markdown
 
-__all__ = ["ALL_CONDITIONS", "CONDITIONS", "EXTRA_CONDITIONS", "autopilot_policy", "evaluate",
-           "results_markdown", "run_episodes"]
+__all__ = ["evaluate", "results_markdown"]

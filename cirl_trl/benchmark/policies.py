@@ -16,9 +16,9 @@ import torch
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Transform
 
-from cirl_trl.benchmark.episodes import autopilot_policy
 from cirl_trl.benchmark.shipped import shipped_checkpoint, shipped_manifest
 from cirl_trl.errors import CheckpointError
+from cirl_trl.evaluation.episodes import autopilot_policy
 from cirl_trl.models import make_actor, with_control
 from cirl_trl.models.checkpoint import load_actor, preprocess_transforms
 from cirl_trl.modular.policy import ModularPolicy

@@ -17,7 +17,6 @@ matplotlib.use("Agg")  # files only, no display
 import matplotlib.pyplot as plt
 
 from cirl_trl.benchmark.paper import TABLE1, TASK_TITLES
-from cirl_trl.benchmark.suite import CONDITIONS
 from cirl_trl.benchmark.tables import (
     COMPLETION_NOTE,
     TABLE3_CONDITIONS,
@@ -33,6 +32,7 @@ from cirl_trl.benchmark.tables import (
     table3,
     table4,
 )
+from cirl_trl.envs.conditions import CONDITIONS
 
 
 def plot_success_bars(results: Results, out: str | Path) -> Path:

@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from cirl_trl.benchmark.infractions import INFRACTION_KINDS
 from cirl_trl.benchmark.paper import (
     ABLATIONS,
     REWARD_SCALE,
@@ -14,7 +13,8 @@ from cirl_trl.benchmark.paper import (
     TABLE4,
     TASK_TITLES,
 )
-from cirl_trl.benchmark.suite import ALL_CONDITIONS, CONDITIONS
+from cirl_trl.envs.conditions import ALL_CONDITIONS, CONDITIONS
+from cirl_trl.evaluation.infractions import INFRACTION_KINDS
 
 Results = Mapping[str, Mapping[str, Mapping[str, Mapping[str, Any]]]]
 """``{method: {condition: {task: cell}}}``, the layout of ``results.json``."""

@@ -25,9 +25,9 @@ import torch.nn.functional as F
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from cirl_trl.benchmark.suite import CONDITIONS
 from cirl_trl.checkpoints import read_checkpoint
 from cirl_trl.config import resolve_device
+from cirl_trl.envs.conditions import CONDITIONS
 from cirl_trl.errors import CheckpointError
 from cirl_trl.guards import FiniteGuard, gradient_norm
 from cirl_trl.imitation.augment import photometric_augment

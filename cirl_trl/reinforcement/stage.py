@@ -25,12 +25,12 @@ from torchrl.record import VideoRecorder
 from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
-from cirl_trl.benchmark.episodes import EPISODE_MEANS, episode_steps, run_episodes
-from cirl_trl.benchmark.infractions import INFRACTION_KINDS
 from cirl_trl.checkpoints import save_checkpoint
 from cirl_trl.config import check_group, resolve_device
 from cirl_trl.envs.torchrl_env import TownBatchEnv, is_town, plain_config
 from cirl_trl.errors import ConfigError
+from cirl_trl.evaluation.episodes import EPISODE_MEANS, episode_steps, run_episodes
+from cirl_trl.evaluation.infractions import INFRACTION_KINDS
 from cirl_trl.files import atomic_write_text
 from cirl_trl.models import with_control
 from cirl_trl.models.checkpoint import describe_transform

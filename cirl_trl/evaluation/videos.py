@@ -13,10 +13,10 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Transform
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-from cirl_trl.benchmark.episodes import episode_steps, make_episode_env
-from cirl_trl.benchmark.suite import ALL_CONDITIONS
+from cirl_trl.envs.conditions import ALL_CONDITIONS
 from cirl_trl.envs.overview import GIF_MAX_FRAME_S, render_frame, write_gif
 from cirl_trl.envs.town_env import POLICY_HZ
+from cirl_trl.evaluation.episodes import episode_steps, make_episode_env
 
 MAX_FRAME_EVERY = int(GIF_MAX_FRAME_S * POLICY_HZ)
 """The most steps one video frame can stand for: a GIF frame lasts at most 655.35 s."""

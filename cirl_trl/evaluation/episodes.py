@@ -28,15 +28,15 @@ from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from tqdm import tqdm
 
-from cirl_trl.benchmark.infractions import (
+from cirl_trl.envs.torchrl_env import TownBatchEnv
+from cirl_trl.envs.town_env import POLICY_HZ
+from cirl_trl.errors import ConfigError
+from cirl_trl.evaluation.infractions import (
     INFRACTION_RULES,
     count_infractions,
     driving_score,
     route_completion,
 )
-from cirl_trl.envs.torchrl_env import TownBatchEnv
-from cirl_trl.envs.town_env import POLICY_HZ
-from cirl_trl.errors import ConfigError
 from cirl_trl.expert.env import ExpertTownEnv
 from cirl_trl.models.branched import ACTION_DIM
 
