@@ -11,11 +11,13 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
+from cirl_trl.checkpoints import save_checkpoint
 from cirl_trl.data import load_demos
 from cirl_trl.data.collect import collect_demos
 from cirl_trl.errors import CheckpointError, DatasetError
 from cirl_trl.imitation import train_imitation
 from cirl_trl.imitation.train import _preprocess, batch_sampler
+from cirl_trl.models import build_actor
 from cirl_trl.models.checkpoint import load_actor
 
 IL = OmegaConf.to_container(OmegaConf.load("conf/il/default.yaml"))
@@ -145,6 +147,17 @@ def test_checkpoint_of_another_architecture_is_refused(demos, tmp_path):
         train_imitation(demos, tmp_path / "run", other, _transforms(), _il(steps=20),
                         progress=False)
     assert last.read_bytes() == before  # nothing on disk was overwritten
+
+
+def test_a_checkpoint_from_before_the_initial_brake_setting_loads_into_todays_model(tmp_path):
+    # the shipped il.pt has no initial_brake_bias; it sets fresh weights, not the architecture
+    net = build_actor(SMALL)
+    config = {k: v for k, v in net.config.items() if k != "initial_brake_bias"}
+    path = save_checkpoint(tmp_path / "old.pt", {"model_config": config,
+                                                 "state_dict": net.state_dict()})
+    for bias in (-3.0, 0.0):
+        loaded, _ = load_actor(path, {**SMALL, "initial_brake_bias": bias})
+        torch.testing.assert_close(loaded.branches[0][-1].bias, net.branches[0][-1].bias)
 
 
 def test_damaged_checkpoint_is_refused(tmp_path):

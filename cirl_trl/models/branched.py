@@ -29,6 +29,9 @@ INITIAL_BRAKE_BIAS = -3.0
 demonstrations' mean brake (0.025). At sigmoid(0) = 0.5 a fresh actor brakes 4 m/s^2
 against its throttle's 2 m/s^2: the RL baseline's car never moved, and a short imitation
 run (CIL weights the brake's loss 0.05) still braked 0.29 after 300 steps and stood."""
+INIT_ONLY_KEYS = ("initial_brake_bias",)
+"""``BranchedActorNet.config`` entries that set a fresh net's weights, not its architecture:
+a checkpoint written without them, or with other values, loads into any config."""
 
 
 def _is_int(value: Any) -> bool:

@@ -16,7 +16,7 @@ from torchrl.envs import ToTensorImage, Transform
 
 from cirl_trl.checkpoints import read_checkpoint
 from cirl_trl.errors import CheckpointError
-from cirl_trl.models.branched import BranchedActorNet, build_actor
+from cirl_trl.models.branched import INIT_ONLY_KEYS, BranchedActorNet, build_actor
 from cirl_trl.transforms import CropResize
 
 
@@ -32,7 +32,7 @@ def load_actor(path: str | Path, model_config: Mapping[str, Any] | None = None
     if model_config is not None:
         wanted = {k: v for k, v in dict(model_config).items() if k != "_target_"}
         wanted = build_actor(wanted).config
-        for key in sorted(set(stored) | set(wanted)):
+        for key in sorted((set(stored) | set(wanted)) - set(INIT_ONLY_KEYS)):
             if stored.get(key) != wanted.get(key):
                 raise CheckpointError(
                     f"{path} holds another architecture: {key}={stored.get(key)!r} in the "
