@@ -1,5 +1,6 @@
 """The networks of CIRL: the branched actor (controllable imitation network), and the
-rules CIL's agent drives its controls through."""
+rules CIL's agent drives its controls through. ``models.checkpoint`` rebuilds an actor and
+its image preprocessing from a checkpoint file."""
 
 from cirl_trl.models.branched import (
     ACTION_DIM,

@@ -1,4 +1,7 @@
-"""TorchRL transforms that turn the town env's output into CIRL's inputs and reward."""
+"""TorchRL transforms that turn the town env's output into CIRL's inputs and reward.
+
+They read only the envs; the RL stage's frozen encoder, which runs the actor's network, is
+``reinforcement.encoder``."""
 
 from cirl_trl.transforms.command import CommandOneHot
 from cirl_trl.transforms.image import CropResize
