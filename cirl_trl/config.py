@@ -281,6 +281,9 @@ class RLSchema:
     warmup_frames: int = key(COUNT)
     critic_warmup_frames: int = key(COUNT)
     anchor_weight: float = key(COUNT)
+    anchor_action_weights: list[float] = key(Allowed(
+        lambda v: len(v) == 3 and all(_number(x) and x >= 0 for x in v),
+        "3 numbers >= 0 (steer, throttle, brake)"))
     updates_per_frame: float = key(Allowed(lambda v: _number(v) and 0 < v <= 64, "in (0, 64]"))
     encoder: str = key(one_of(("frozen", "finetune")))
     control: str = key(one_of(CONTROLS))

@@ -500,3 +500,19 @@ def test_the_rl_stage_collects_and_evaluates_as_the_agent_scoring_drives(tmp_pat
         assert bool((brake == 0).all()) and speed_kmh > 3.0
     else:
         assert bool((brake > 0).all()) and speed_kmh < 0.1
+
+
+def test_the_anchor_pulls_only_on_the_actions_it_is_weighted_for(tmp_path):
+    from cirl_trl.reinforcement.train import ImitationAnchor
+
+    il_path, _ = _il_checkpoint(tmp_path)
+    nets = town_networks(SMALL, "il", "frozen", [64], il_path)
+    anchors = {w: ImitationAnchor(nets.actor, 1.0, w) for w in ((1, 0, 1), (0, 1, 0))}
+    with torch.no_grad():  # the actor's throttle moves away from the imitation actor's
+        for branch in nets.net.branches:
+            branch[-1].bias[1] += 2.0
+    sample = TensorDict({"features": torch.randn(32, nets.net.feature_dim),
+                         "command": torch.arange(32) % 4}, [32])
+    q = torch.ones(32, 1)
+    assert float(anchors[(1, 0, 1)].loss(sample, q)) == 0.0
+    assert float(anchors[(0, 1, 0)].loss(sample, q)) > 0.01

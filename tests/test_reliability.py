@@ -64,6 +64,9 @@ BAD_VALUES = [
     ("train_rl", "rl.actor_optimizer.lr=-1e-3", r"rl\.actor_optimizer\.lr=-0\.001: must be > 0"),
     ("train_rl", "rl.encoder=half", r"rl\.encoder='half': must be one of frozen, finetune"),
     ("train_rl", "rl.control=pid", r"rl\.control='pid': must be one of cil, raw"),
+    ("train_rl", "rl.anchor_action_weights=[1,0]",
+     r"rl\.anchor_action_weights=\[1\.0, 0\.0\]: must be 3 numbers >= 0 \(steer, throttle, "
+     r"brake\)"),
     ("train_rl", "rl.lr_decay=cosine", r"rl\.lr_decay='cosine': must be one of linear, none"),
     ("train_rl", "rl.nonfinite=ignore", r"rl\.nonfinite='ignore': must be one of stop, skip"),
     ("train_rl", "rl.eval.poses=[3,25]", r"rl\.eval\.poses=\[3, 25\]: .*in \[0, 24\]"),

@@ -21,7 +21,7 @@ import logging
 import math
 import shutil
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -139,7 +139,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     guard = FiniteGuard(rl["nonfinite"], "ddpg update")
     loss = instantiate(cfg.rl.loss, actor_network=nets.actor, value_network=nets.critic)
     # copied before a resume loads the trained weights: it holds the imitation actor
-    anchor = _imitation_anchor(nets, cfg.init, rl["anchor_weight"])
+    anchor = _imitation_anchor(nets, cfg.init, rl["anchor_weight"], rl["anchor_action_weights"])
     updater = instantiate(cfg.rl.target_net_updater, loss_module=loss)()
     actor_opt = instantiate(cfg.rl.actor_optimizer)(
         list(loss.actor_network_params.flatten_keys().values()))
@@ -262,12 +262,15 @@ class ImitationAnchor:
     the squared distance between the actor's action and the imitation actor's on the
     sampled observations, added to DDPG's actor loss -Q (TD3+BC's normalisation, so the
     weight means the same whatever the reward's scale; TD3+BC's alpha 2.5 is weight 0.4).
+    ``action_weights`` scale each action's part of the distance (steer, throttle, brake).
     """
 
-    def __init__(self, actor: TensorDictModuleBase, weight: float) -> None:
+    def __init__(self, actor: TensorDictModuleBase, weight: float,
+                 action_weights: Sequence[float] = (1.0, 1.0, 1.0)) -> None:
         self.actor = actor
         self.imitation = copy.deepcopy(actor).requires_grad_(False)
         self.weight = weight
+        self.action_weights = torch.tensor([float(w) for w in action_weights])
 
     def loss(self, sample: TensorDictBase, q: torch.Tensor) -> torch.Tensor:
         # shallow copies: each module writes its "action" into its own, not into the sample
@@ -275,13 +278,16 @@ class ImitationAnchor:
         with torch.no_grad():
             target = self.imitation(inputs.copy()).get("action")
         action = self.actor(inputs).get("action")
-        distance = ((action - target) ** 2).sum(-1).mean()
+        distance = ((action - target) ** 2 * self.action_weights.to(action)).sum(-1).mean()
         return self.weight * q.detach().abs().mean() * distance
 
 
-def _imitation_anchor(nets: DDPGNetworks, init: str, weight: float) -> ImitationAnchor | None:
+def _imitation_anchor(nets: DDPGNetworks, init: str, weight: float,
+                      action_weights: Sequence[float]) -> ImitationAnchor | None:
     # a scratch actor has no imitation start to be held near: the RL baseline runs without
-    return ImitationAnchor(nets.actor, weight) if weight > 0 and init == "il" else None
+    if weight > 0 and init == "il":
+        return ImitationAnchor(nets.actor, weight, action_weights)
+    return None
 
 
 def _gradient_norm(optimiser: torch.optim.Optimizer) -> torch.Tensor:

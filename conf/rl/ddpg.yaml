@@ -19,6 +19,7 @@ critic_warmup_frames: 20000   # collected before the actor's first update: until
 anchor_weight: 4.0            # the actor's loss also pulls it towards the imitation actor it
                               # started from (TD3+BC-style, x mean |Q|; init=il only; not in the
                               # paper: 0; EXPERIMENTS E8, E10)
+anchor_action_weights: [1.0, 1.0, 1.0]  # the anchor's pull on steer, throttle, brake (x anchor_weight)
 updates_per_frame: 0.25       # gradient updates per collected env frame (x batch 256: 64
                               # samples per frame; 300k frames -> 75k updates)
 encoder: frozen               # frozen: imitation encoder in the env pipeline | finetune: train all
