@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from _standing_actor import standing_checkpoint
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from tensordict import TensorDict
@@ -55,17 +56,8 @@ def test_bad_rules_and_controls_are_refused_by_name():
 
 
 def test_an_actor_that_stands_drives_off_through_the_rules(tmp_path):
-    # a net that outputs no throttle and no brake anywhere, and whose speed head says
-    # 30 km/h: the bare net stands for the whole episode, CIL's agent pulls away
-    net = build_actor(SMALL).eval()
-    with torch.no_grad():
-        for branch in net.branches:
-            branch[-1].weight.zero_()
-            branch[-1].bias.copy_(torch.tensor([0.0, -10.0, -10.0]))
-        net.speed_head[-1].weight.zero_()
-        net.speed_head[-1].bias.fill_(30.0 / net.speed_scale_kmh)
-    path = save_checkpoint(tmp_path / "best.pt", {"model_config": net.config,
-                                                  "state_dict": net.state_dict()})
+    # the bare net stands for the whole episode, CIL's agent pulls away
+    path = standing_checkpoint(tmp_path / "best.pt")
     config = ENV["base_env"]["config"]
     episode = {"task": "straight", "pose_index": 0, "weather": "ClearNoon"}
     transforms = [instantiate(ENV["transforms"][k]) for k in ("image", "crop")]

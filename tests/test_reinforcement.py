@@ -13,6 +13,7 @@ import pytest
 import torch
 import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
 from _kill import kill_when
+from _standing_actor import standing_checkpoint
 from hydra import compose, initialize
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
@@ -452,26 +453,12 @@ def test_a_fresh_actor_releases_its_brake_so_its_car_moves():
     assert float(rollout.get(("next", "speed")).max()) > 5.0  # km/h
 
 
-def _standing_il_checkpoint(tmp_path):
-    """An imitation actor that outputs no throttle and no brake, whose speed head says the
-    scene is one to drive in (30 km/h): it stands unless CIL's agent rules restart it."""
-    net = build_actor(SMALL).eval()
-    with torch.no_grad():
-        for branch in net.branches:
-            branch[-1].weight.zero_()
-            branch[-1].bias.copy_(torch.tensor([0.0, -10.0, -10.0]))
-        net.speed_head[-1].weight.zero_()
-        net.speed_head[-1].bias.fill_(30.0 / net.speed_scale_kmh)
-    return save_checkpoint(tmp_path / "standing.pt", {"model_config": net.config,
-                                                      "state_dict": net.state_dict()})
-
-
 def test_the_frozen_encoder_gives_cil_rules_the_speed_head_and_they_restart_the_car(tmp_path):
     from tensordict.nn import TensorDictSequential
 
     from cirl_trl.models import CILControl
 
-    nets = town_networks(SMALL, "il", "frozen", [64], _standing_il_checkpoint(tmp_path))
+    nets = town_networks(SMALL, "il", "frozen", [64], standing_checkpoint(tmp_path / "standing.pt"))
     env = make_training_env(ENV, {"num_envs": 2, "variations": [{"task": "straight"}]},
                             [nets.encoder])
     speeds = {}
@@ -487,8 +474,8 @@ def test_the_frozen_encoder_gives_cil_rules_the_speed_head_and_they_restart_the_
 
 @pytest.mark.parametrize("control", ["raw", "cil"])
 def test_the_rl_stage_collects_and_evaluates_as_the_agent_scoring_drives(tmp_path, control):
-    cfg = _cfg(*TINY_TOWN, "init=il", f"il_checkpoint={_standing_il_checkpoint(tmp_path)}",
-               f"rl.control={control}")
+    standing = standing_checkpoint(tmp_path / "standing.pt")
+    cfg = _cfg(*TINY_TOWN, "init=il", f"il_checkpoint={standing}", f"rl.control={control}")
     train_ddpg(cfg, tmp_path / "run", progress=False)
     (dump,) = (tmp_path / "run").glob("checkpoints/replay_*")
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(4000))
