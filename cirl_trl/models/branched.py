@@ -212,14 +212,17 @@ class BranchedActorNet(nn.Module):
             image: (..., C, H, W) float in [0, 1].
             speed: (..., 1) or (...) [km/h].
         """
-        return self.encode(image, speed)[0]
+        lead, _, joint = self._trunk(image, speed)
+        return joint.reshape(*lead, self.feature_dim)
 
     def encode(self, image: torch.Tensor, speed: torch.Tensor
                ) -> tuple[torch.Tensor, torch.Tensor]:
         """The joint features (..., feature_dim) and the predicted speed (..., 1) [km/h]."""
         lead, image_features, joint = self._trunk(image, speed)
-        predicted_speed_kmh = self.speed_head(image_features) * self.speed_scale_kmh
-        return joint.reshape(*lead, self.feature_dim), predicted_speed_kmh.reshape(*lead, 1)
+        return joint.reshape(*lead, self.feature_dim), self._speed(image_features, lead)
+
+    def _speed(self, image_features: torch.Tensor, lead: torch.Size) -> torch.Tensor:
+        return (self.speed_head(image_features) * self.speed_scale_kmh).reshape(*lead, 1)
 
     def forward(self, image: torch.Tensor, speed: torch.Tensor, command: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -234,11 +237,11 @@ class BranchedActorNet(nn.Module):
             action: (..., 3) steer in [-1, 1], throttle in [0, 1], brake in [0, 1].
             predicted_speed_kmh: (..., 1) [km/h], from the image features only.
         """
-        features, predicted_speed_kmh = self.encode(image, speed)
-        lead = features.shape[:-1]
-        flat = features.reshape(-1, self.feature_dim)
-        action = self.branches(flat, _flat_per_sample("command", command, lead))
-        return action.reshape(*lead, ACTION_DIM), predicted_speed_kmh
+        # the branches before the speed head: in training mode their dropout masks are
+        # drawn in this order
+        lead, image_features, joint = self._trunk(image, speed)
+        action = self.branches(joint, _flat_per_sample("command", command, lead))
+        return action.reshape(*lead, ACTION_DIM), self._speed(image_features, lead)
 
 
 class CommandBranches(nn.ModuleList):
