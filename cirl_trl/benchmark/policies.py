@@ -19,14 +19,11 @@ from torchrl.envs import Transform
 from cirl_trl.benchmark.shipped import shipped_checkpoint, shipped_manifest
 from cirl_trl.errors import CheckpointError
 from cirl_trl.evaluation.episodes import autopilot_policy
-from cirl_trl.models import make_actor, with_control
+from cirl_trl.models import make_actor, method_control, with_control
 from cirl_trl.models.checkpoint import load_actor, preprocess_transforms
 from cirl_trl.modular.policy import ModularPolicy
 from cirl_trl.modular.segmentation import PERCEPTION_KIND, load_perception
 
-IMITATION_SPEED_HEAD = ("il", "cirl")
-"""Methods whose actors carry an imitation-trained speed head, so ``control=cil`` applies;
-the RL baselines from scratch (``rl_scratch``, ``rl_a3c``) always drive raw."""
 NAMED_POLICIES = ("autopilot", "mp_oracle")
 """Policies named by a word; so are the shipped ones; any other ``policy=`` value is a
 checkpoint file."""
@@ -103,7 +100,5 @@ def load_policy(spec: str | Path, env_config: Mapping[str, Any],
     transforms = preprocess_transforms(payload)
     # imitation checkpoints are "il"; the RL stages' actor.pt say which row they are
     method = payload.get("method", "il")
-    if method not in IMITATION_SPEED_HEAD:
-        control = "raw"  # a speed head no stage trained: CIL's rules would read noise
-    return LoadedPolicy(with_control(make_actor(net), control), method,
+    return LoadedPolicy(with_control(make_actor(net), method_control(method, control)), method,
                         transforms if transforms is not None else list(fallback_transforms or []))

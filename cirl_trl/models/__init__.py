@@ -10,7 +10,26 @@ from cirl_trl.models.branched import (
     build_actor,
     make_actor,
 )
-from cirl_trl.models.control import CIL_RULES, CONTROLS, CILControl, with_control
+from cirl_trl.models.control import (
+    CIL_RULES,
+    CONTROLS,
+    IMITATION_SPEED_HEAD,
+    CILControl,
+    method_control,
+    with_control,
+)
 
-__all__ = ["ACTION_DIM", "CIL_RULES", "CONTROLS", "BranchedActorNet", "CILControl",
-           "CommandBranches", "FeatureEncoder", "build_actor", "make_actor", "with_control"]
+__all__ = [
+    "ACTION_DIM",
+    "CIL_RULES",
+    "CONTROLS",
+    "IMITATION_SPEED_HEAD",
+    "BranchedActorNet",
+    "CILControl",
+    "CommandBranches",
+    "FeatureEncoder",
+    "build_actor",
+    "make_actor",
+    "method_control",
+    "with_control",
+]

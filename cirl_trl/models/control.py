@@ -31,6 +31,9 @@ CIL_RULES: dict[str, float] = {
 }
 """The released CIL agent's numbers (in m/s there, in km/h here)."""
 _SPEED_NORM_KMH = 90.0  # CIL's speed normalisation: 25 m/s
+IMITATION_SPEED_HEAD = ("il", "cirl")
+"""Methods whose actors carry an imitation-trained speed head, which CIL's rules read; the
+RL baselines from scratch (``rl_scratch``, ``rl_a3c``) always drive raw."""
 
 
 def _rules(rules: Mapping[str, Any]) -> dict[str, float]:
@@ -80,6 +83,14 @@ class CILControl(TensorDictModuleBase):
         throttle = torch.where((speed > r["speed_limit_kmh"]) & (brake == 0), zero, throttle)
         tensordict.set(self.action_key, torch.stack([steer, throttle.clamp(0.0, 1.0), brake], -1))
         return tensordict
+
+
+def method_control(method: str, control: str) -> str:
+    """The control a ``method``'s actor drives with when ``control`` is asked for: raw for
+    a speed head no stage trained (CIL's rules would read noise)."""
+    if control not in CONTROLS:
+        raise ValueError(f"control={control!r}: choose one of {list(CONTROLS)}")
+    return control if method in IMITATION_SPEED_HEAD else "raw"
 
 
 def with_control(actor: TensorDictModuleBase, control: str) -> TensorDictModuleBase:

@@ -39,7 +39,7 @@ from cirl_trl.envs.torchrl_env import is_town
 from cirl_trl.files import atomic_path
 from cirl_trl.guards import FiniteActions, FiniteGuard, gradient_norm
 from cirl_trl.loggers import make_logger
-from cirl_trl.models import CILControl
+from cirl_trl.models import CILControl, method_control
 from cirl_trl.reinforcement.collectors import make_collector
 from cirl_trl.reinforcement.envs import make_parallel_env, make_training_env, probe_specs
 from cirl_trl.reinforcement.exploration import ou_exploration
@@ -133,7 +133,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     finite_actions = FiniteActions()
     # the agent scoring drives (CIL's rules on the actor's controls) also collects; a
     # scratch actor's speed head is never trained, so it drives bare
-    control = rl["control"] if cfg.init == "il" and is_town(env_cfg) else "raw"
+    control = method_control(method, rl["control"]) if is_town(env_cfg) else "raw"
     rules = [CILControl()] if control == "cil" else []
     policy = TensorDictSequential(nets.actor, noise, *rules, finite_actions)
     guard = FiniteGuard(rl["nonfinite"], "ddpg update")
