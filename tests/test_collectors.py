@@ -13,7 +13,7 @@ from tensordict.nn import TensorDictModule
 
 from cirl_trl.errors import ConfigError
 from cirl_trl.reinforcement.collectors import make_collector
-from cirl_trl.reinforcement.envs import make_training_env, town_overrides
+from cirl_trl.reinforcement.envs import make_worker_env, town_overrides
 
 ENV = OmegaConf.to_container(OmegaConf.load("conf/env/town.yaml"), resolve=True)
 RAY = {**OmegaConf.to_container(OmegaConf.load("conf/collector/ray.yaml")), "cluster_cpus": 2}
@@ -30,8 +30,8 @@ def _throttle() -> TensorDictModule:
 
 
 def _make_env():
-    overrides = town_overrides(ENV, 2, ["ClearNoon"], ["straight"])
-    return functools.partial(make_training_env, ENV, overrides)
+    overrides = town_overrides(ENV, 2, ["ClearNoon"], ["straight"], 1)
+    return functools.partial(make_worker_env, ENV, overrides, [])
 
 
 @pytest.mark.slow

@@ -33,7 +33,7 @@ from cirl_trl.reinforcement import (
     town_networks,
     train_ddpg,
 )
-from cirl_trl.reinforcement.envs import make_training_env
+from cirl_trl.reinforcement.envs import make_parallel_env, make_training_env, town_overrides
 from cirl_trl.reinforcement.networks import check_continuous
 from cirl_trl.reinforcement.train import STATE_KIND
 
@@ -262,11 +262,10 @@ def test_a_run_writes_eval_json_a_checkpoint_that_reloads_and_resumes(tmp_path):
     steps = [b - a for (_, a), (_, b) in itertools.pairwise(lrs)]
     assert max(steps) == pytest.approx(min(steps), rel=1e-4)  # the same fall every batch
     # rebuilt from the file, a loss module holds exactly the saved tensors
-    from cirl_trl.reinforcement.envs import town_overrides
     from cirl_trl.reinforcement.train import _networks
 
     env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
-    nets, probe = _networks(cfg, env_cfg, town_overrides(env_cfg, 1, [], []))
+    nets, probe = _networks(cfg, env_cfg, town_overrides(env_cfg, 1, [], [], 1))
     probe.close()
     loss = instantiate(cfg.rl.loss, actor_network=nets.actor, value_network=nets.critic)
     loss.load_state_dict(state["loss"])
@@ -503,3 +502,30 @@ def test_the_anchor_pulls_only_on_the_actions_it_is_weighted_for(tmp_path):
     q = torch.ones(32, 1)
     assert float(anchors[(1, 0, 1)].loss(sample, q)) == 0.0
     assert float(anchors[(0, 1, 0)].loss(sample, q)) > 0.01
+
+
+WEATHERS4 = ["ClearNoon", "WetNoon", "HardRainNoon", "ClearSunset"]
+TASKS4 = ["straight", "one_turn", "navigation", "navigation_dynamic"]
+
+
+def test_the_towns_of_all_workers_together_drive_every_training_task_and_weather(caplog):
+    both = town_overrides(ENV, 8, WEATHERS4, TASKS4, 2)
+    conditions = [(v["task"], v["weather"]) for o in both for v in o["variations"]]
+    assert sorted(conditions) == sorted(itertools.product(TASKS4, WEATHERS4))
+    assert not caplog.records
+    # one worker of eight towns: every task, under the first two weathers, and the log says
+    (alone,) = town_overrides(ENV, 8, WEATHERS4, TASKS4, 1)
+    assert sorted({v["task"] for v in alone["variations"]}) == sorted(TASKS4)
+    assert "not trained on: straight/HardRainNoon" in caplog.text
+
+
+def test_each_worker_process_drives_its_own_share_of_the_conditions():
+    env = make_parallel_env(ENV, town_overrides(ENV, 2, ["ClearNoon", "WetNoon"],
+                                                ["straight", "navigation_dynamic"], 2), [])
+    try:
+        td = env.reset()
+    finally:
+        env.close()
+    drawn = set(zip(td["task_id"].reshape(-1).tolist(), td["weather_id"].reshape(-1).tolist(),
+                    strict=True))
+    assert len(drawn) == 4  # 2 tasks x 2 weathers over 2 workers x 2 towns

@@ -62,7 +62,7 @@ from cirl_trl.guards import FiniteActions, FiniteGuard
 from cirl_trl.loggers import make_logger
 from cirl_trl.models import BranchedActorNet, FeatureEncoder, build_actor, make_actor
 from cirl_trl.reinforcement.collectors import make_collector
-from cirl_trl.reinforcement.envs import make_parallel_env, make_training_env, probe_specs
+from cirl_trl.reinforcement.envs import make_parallel_env, make_worker_env, probe_specs
 from cirl_trl.reinforcement.networks import DDPGNetworks, check_continuous
 from cirl_trl.reinforcement.stage import (
     Evaluator,
@@ -195,14 +195,14 @@ def mlp_a2c_networks(model_config: Mapping[str, Any], a2c: Mapping[str, Any],
     return A2CNetworks(policy, value, clip, TensorDictSequential(policy, clip))
 
 
-def _networks(cfg: DictConfig, env_cfg: dict, overrides: dict, a2c: Mapping[str, Any]
+def _networks(cfg: DictConfig, env_cfg: dict, overrides: list[dict], a2c: Mapping[str, Any]
               ) -> A2CNetworks:
     model = OmegaConf.to_container(cfg.model, resolve=True)
     town = is_town(env_cfg)
     if town != ("image_shape" in model):
         raise ValueError("the town env needs a branched model (model=cil_small or cil_paper); "
                          "model=mlp is for env=gymnasium")
-    probe: EnvBase = probe_specs(env_cfg, overrides)
+    probe: EnvBase = probe_specs(env_cfg, overrides[0])
     check_continuous(probe.action_spec)
     spec = probe.action_spec_unbatched
     if len(a2c["init_std"]) != spec.shape[-1]:
@@ -274,8 +274,8 @@ def train_a2c(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> di
     if remaining > 0:
         collector = make_collector(
             cfg.get("collector") or {"backend": "local"},
-            functools.partial(make_training_env, env_cfg, overrides),
-            functools.partial(make_parallel_env, env_cfg, overrides, [], a2c["workers"]),
+            functools.partial(make_worker_env, env_cfg, overrides, []),
+            functools.partial(make_parallel_env, env_cfg, overrides, []),
             collecting, batch_frames, math.ceil(remaining / batch_frames) * batch_frames,
             device, a2c["seed"] + run.frames)
         bar = tqdm(total=total, initial=run.frames, unit="frame", desc=f"a2c ({METHOD})",

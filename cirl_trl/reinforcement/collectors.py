@@ -5,6 +5,7 @@ training env and a copy of the policy whose weights follow the learner's)."""
 
 from __future__ import annotations
 
+import functools
 import socket
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -31,14 +32,15 @@ def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
                           "ray://host:port") from None
 
 
-def make_collector(collector_cfg: Mapping[str, Any], make_env: Callable[[], EnvBase],
+def make_collector(collector_cfg: Mapping[str, Any], make_env: Callable[[int], EnvBase],
                    env: Callable[[], EnvBase], policy: TensorDictModuleBase,
                    frames_per_batch: int, total_frames: int, device: torch.device,
                    seed: int) -> Any:
     """A torchrl collector of ``frames_per_batch`` frames a batch, ``total_frames`` in all,
     its envs seeded from ``seed``; call ``update_policy_weights_()`` after each batch.
 
-    ``make_env`` builds one collector's env where it runs (it must pickle, for Ray);
+    ``make_env(i)`` builds remote collector ``i``'s env where it runs (it must pickle, for
+    Ray);
     ``env`` builds the local collector's (a ``ParallelEnv`` of workers, say).
     """
     backend = collector_cfg.get("backend", "local")
@@ -77,7 +79,8 @@ def make_collector(collector_cfg: Mapping[str, Any], make_env: Callable[[], EnvB
         remote["memory"] = int(collector_cfg["memory_gb"] * 1024**3)
     # the learner sends its weights after each batch (update_policy_weights_); torchrl sets
     # the weight sync up with the first batch, so nothing is sent before it
-    collector = RayCollector([make_env] * n, policy, frames_per_batch=frames_per_batch,
+    makers = [functools.partial(make_env, i) for i in range(n)]
+    collector = RayCollector(makers, policy, frames_per_batch=frames_per_batch,
                              total_frames=total_frames, num_collectors=n,
                              remote_configs=remote, sync=True, collector_class=Collector)
     collector.set_seed(seed)

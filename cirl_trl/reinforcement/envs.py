@@ -10,6 +10,7 @@ the workers to the learner. ``ParallelEnv`` runs one such env per worker process
 from __future__ import annotations
 
 import functools
+import logging
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -25,6 +26,8 @@ from torchrl.envs import (
 )
 
 from cirl_trl.envs.torchrl_env import is_town
+
+logger = logging.getLogger(__name__)
 
 
 def make_training_env(env_cfg: Mapping[str, Any], base_overrides: Mapping[str, Any],
@@ -46,24 +49,48 @@ def make_training_env(env_cfg: Mapping[str, Any], base_overrides: Mapping[str, A
     return TransformedEnv(base, Compose(*transforms, InitTracker(), *extra, *drop))
 
 
-def make_parallel_env(env_cfg: Mapping[str, Any], base_overrides: Mapping[str, Any],
-                      extra: Sequence[Transform], workers: int) -> EnvBase:
-    """``workers`` training envs, each in its own process (one is run in this process)."""
-    maker = functools.partial(make_training_env, dict(env_cfg), dict(base_overrides),
-                              list(extra))
-    return maker() if workers == 1 else ParallelEnv(workers, maker)
+def make_worker_env(env_cfg: Mapping[str, Any], worker_overrides: Sequence[Mapping[str, Any]],
+                    extra: Sequence[Transform], index: int) -> TransformedEnv:
+    """Collector ``index``'s training env: worker ``index``'s towns (``town_overrides``)."""
+    return make_training_env(env_cfg, worker_overrides[index % len(worker_overrides)], extra)
 
 
-def town_overrides(env_cfg: Mapping[str, Any], envs_per_worker: int,
-                   weathers: Sequence[str], tasks: Sequence[str]) -> dict[str, Any]:
-    """Base-env arguments of a town worker: its batch, cycling over weathers x tasks."""
+def make_parallel_env(env_cfg: Mapping[str, Any], worker_overrides: Sequence[Mapping[str, Any]],
+                      extra: Sequence[Transform]) -> EnvBase:
+    """One training env per entry of ``worker_overrides``, each in its own process (one is
+    run in this process)."""
+    if len(worker_overrides) == 1:
+        return make_training_env(env_cfg, worker_overrides[0], extra)
+    maker = functools.partial(make_training_env, dict(env_cfg), extra=list(extra))
+    return ParallelEnv(len(worker_overrides), maker,
+                       create_env_kwargs=[{"base_overrides": dict(o)} for o in worker_overrides])
+
+
+def town_overrides(env_cfg: Mapping[str, Any], envs_per_worker: int, weathers: Sequence[str],
+                   tasks: Sequence[str], workers: int) -> list[dict[str, Any]]:
+    """Base-env arguments of each of ``workers`` town workers (gym envs: none).
+
+    The towns of all workers, counted together, take the training conditions (weathers x
+    tasks) in turn, every task under one weather before the next weather, so a batch of
+    fewer towns than conditions still drives every task; a condition that no town gets is
+    named in the log.
+    """
     if not is_town(env_cfg):
-        return {}
-    variations = [{"weather": w, "task": t} for t in tasks for w in weathers]
+        return [{} for _ in range(workers)]
+    variations = [{"weather": w, "task": t} for w in weathers for t in tasks]
     if not variations:
         raise ValueError(f"weathers={list(weathers)} and tasks={list(tasks)} must both name "
                          f"at least one training condition")
-    return {"num_envs": envs_per_worker, "variations": variations}
+    towns = workers * envs_per_worker
+    if towns < len(variations):
+        left_out = [f"{v['task']}/{v['weather']}" for v in variations[towns:]]
+        logger.warning("%d towns (workers x envs_per_worker) drive %d of the %d training "
+                       "conditions; not trained on: %s", towns, towns, len(variations),
+                       ", ".join(left_out))
+    return [{"num_envs": envs_per_worker,
+             "variations": [variations[(w * envs_per_worker + k) % len(variations)]
+                            for k in range(envs_per_worker)]}
+            for w in range(workers)]
 
 
 def probe_specs(env_cfg: Mapping[str, Any], base_overrides: Mapping[str, Any],

@@ -46,18 +46,18 @@ HEADLINE_SCORES = ("eval/success_rate", "eval/mean_return")
 
 @dataclass
 class StageSetup:
-    """A stage's resolved settings (``cfg.<group>``), env config, town overrides (empty for a
-    gym env) and device."""
+    """A stage's resolved settings (``cfg.<group>``), env config, each worker's town
+    overrides (empty for a gym env; ``town_overrides``) and device."""
 
     settings: dict[str, Any]
     env_cfg: dict[str, Any]
-    overrides: dict[str, Any]
+    overrides: list[dict[str, Any]]
     device: torch.device
 
     @property
     def batch_frames(self) -> int:
         """Env frames per collected batch: every worker's towns, ``steps_per_batch`` each."""
-        towns = self.settings["envs_per_worker"] if self.overrides else 1
+        towns = self.settings["envs_per_worker"] if self.overrides[0] else 1
         return self.settings["workers"] * self.settings["steps_per_batch"] * towns
 
 
@@ -67,7 +67,8 @@ def setup_stage(cfg: DictConfig, group: str) -> StageSetup:
     check_group(settings, group, f"{group}.")
     env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
     overrides = town_overrides(env_cfg, settings["envs_per_worker"],
-                               list(cfg.get("weathers") or []), list(cfg.get("tasks") or []))
+                               list(cfg.get("weathers") or []), list(cfg.get("tasks") or []),
+                               settings["workers"])
     torch.manual_seed(settings["seed"])
     # An all-zero reward (a car that never moves) sends gradients, squared in Adam, below
     # float32's normal range; denormal arithmetic is several times slower on a CPU.

@@ -41,7 +41,7 @@ from cirl_trl.guards import FiniteActions, FiniteGuard, gradient_norm
 from cirl_trl.loggers import make_logger
 from cirl_trl.models import CILControl, method_control
 from cirl_trl.reinforcement.collectors import make_collector
-from cirl_trl.reinforcement.envs import make_parallel_env, make_training_env, probe_specs
+from cirl_trl.reinforcement.envs import make_parallel_env, make_worker_env, probe_specs
 from cirl_trl.reinforcement.exploration import ou_exploration
 from cirl_trl.reinforcement.networks import (
     DDPGNetworks,
@@ -78,7 +78,8 @@ def budget_frames(rl: Mapping[str, Any]) -> int:
     return round(rl["total_frames"] * rl["frames_factor"])
 
 
-def _networks(cfg: DictConfig, env_cfg: dict, overrides: dict) -> tuple[DDPGNetworks, EnvBase]:
+def _networks(cfg: DictConfig, env_cfg: dict, overrides: list[dict]
+              ) -> tuple[DDPGNetworks, EnvBase]:
     """The networks, and a probe env with the exact training pipeline (for its specs)."""
     model = OmegaConf.to_container(cfg.model, resolve=True)
     if is_town(env_cfg):
@@ -88,7 +89,7 @@ def _networks(cfg: DictConfig, env_cfg: dict, overrides: dict) -> tuple[DDPGNetw
         il_checkpoint = cfg.il_checkpoint and str(Path(cfg.il_checkpoint).expanduser())
         nets = town_networks(model, cfg.init, cfg.rl.encoder, list(cfg.rl.critic_cells),
                              il_checkpoint)
-        probe = probe_specs(env_cfg, overrides, [nets.encoder] if nets.encoder else [])
+        probe = probe_specs(env_cfg, overrides[0], [nets.encoder] if nets.encoder else [])
         check_continuous(probe.action_spec)
         return nets, probe
     if "image_shape" in model:
@@ -97,7 +98,7 @@ def _networks(cfg: DictConfig, env_cfg: dict, overrides: dict) -> tuple[DDPGNetw
     if cfg.init != "scratch":
         raise ValueError(f"init={cfg.init!r}: a gymnasium env has no imitation actor, use "
                          f"init=scratch")
-    probe = probe_specs(env_cfg, overrides)
+    probe = probe_specs(env_cfg, overrides[0])
     check_continuous(probe.action_spec)
     nets = mlp_networks(model, probe.observation_spec, probe.action_spec,
                         list(cfg.rl.critic_cells))
@@ -195,8 +196,8 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
         extra = [nets.encoder] if nets.encoder else []
         collector = make_collector(
             cfg.get("collector") or {"backend": "local"},
-            functools.partial(make_training_env, env_cfg, overrides, extra),
-            functools.partial(make_parallel_env, env_cfg, overrides, extra, rl["workers"]),
+            functools.partial(make_worker_env, env_cfg, overrides, extra),
+            functools.partial(make_parallel_env, env_cfg, overrides, extra),
             policy, batch_frames, math.ceil(remaining / batch_frames) * batch_frames, device,
             rl["seed"] + run.frames)
         bar = tqdm(total=total, initial=run.frames, unit="frame", desc=f"ddpg ({cfg.init})",
