@@ -19,10 +19,13 @@ import math
 import sys
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
 from typing import Any
 
 import torch
 from hydra.core.config_store import ConfigStore
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import HydraException
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -30,11 +33,14 @@ from cirl_trl.envs.conditions import ALL_CONDITIONS
 from cirl_trl.envs.pose_pairs import POSES_PER_TASK
 from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.torchrl_env import is_town
+from cirl_trl.envs.town_env import TownEnv
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHER_IDS
 from cirl_trl.errors import RECIPE_ERRORS, ConfigError
 from cirl_trl.evaluation.videos import MAX_FRAME_EVERY
+from cirl_trl.expert.drive import DRIVERS
 from cirl_trl.models import CONTROLS, build_actor
+from cirl_trl.models.branched import ACTION_DIM
 
 
 @dataclass(frozen=True)
@@ -89,6 +95,27 @@ def optional(allowed: Allowed) -> Allowed:
     return Allowed(lambda v: v is None or allowed.test(v), f"null or {allowed.text}")
 
 
+def per_dimension(allowed: Allowed) -> Allowed:
+    """One number ``allowed`` for every action dimension, or a list of them, one each."""
+    return Allowed(lambda v: allowed.test(v) or (isinstance(v, list) and each(allowed).test(v)),
+                   f"a number or a list of numbers (one per action dimension), each "
+                   f"{allowed.text}")
+
+
+def _parses(overrides: list) -> bool:
+    try:
+        OverridesParser.create().parse_overrides([str(o) for o in overrides])
+    except HydraException:
+        return False
+    return True
+
+
+OVERRIDES = Allowed(lambda v: isinstance(v, list) and _parses(v),
+                    "a list of Hydra overrides (key=value)")
+"""A stage's overrides, parsed as Hydra will parse them when the stage starts: a malformed
+one fails now, not hours into a pipeline (a key its recipe lacks fails at its stage)."""
+
+
 def key(allowed: Allowed | None = None) -> Any:
     """A schema field with no default (the YAML gives it) and the values it allows."""
     return field(default=MISSING, metadata={"allowed": allowed})
@@ -99,6 +126,7 @@ def group(schema: type) -> Any:
 
 
 POSITIVE = at_least(1)
+FINITE = Allowed(_number, "finite")
 COUNT = at_least(0)
 PROBABILITY = within(0.0, 1.0, high_open=True)
 POSE = within(0, POSES_PER_TASK - 1)
@@ -107,9 +135,13 @@ WEATHER_NAMES = tuple(WEATHER_IDS)
 
 # -- env ---------------------------------------------------------------------------------
 @dataclass
-class CameraSchema:
+class CameraSizeSchema:
     height_px: int = key(at_least(8))
     width_px: int = key(at_least(8))
+
+
+@dataclass
+class CameraSchema(CameraSizeSchema):
     m_per_px: float = key(within(0.05, 2.0))
     ego_row_fraction: float = key(Allowed(lambda v: _number(v) and 0 < v < 1, "in (0, 1)"))
 
@@ -273,6 +305,16 @@ class RLEvalSchema:
 
 
 @dataclass
+class ExplorationSchema:
+    """``rl.exploration``: the OU noise (``reinforcement.exploration.ou_exploration``)."""
+
+    mu: Any = key(per_dimension(FINITE))
+    sigma: Any = key(per_dimension(at_least(0)))
+    theta: float = key(Allowed(lambda v: _number(v) and 0 < v <= 1, "in (0, 1]"))
+    x0: Any = key(per_dimension(FINITE))
+
+
+@dataclass
 class RLSchema:
     """``rl``: the imitative DDPG stage (torchrl's nodes checked for the keys used here)."""
 
@@ -302,6 +344,7 @@ class RLSchema:
     replay_buffer: ReplayBufferSchema = group(ReplayBufferSchema)
     demo_replay: DemoReplaySchema = group(DemoReplaySchema)
     eval: RLEvalSchema = group(RLEvalSchema)
+    exploration: ExplorationSchema = group(ExplorationSchema)
 
 
 @dataclass
@@ -408,10 +451,91 @@ class FuzzSchema:
     weathers: list[str] = key(each_of(WEATHER_NAMES))
 
 
+@dataclass
+class DriveSchema:
+    """``conf/drive.yaml`` (its ``env`` is checked as every town env is)."""
+
+    driver: str = key(one_of(DRIVERS))
+    seed: int = key()
+    max_steps: int = key(POSITIVE)
+    frame_every: int = key(within(1, MAX_FRAME_EVERY))
+    video: str = key()
+
+
+@dataclass
+class BenchEnvSchema:
+    """``conf/bench_env.yaml``."""
+
+    camera: CameraSizeSchema = group(CameraSizeSchema)
+    stock_steps: int = key(POSITIVE)
+    town_steps: int = key(POSITIVE)
+    collector_frames: int = key(POSITIVE)
+    num_envs: int = key(POSITIVE)
+    seed: int = key()
+    output: str = key()
+
+
+@dataclass
+class RenderSheetsSchema:
+    """``conf/render_sheets.yaml`` (its ``weather_view`` is checked as a town's config)."""
+
+    out_dir: str = key()
+    seed: int = key()
+    warmup_steps: int = key(COUNT)
+
+
+@dataclass
+class PlotRLCurvesSchema:
+    """``conf/plot_rl_curves.yaml``."""
+
+    runs: dict[str, str] | None = key(Allowed(
+        lambda v: bool(v) and all(Path(p, "eval.json").is_file() for p in v.values()),
+        "{label: run directory, ...} of finished RL runs (each with its eval.json)"))
+    out: str = key()
+    title: str = key()
+
+
+# -- pipeline ----------------------------------------------------------------------------
+ABLATIONS = ("none", "steer_reward_off", "demo_replay", "more_steps", "reward_x10",
+             "reward_div10", "no_speed_reward", "no_offroad_collision_reward", "paper_settings")
+"""The paper's ablations (Tables 5 and 7), ``conf/ablation/<name>.yaml``; ``none``: CIRL;
+``paper_settings``: the paper's RL settings where the defaults deviate from them."""
+
+
+@dataclass
+class PresetSchema:
+    """``preset``: the pipeline's stage overrides (each stage checks its own config)."""
+
+    name: str = key()
+    note: str | None = key()
+    model: list[str] = key(OVERRIDES)
+    collect_demos: list[str] = key(OVERRIDES)
+    train_il: list[str] = key(OVERRIDES)
+    train_rl: list[str] = key(OVERRIDES)
+    train_a2c: list[str] = key(OVERRIDES)
+    train_perception: list[str] = key(OVERRIDES)
+    evaluate: list[str] = key(OVERRIDES)
+    extras: list[str] | None = key(optional(OVERRIDES))
+
+
+@dataclass
+class AblationsSchema:
+    """``conf/ablations.yaml``."""
+
+    names: list[str] = key(each_of(ABLATIONS))
+    il_checkpoint: str | None = key(Allowed(
+        bool, "the imitation checkpoint every ablation starts from (il_checkpoint=PATH)"))
+    demos: str = key()
+    train_rl: list[str] = key(OVERRIDES)
+    evaluate: list[str] = key(OVERRIDES)
+
+
 SCHEMAS: dict[str, type] = {
     "town": TownSchema, "crop": CropSchema, "collect_demos": CollectDemosSchema,
     "il": ILSchema, "rl": RLSchema, "a2c": A2CSchema, "evaluate": EvaluateSchema,
-    "fuzz_env": FuzzSchema, "train_perception": PerceptionSchema,
+    "fuzz_env": FuzzSchema, "train_perception": PerceptionSchema, "drive": DriveSchema,
+    "bench_env": BenchEnvSchema, "render_sheets": RenderSheetsSchema,
+    "plot_rl_curves": PlotRLCurvesSchema, "preset": PresetSchema, "ablations": AblationsSchema,
 }
 for _name, _schema in SCHEMAS.items():
     ConfigStore.instance().store(group="schema", name=_name, node=_schema)
@@ -439,8 +563,8 @@ def _check_ranges(node: DictConfig, schema: type, prefix: str) -> None:
             _check_ranges(value, nested, f"{prefix}{f.name}.")
             continue
         allowed = f.metadata.get("allowed")
-        if isinstance(value, ListConfig):
-            value = list(value)
+        if isinstance(value, (ListConfig, DictConfig)):
+            value = OmegaConf.to_container(value)
         if allowed is not None and not allowed.test(value):
             raise ConfigError(f"{prefix}{f.name}={value!r}: must be {allowed.text}")
 
@@ -511,7 +635,9 @@ def _check_collector(cfg: DictConfig) -> None:
 
 
 RECIPE_CHECKS = ("collect_demos", "train_il", "train_rl", "train_a2c", "evaluate", "fuzz_env",
-                 "train_perception")
+                 "train_perception", "drive", "bench_env", "render_sheets", "plot_rl_curves",
+                 "pipeline", "ablations")
+"""Every recipe in ``recipes/``, each one's config checked by ``check_config``."""
 
 
 DEVICE = Allowed(lambda v: isinstance(v, str) and (v in ("auto", "cpu", "cuda") or (
@@ -543,14 +669,29 @@ def _check_collection_towns(cfg: DictConfig) -> None:
                           f"{-(-pairs // cfg.collection.workers)}")
 
 
+def _check_action_dimensions(exploration: DictConfig) -> None:
+    """The town's OU noise: a list gives one number per action (steer, throttle, brake)."""
+    for name in ("mu", "sigma", "x0"):
+        value = exploration[name]
+        if isinstance(value, ListConfig) and len(value) != ACTION_DIM:
+            raise ConfigError(f"rl.exploration.{name}={list(value)!r}: must be a number or "
+                              f"{ACTION_DIM} numbers (steer, throttle, brake)")
+
+
 def check_config(cfg: DictConfig, recipe: str) -> None:
     """Check the composed config of ``recipe`` (``train_rl``, ``evaluate``, ...) before
     anything is built; raises ConfigError naming the key, its value and what is allowed."""
     town = is_town(cfg.get("env"))
-    if recipe in ("collect_demos", "evaluate", "fuzz_env", "train_perception"):
+    if recipe in ("collect_demos", "evaluate", "fuzz_env", "train_perception", "drive",
+                  "bench_env", "render_sheets", "plot_rl_curves", "ablations"):
         check_group(cfg, recipe, "")
         if recipe == "collect_demos":
             _check_collection_towns(cfg)
+        if recipe == "render_sheets":  # a town's config, TownEnv's defaults for the rest
+            check_group(OmegaConf.merge(TownEnv.default_config(), cfg.weather_view), "town",
+                        "weather_view.")
+    elif recipe == "pipeline":
+        check_group(cfg.preset, "preset", "preset.")
     elif recipe == "train_il":
         check_group(cfg.il, "il", "il.")
     elif recipe == "train_rl":
@@ -558,8 +699,13 @@ def check_config(cfg: DictConfig, recipe: str) -> None:
         _check_collector(cfg)
         if cfg.init not in ("il", "scratch"):
             raise ConfigError(f"init={cfg.init!r}: must be one of il, scratch")
+        if cfg.init == "il" and not cfg.il_checkpoint:
+            raise ConfigError(f"il_checkpoint={cfg.il_checkpoint!r}: init=il needs an imitation "
+                              "checkpoint (il_checkpoint=PATH, e.g. runs/train_il/<run>/"
+                              "checkpoints/best.pt); init=scratch needs none")
         if town:
             _check_lists(cfg)
+            _check_action_dimensions(cfg.rl.exploration)
     elif recipe == "train_a2c":
         check_group(cfg.a2c, "a2c", "a2c.")
         _check_collector(cfg)
@@ -585,8 +731,7 @@ def recipe(name: str) -> Callable[[Callable[[DictConfig], Any]], Callable[[DictC
         @functools.wraps(main)  # hydra unwraps it to find the recipe's file
         def run(cfg: DictConfig) -> Any:
             try:
-                if name in RECIPE_CHECKS:
-                    check_config(cfg, name)
+                check_config(cfg, name)
                 return main(cfg)
             except RECIPE_ERRORS as err:
                 sys.exit(f"{name}: {err}")

@@ -22,6 +22,7 @@ from typing import Any
 
 from cirl_trl.benchmark.report import write_report
 from cirl_trl.benchmark.tables import Results, ablation_tables, results_markdown
+from cirl_trl.config import ABLATIONS
 from cirl_trl.files import atomic_write_text
 from cirl_trl.reinforcement.curves import plot_learning_curves
 
@@ -182,12 +183,6 @@ def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: st
                           perception)
     print(f"[pipeline] written {report}")
     return report
-
-
-ABLATIONS = ("none", "steer_reward_off", "demo_replay", "more_steps", "reward_x10",
-             "reward_div10", "no_speed_reward", "no_offroad_collision_reward", "paper_settings")
-"""The paper's ablations (Tables 5 and 7), ``conf/ablation/<name>.yaml``; ``none``: CIRL;
-``paper_settings``: the paper's RL settings where the defaults deviate from them."""
 
 
 def ablation_stages(names: Sequence[str], run_dir: str | Path, il_checkpoint: str | Path,

@@ -27,8 +27,6 @@ from cirl_trl.pipeline import StageError, run_ablations
 @hydra.main(config_path="../conf", config_name="ablations", version_base="1.3")
 @recipe("ablations")
 def main(cfg: DictConfig) -> None:
-    if cfg.il_checkpoint is None:
-        sys.exit("il_checkpoint=... is required: the imitation actor every ablation starts from")
     run_dir = hydra.core.hydra_config.HydraConfig.get().runtime.output_dir
     command = shlex.join(["python", "recipes/ablations.py", *sys.argv[1:]])
     here = Path(__file__).parent

@@ -35,13 +35,6 @@ def test_drive_random_in_the_new_town(tmp_path):
     assert (tmp_path / "episode.gif").stat().st_size > 0
 
 
-def test_drive_rejects_an_unknown_driver(tmp_path):
-    result = subprocess.run([sys.executable, "recipes/drive.py", "driver=human",
-                             f"hydra.run.dir={tmp_path}"], cwd=ROOT, capture_output=True,
-                            text=True, timeout=300)
-    assert result.returncode != 0 and "unknown driver 'human'" in result.stderr
-
-
 def test_bench_env_prints_the_table_and_writes_json(tmp_path):
     out = _run("bench_env.py", "stock_steps=20", "town_steps=100", "collector_frames=400",
                "num_envs=2", f"hydra.run.dir={tmp_path}")

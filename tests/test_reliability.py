@@ -47,9 +47,14 @@ PENDULUM = ("env=gymnasium", "env.id=Pendulum-v1", "model=mlp", "init=scratch", 
             "rl.eval.every_frames=400", "rl.eval.episodes=1")
 
 
+GIVEN = {"train_rl": ("il_checkpoint=best.pt",), "ablations": ("il_checkpoint=best.pt",)}
+"""The keys a user must give a recipe (its shipped config leaves them null); the checks do
+not open the file."""
+
+
 def _compose(recipe: str, *overrides: str):
     with initialize(config_path="../conf", version_base="1.3"):
-        return compose(recipe, overrides=list(overrides))
+        return compose(recipe, overrides=[*GIVEN.get(recipe, ()), *overrides])
 
 
 # --- 1. config values -----------------------------------------------------------------------
@@ -124,21 +129,73 @@ def test_a_bad_value_is_named_with_what_is_allowed(recipe, override, message):
 
 
 @pytest.mark.parametrize("recipe", RECIPE_CHECKS)
-def test_the_shipped_configs_pass(recipe):
-    check_config(_compose(recipe), recipe)
+def test_the_shipped_configs_pass(recipe, tmp_path):
+    (tmp_path / "eval.json").write_text("{}")  # a finished RL run, for plot_rl_curves
+    runs = [f"runs={{cirl: {tmp_path}}}"] if recipe == "plot_rl_curves" else []
+    check_config(_compose(recipe, *runs), recipe)
+
+
+RECIPES = sorted(p.stem for p in (ROOT / "recipes").glob("*.py"))
+
+WRONG_VALUES = {  # recipe: (arguments, the start of its one line after "<recipe>: ")
+    "ablations": [
+        ((), "il_checkpoint=None: must be the imitation checkpoint every ablation starts"),
+        (("names=[fast]",), "names=['fast']: must be a non-empty list of none, steer_reward_off"),
+        (("il_checkpoint=best.pt", "train_rl=[rl.total_frames]"),
+         "train_rl=['rl.total_frames']: must be a list of Hydra overrides (key=value)")],
+    "bench_env": [(("camera.height_px=4",), "camera.height_px=4: must be >= 8"),
+                  (("num_envs=0",), "num_envs=0: must be >= 1")],
+    "collect_demos": [(("collection.workers=0",), "collection.workers=0: must be >= 1"),
+                      (("weathers=[Fog]",), "weathers=['Fog']: must be a non-empty list of ")],
+    "drive": [(("driver=human",), "driver='human': must be one of autopilot, random"),
+              (("frame_every=0",), "frame_every=0: must be in [1, 6553]")],
+    "evaluate": [(("poses=0",), "poses=0: must be in [1, 25]"),
+                 (("nocrash=maybe",), "nocrash='maybe': Value 'maybe' is not a valid bool")],
+    "fuzz_env": [(("towns=[town3]",), "towns=['town3']: must be a non-empty list of town1"),
+                 (("chunk_steps=0",), "chunk_steps=0: must be >= 1")],
+    "pipeline": [(("preset.train_il=[il.steps]",),
+                  "preset.train_il=['il.steps']: must be a list of Hydra overrides (key=value)"),
+                 (("preset=quick", "preset.extras=[videos]"),
+                  "preset.extras=['videos']: must be null or a list of Hydra overrides")],
+    "plot_rl_curves": [((), "runs=None: must be {label: run directory, ...} of finished RL"),
+                       (("runs={cirl: /nowhere}",), "runs={'cirl': '/nowhere'}: must be ")],
+    "render_sheets": [(("weather_view.town=town3",),
+                       "weather_view.town='town3': must be one of town1, town2"),
+                      (("warmup_steps=-1",), "warmup_steps=-1: must be >= 0")],
+    "train_a2c": [(("a2c.lr_decay=cosine",), "a2c.lr_decay='cosine': must be one of linear"),
+                  (("a2c.loss.critic_coeff=0",), "a2c.loss.critic_coeff=0.0: must be > 0.0")],
+    "train_il": [(("il.sampling=random",), "il.sampling='random': must be one of uniform"),
+                 (("il.batch_size=0",), "il.batch_size=0: must be >= 1"),
+                 (("data_path=/nowhere/demos",), "data set /nowhere/demos does not exist")],
+    "train_perception": [(("every_k=0",), "every_k=0: must be >= 1"),
+                         (("class_weight_power=3",),
+                          "class_weight_power=3.0: must be in [0.0, 2.0]")],
+    "train_rl": [((), "il_checkpoint=None: init=il needs an imitation checkpoint"),
+                 (("rl.exploration.sigma=-1",), "rl.exploration.sigma=-1: must be a number or "
+                  "a list of numbers (one per action dimension), each >= 0"),
+                 (("rl.loss.gamma=2",), "rl.loss.gamma=2.0: must be in [0.0, 1.0)")],
+}
+WALK = [(r, args, message) for r in RECIPES for args, message in WRONG_VALUES.get(r, [])]
+
+
+def test_every_recipe_is_checked_and_walked_with_wrong_values():
+    """A new recipe in recipes/ fails here until it is checked and given wrong values."""
+    assert sorted(RECIPE_CHECKS) == RECIPES
+    assert sorted(WRONG_VALUES) == RECIPES
+    assert all(len(cases) >= 2 for cases in WRONG_VALUES.values())
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("args, message", [
-    (["recipes/train_rl.py", "rl.loss.gamma=2"], "train_rl: rl.loss.gamma=2.0: must be in"),
-    (["recipes/train_il.py", "data_path=/nowhere/demos"],
-     "train_il: data set /nowhere/demos does not exist"),
-])
-def test_a_user_mistake_is_one_line_without_a_traceback(tmp_path, args, message):
-    result = subprocess.run([sys.executable, *args, f"hydra.run.dir={tmp_path}"], cwd=ROOT,
-                            capture_output=True, text=True, timeout=120)
+@pytest.mark.parametrize("recipe, args, message", WALK,
+                         ids=[f"{r}:{' '.join(a) or 'bare'}" for r, a, _ in WALK])
+def test_a_wrong_value_is_one_line_without_a_traceback(tmp_path, recipe, args, message):
+    result = subprocess.run([sys.executable, f"recipes/{recipe}.py", *args,
+                             f"hydra.run.dir={tmp_path}"], cwd=ROOT, capture_output=True,
+                            text=True, timeout=120)
+    lines = (result.stdout + result.stderr).strip().splitlines()
     assert result.returncode != 0
-    assert message in result.stderr and "Traceback" not in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr, result.stderr[-3000:]
+    assert len(lines) == 1 and lines[0].startswith(f"{recipe}: {message}"), lines
 
 
 # --- 2, 3. files: damaged, unsafe, a full disk --------------------------------------------------
