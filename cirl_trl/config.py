@@ -242,6 +242,7 @@ class ILSchema:
     steps: int = key(POSITIVE)
     batch_size: int = key(POSITIVE)
     sampling: str = key(one_of(("uniform", "command")))
+    brake_share: float | None = key(optional(PROBABILITY))
     lr: float = key(above(0.0))
     weight_decay: float = key(COUNT)
     lr_decay_steps: int = key(POSITIVE)

@@ -183,3 +183,20 @@ def test_command_sampling_skips_commands_without_frames_and_refuses_unknown_mode
     assert set(commands[index].tolist()) == {0, 3}
     with pytest.raises(ValueError, match=r"il.sampling='steer': must be one of uniform, command"):
         batch_sampler(commands, "steer")
+
+
+def test_brake_share_sets_how_much_of_each_commands_draws_is_braking():
+    commands = torch.tensor([0] * 900 + [2] * 100)
+    braking = torch.zeros(1000, dtype=torch.bool)
+    braking[:45] = True  # 5 % of Follow's frames
+    braking[900:902] = True  # 2 % of TurnLeft's
+    index = batch_sampler(commands, "command", braking, 0.25)(np.random.default_rng(0), 40000)
+    for command in (0, 2):
+        drawn = index[commands[index] == command]
+        assert len(drawn) == pytest.approx(20000, rel=0.03)
+        assert float(braking[drawn].double().mean()) == pytest.approx(0.25, abs=0.01)
+    as_they_come = batch_sampler(commands, "uniform")(np.random.default_rng(0), 40000)
+    assert float(braking[as_they_come].double().mean()) == pytest.approx(0.047, abs=0.005)
+    # a command with no braking frames draws from the others alone
+    never = batch_sampler(commands, "command", torch.zeros(1000, dtype=torch.bool), 0.5)
+    assert len(never(np.random.default_rng(1), 100)) == 100

@@ -63,23 +63,43 @@ def _preprocess(frames: TensorDictBase, index: torch.Tensor, transforms: Transfo
 SAMPLINGS = ("uniform", "command")
 
 
-def batch_sampler(commands: torch.Tensor, sampling: str
+def batch_sampler(commands: torch.Tensor, sampling: str, braking: torch.Tensor | None = None,
+                  brake_share: float | None = None
                   ) -> Callable[[np.random.Generator, int], torch.Tensor]:
     """Draws batches of positions into ``commands`` (the training frames' commands):
     ``uniform`` over the frames, or ``command``: each command equally likely, then a frame of
     it (turn commands are about a tenth of the driving; balanced, each branch sees a quarter
-    of every batch)."""
-    if sampling == "uniform":
-        return lambda rng, size: torch.as_tensor(rng.choice(len(commands), size))
-    if sampling != "command":
+    of every batch).
+
+    ``brake_share``: within each of those groups, this share of the draws is of frames where
+    the expert brakes (``braking``, a bool per frame), the rest of the others (the expert
+    brakes in about a tenth of the Nav. dynamic frames, mostly for the car ahead); ``None``:
+    as the frames come. A group without frames of one kind draws from the other."""
+    if sampling not in SAMPLINGS:
         raise ValueError(f"il.sampling={sampling!r}: must be one of {', '.join(SAMPLINGS)}")
-    groups = [torch.nonzero(commands == c).reshape(-1) for c in range(NUM_COMMANDS)]
+    if sampling == "uniform":
+        groups = [torch.arange(len(commands))]
+    else:
+        groups = [torch.nonzero(commands == c).reshape(-1) for c in range(NUM_COMMANDS)]
     groups = [g for g in groups if len(g)]
+    if brake_share is not None:
+        if braking is None:
+            raise ValueError("brake_share needs each frame's braking")
+        groups = [[part for part in (g[braking[g]], g[~braking[g]]) if len(part)]
+                  for g in groups]
+    else:
+        groups = [[g] for g in groups]
+
+    def pick(rng: np.random.Generator, group: list[torch.Tensor], size: int) -> torch.Tensor:
+        if len(group) == 1:
+            return group[0][torch.as_tensor(rng.integers(len(group[0]), size=size))]
+        n_brake = int(rng.binomial(size, brake_share))
+        return torch.cat([part[torch.as_tensor(rng.integers(len(part), size=n))]
+                          for part, n in zip(group, (n_brake, size - n_brake), strict=True)])
 
     def draw(rng: np.random.Generator, size: int) -> torch.Tensor:
         which = rng.integers(len(groups), size=size)
-        return torch.cat([groups[g][torch.as_tensor(rng.integers(len(groups[g]),
-                                                                 size=int((which == g).sum())))]
+        return torch.cat([pick(rng, groups[g], int((which == g).sum()))
                           for g in range(len(groups))])
     return draw
 
@@ -169,7 +189,9 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
     start_time, trained = time.perf_counter(), 0
     guard = FiniteGuard(il["nonfinite"], "imitation")
     net.train()
-    draw = batch_sampler(frames.get("command")[train_index].reshape(-1), il["sampling"])
+    expert_brake = frames.get("expert_action")[train_index][:, ACTIONS.index("brake")]
+    draw = batch_sampler(frames.get("command")[train_index].reshape(-1), il["sampling"],
+                         expert_brake > 0, il.get("brake_share"))
     while step < total:
         batch = _preprocess(frames, train_index[draw(rng, il["batch_size"])], preprocess)
         if il["augment"]["enabled"]:

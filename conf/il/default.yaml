@@ -2,6 +2,8 @@
 steps: 20000                # optimiser steps (6,000 under-trained: issue 15, EXPERIMENTS E2)
 batch_size: 120             # CIL: 120
 sampling: command           # command: each command equally likely (EXPERIMENTS E2) | uniform
+brake_share: null           # within each command, this share of a batch is frames where the
+                            # expert brakes (null: as they come, ~1 in 10; EXPERIMENTS E23)
 lr: 2.0e-4                  # Adam, CIL: 0.0002
 weight_decay: 0.0
 lr_decay_steps: 8000        # CIL halves the learning rate every 50,000 steps
