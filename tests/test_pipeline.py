@@ -34,6 +34,7 @@ EXPECTED_CHANGES = {
                                     "env.transforms.reward.enabled.collision": False},
     "paper_settings": {"rl.exploration.mu": [0.0, 0.15, 0.5], "rl.anchor_weight": 0.0,
                        "rl.critic_warmup_frames": 0, "rl.actor_optimizer.lr": 1e-5,
+                       "rl.total_frames": 300000,
                        "env.transforms.reward.turn_steer_dead_band": 0.0},
 }
 

@@ -1,5 +1,5 @@
 # The real result on a CPU: the recipes' own defaults (100k demonstration frames, 20,000
-# imitation steps, 0.3M RL frames for CIRL and for the scratch baseline), the full suite.
+# imitation steps, 0.1M RL frames for CIRL and for the scratch baseline), the full suite.
 name: default
 note: null
 model: []

@@ -10,7 +10,8 @@ defaults:
   - /storage@replay_buffer.storage: lazy_tensor
   - _self_
 
-total_frames: 300000          # env steps (the paper: 0.3M simulation steps, 12 h at 10 fps)
+total_frames: 100000          # env steps (the paper: 0.3M simulation steps, 12 h at 10 fps; here
+                              # 0.3M scored no better than 0.1M, EXPERIMENTS E25)
 frames_factor: 1.0            # the run drives total_frames x this (+ablation=more_steps: 5/3)
 warmup_frames: 2000           # collected before the first update
 critic_warmup_frames: 20000   # collected before the actor's first update: until then only the
@@ -21,7 +22,7 @@ anchor_weight: 4.0            # the actor's loss also pulls it towards the imita
                               # paper: 0; EXPERIMENTS E8, E10)
 anchor_action_weights: [1.0, 1.0, 1.0]  # the anchor's pull on steer, throttle, brake (x anchor_weight)
 updates_per_frame: 0.25       # gradient updates per collected env frame (x batch 256: 64
-                              # samples per frame; 300k frames -> 75k updates)
+                              # samples per frame; 100k frames -> 25k updates)
 encoder: frozen               # frozen: imitation encoder in the env pipeline | finetune: train all
 control: cil                  # init=il: the collector and the evaluations drive the actor through
                               # CIL's agent rules, as scoring does (models/control.py) | raw;
