@@ -57,8 +57,8 @@ class StageSetup:
     @property
     def batch_frames(self) -> int:
         """Env frames per collected batch: every worker's towns, ``steps_per_batch`` each."""
-        towns = self.settings["envs_per_worker"] if self.overrides[0] else 1
-        return self.settings["workers"] * self.settings["steps_per_batch"] * towns
+        towns = sum(o.get("num_envs", 1) for o in self.overrides)  # a gym env: one
+        return self.settings["steps_per_batch"] * towns
 
 
 def setup_stage(cfg: DictConfig, group: str) -> StageSetup:
