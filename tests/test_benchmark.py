@@ -207,12 +207,14 @@ def test_the_report_shows_route_completion_and_driving_score_beside_success(tmp_
 
 
 def test_results_scored_before_route_completion_render_with_those_cells_blank():
-    # the committed default results predate route completion and the driving score
-    results = json.loads((ROOT / "docs/results/default/results.json").read_text())
+    # results files written before route completion and the driving score lack both keys
+    old = {k: v for k, v in _cell(0.53).items() if k not in ("route_completion", "driving_score")}
+    results = {"mp": {"training": {"straight": old}},
+               "il": {"training": {"straight": _cell(0.95)}}}
     text = results_markdown(results)
-    assert "| Straight | 100 | 100 | 100 | 0 | 0 | 53 |" in text
+    assert "| Straight | 53 | 95 |" in text
     table = text.split("## Route completion / driving score (%)")[1].split("##")[0]
-    assert "| Straight | " + " | ".join([""] * 24) + " |" in table
+    assert "| Straight |  | 50 / 25 |" in table
 
 
 def test_an_episode_video_shows_the_camera_and_the_overview(tmp_path):
