@@ -489,7 +489,7 @@ def test_the_rl_stage_collects_and_evaluates_as_the_agent_scoring_drives(tmp_pat
 
 
 def test_the_anchor_pulls_only_on_the_actions_it_is_weighted_for(tmp_path):
-    from cirl_trl.reinforcement.train import ImitationAnchor
+    from cirl_trl.reinforcement.learner import ImitationAnchor
 
     il_path, _ = _il_checkpoint(tmp_path)
     nets = town_networks(SMALL, "il", "frozen", [64], il_path)
@@ -500,8 +500,9 @@ def test_the_anchor_pulls_only_on_the_actions_it_is_weighted_for(tmp_path):
     sample = TensorDict({"features": torch.randn(32, nets.net.feature_dim),
                          "command": torch.arange(32) % 4}, [32])
     q = torch.ones(32, 1)
-    assert float(anchors[(1, 0, 1)].loss(sample, q)) == 0.0
-    assert float(anchors[(0, 1, 0)].loss(sample, q)) > 0.01
+    action = nets.actor(sample.copy()).get("action")
+    assert float(anchors[(1, 0, 1)].loss(sample, action, q)) == 0.0
+    assert float(anchors[(0, 1, 0)].loss(sample, action, q)) > 0.01
 
 
 WEATHERS4 = ["ClearNoon", "WetNoon", "HardRainNoon", "ClearSunset"]
@@ -529,3 +530,31 @@ def test_each_worker_process_drives_its_own_share_of_the_conditions():
     drawn = set(zip(td["task_id"].reshape(-1).tolist(), td["weather_id"].reshape(-1).tolist(),
                     strict=True))
     assert len(drawn) == 4  # 2 tasks x 2 weathers over 2 workers x 2 towns
+
+
+def test_the_plain_pytorch_reference_computes_the_stages_losses():
+    # the bench compares the two rates; it is a fair comparison only if they do the same work
+    from cirl_trl.reinforcement.learner import DDPGLearner
+    from cirl_trl.reinforcement.throughput import PlainDDPG, random_transitions
+
+    cfg = _cfg("init=scratch")
+    nets = town_networks(SMALL, "scratch", "frozen", [64])
+    learner = DDPGLearner(cfg.rl, nets, 1000, torch.device("cpu"), imitation_start=True)
+    transitions = random_transitions(nets.net.feature_dim, 64)
+    plain = PlainDDPG(nets, learner, transitions, 64, cfg.rl.loss.gamma,
+                      cfg.rl.target_net_updater.tau)
+    with torch.no_grad():  # the actor moves off its imitation start, so the anchor pulls
+        for branch in nets.net.branches:
+            branch[-1].bias += 0.3
+        for branch in plain.actor:
+            branch[-1].bias += 0.3
+    index = torch.arange(64)
+    with learner.anchor.actions_with_gradients() as actions:  # as the learner computes it
+        stage = learner.loss(transitions.clone())
+    assert len(actions) == 1 and actions[0].shape == (64, 3)
+    anchor = learner.anchor.loss(transitions.clone(), actions[0], stage["pred_value"])
+    critic, actor, plain_anchor = plain.losses(index)
+    torch.testing.assert_close(critic, stage["loss_value"])
+    torch.testing.assert_close(actor, stage["loss_actor"])
+    torch.testing.assert_close(plain_anchor, anchor)
+    assert float(anchor) > 0

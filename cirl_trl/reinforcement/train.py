@@ -15,34 +15,32 @@ buffer, so a run killed at any moment and rerun in its directory goes on from th
 
 from __future__ import annotations
 
-import copy
 import functools
 import logging
 import math
 import shutil
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from tensordict.nn import TensorDictSequential
 from torchrl.envs import EnvBase
-from torchrl.objectives import DDPGLoss
 from tqdm import tqdm
 
 from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.envs.torchrl_env import is_town
 from cirl_trl.files import atomic_path
-from cirl_trl.guards import FiniteActions, FiniteGuard, gradient_norm
+from cirl_trl.guards import FiniteActions
 from cirl_trl.loggers import make_logger
 from cirl_trl.models import CILControl, method_control
 from cirl_trl.reinforcement.collectors import make_collector
 from cirl_trl.reinforcement.envs import make_parallel_env, make_worker_env, probe_specs
 from cirl_trl.reinforcement.exploration import ou_exploration
+from cirl_trl.reinforcement.learner import DDPGLearner
 from cirl_trl.reinforcement.networks import (
     DDPGNetworks,
     check_continuous,
@@ -62,7 +60,6 @@ from cirl_trl.reinforcement.stage import (
     check_resume,
     eval_transforms,
     finished_summary,
-    linear_to_zero,
     save_policy,
     setup_stage,
 )
@@ -132,27 +129,13 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     noise = ou_exploration(probe.action_spec_unbatched, total, **rl["exploration"])
     probe.close()
     finite_actions = FiniteActions()
+    # built before a resume loads the trained weights: its anchor holds the imitation actor
+    learner = DDPGLearner(cfg.rl, nets, total, device, imitation_start=cfg.init == "il")
     # the agent scoring drives (CIL's rules on the actor's controls) also collects; a
     # scratch actor's speed head is never trained, so it drives bare
     control = method_control(method, rl["control"]) if is_town(env_cfg) else "raw"
     rules = [CILControl()] if control == "cil" else []
     policy = TensorDictSequential(nets.actor, noise, *rules, finite_actions)
-    guard = FiniteGuard(rl["nonfinite"], "ddpg update")
-    loss = instantiate(cfg.rl.loss, actor_network=nets.actor, value_network=nets.critic)
-    # copied before a resume loads the trained weights: it holds the imitation actor
-    anchor = _imitation_anchor(nets, cfg.init, rl["anchor_weight"], rl["anchor_action_weights"])
-    updater = instantiate(cfg.rl.target_net_updater, loss_module=loss)()
-    actor_opt = instantiate(cfg.rl.actor_optimizer)(
-        list(loss.actor_network_params.flatten_keys().values()))
-    critic_opt = instantiate(cfg.rl.critic_optimizer)(
-        list(loss.value_network_params.flatten_keys().values()))
-    # each schedule steps with its optimiser: the actor's only once the critic warm-up is over
-    schedulers = []
-    for optimiser, start in ((actor_opt, max(rl["warmup_frames"], rl["critic_warmup_frames"])),
-                             (critic_opt, rl["warmup_frames"])):
-        steps = math.ceil(max(total - start, 1) * rl["updates_per_frame"])
-        decay = linear_to_zero(steps) if rl["lr_decay"] == "linear" else (lambda _: 1.0)
-        schedulers.append(torch.optim.lr_scheduler.LambdaLR(optimiser, decay))
 
     keys = _replay_keys(nets)
     demos = None
@@ -176,11 +159,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     if state_path.exists():
         state = read_checkpoint(state_path, STATE_KIND)
         check_resume(state, _resume_signature(cfg), state_path)
-        loss.load_state_dict(state["loss"])
-        actor_opt.load_state_dict(state["actor_optimizer"])
-        critic_opt.load_state_dict(state["critic_optimizer"])
-        for scheduler, saved in zip(schedulers, state["schedulers"], strict=True):
-            scheduler.load_state_dict(saved)
+        learner.load_state_dict(state)
         noise.load_state_dict(state["exploration"])
         run.restore(state)
         if state.get("replay"):
@@ -221,10 +200,9 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                     # updates are due for the frames collected after the warm-up only
                     fresh = run.frames - max(run.frames - n, rl["warmup_frames"])
                     owed += fresh * rl["updates_per_frame"]
-                    losses = _update(loss, buffer, actor_opt, critic_opt, schedulers, updater,
-                                     int(owed), run.frames - n >= rl["critic_warmup_frames"],
-                                     rl["demo_replay"], guard, run.updates, device,
-                                     anchor=anchor)
+                    losses = learner.update(buffer, int(owed),
+                                            run.frames - n >= rl["critic_warmup_frames"],
+                                            run.updates)
                     owed -= int(owed)
                     run.updated(int(losses.pop("updates")))
                     for key, value in losses.items():
@@ -234,7 +212,8 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                     metrics_logger.log_scalar(key, value, step=run.frames)
                 metrics_logger.log_scalar("train/exploration_rate", noise.eps.item(),
                                           step=run.frames)
-                metrics_logger.log_scalar("train/actor_lr", actor_opt.param_groups[0]["lr"],
+                metrics_logger.log_scalar("train/actor_lr",
+                                          learner.actor_opt.param_groups[0]["lr"],
                                           step=run.frames)
                 collector.update_policy_weights_()
                 bar.update(n)
@@ -243,8 +222,7 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
                     next_eval += every
                     replay = _save_replay(state_path.parent, buffer, run.frames) if rl[
                         "checkpoint_replay"] else None
-                    _save_state(state_path, loss, actor_opt, critic_opt, schedulers, noise,
-                                run, cfg, replay)
+                    _save_state(state_path, learner, noise, run, cfg, replay)
                     _drop_old_replays(state_path.parent, keep=replay)
                     save_policy(run_dir, nets, cfg, run.frames, method)
                     logger.info("checkpoint at %d frames: %s (replay: %s)", run.frames,
@@ -256,96 +234,6 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
             bar.close()
             collector.shutdown()
     return run.write_summary(run_dir, method, is_town(env_cfg))
-
-
-class ImitationAnchor:
-    """Keeps the actor near the imitation policy it started from: ``weight`` x mean |Q| x
-    the squared distance between the actor's action and the imitation actor's on the
-    sampled observations, added to DDPG's actor loss -Q (TD3+BC's normalisation, so the
-    weight means the same whatever the reward's scale; TD3+BC's alpha 2.5 is weight 0.4).
-    ``action_weights`` scale each action's part of the distance (steer, throttle, brake).
-    """
-
-    def __init__(self, actor: TensorDictModuleBase, weight: float,
-                 action_weights: Sequence[float] = (1.0, 1.0, 1.0)) -> None:
-        self.actor = actor
-        self.imitation = copy.deepcopy(actor).requires_grad_(False)
-        self.weight = weight
-        self.action_weights = torch.tensor([float(w) for w in action_weights])
-
-    def loss(self, sample: TensorDictBase, q: torch.Tensor) -> torch.Tensor:
-        # shallow copies: each module writes its "action" into its own, not into the sample
-        inputs = sample.select(*self.actor.in_keys)
-        with torch.no_grad():
-            target = self.imitation(inputs.copy()).get("action")
-        action = self.actor(inputs).get("action")
-        distance = ((action - target) ** 2 * self.action_weights.to(action)).sum(-1).mean()
-        return self.weight * q.detach().abs().mean() * distance
-
-
-def _imitation_anchor(nets: DDPGNetworks, init: str, weight: float,
-                      action_weights: Sequence[float]) -> ImitationAnchor | None:
-    # a scratch actor has no imitation start to be held near: the RL baseline runs without
-    if weight > 0 and init == "il":
-        return ImitationAnchor(nets.actor, weight, action_weights)
-    return None
-
-
-def _gradient_norm(optimiser: torch.optim.Optimizer) -> torch.Tensor:
-    return gradient_norm(p for g in optimiser.param_groups for p in g["params"])
-
-
-def _update(loss: DDPGLoss, buffer, actor_opt, critic_opt, schedulers, updater, count: int,
-            train_actor: bool, demo_replay: Mapping[str, Any], guard: FiniteGuard,
-            done: int, device: torch.device, anchor: ImitationAnchor | None = None
-            ) -> dict[str, float]:
-    """``count`` DDPG updates (the critic's only, without ``train_actor``); the losses of
-    the last one and the count. ``schedulers``: the actor's, then the critic's; ``done``:
-    the updates before these, for the guard's messages; ``anchor``: added to the actor's
-    loss."""
-    out: dict[str, float] = {"updates": count}
-    for i in range(count):
-        sample = buffer.sample().to(device)
-        losses = loss(sample)
-        # DDPGLoss detaches the critic inside the actor loss: one backward serves both
-        critic_opt.zero_grad()
-        actor_opt.zero_grad()
-        terms = {"loss_value": losses["loss_value"]}
-        if train_actor:
-            actor_loss = losses["loss_actor"]
-            if anchor is not None:
-                terms["loss_anchor"] = anchor.loss(sample, losses["pred_value"])
-                actor_loss = actor_loss + terms["loss_anchor"]
-            (losses["loss_value"] + actor_loss).backward()
-            terms.update(loss_actor=losses["loss_actor"],
-                         actor_gradient=_gradient_norm(actor_opt))
-        else:
-            losses["loss_value"].backward()
-        terms["critic_gradient"] = _gradient_norm(critic_opt)
-        finite = guard.ok(done + i + 1, terms)
-        if finite and train_actor:
-            actor_opt.step()
-        if train_actor:
-            schedulers[0].step()
-        if finite:
-            critic_opt.step()
-            updater.step()
-        schedulers[1].step()
-        if finite and demo_replay["enabled"]:
-            priority = sample.get("td_error").detach().abs().reshape(-1) + (
-                demo_replay["priority_eps"]
-                + demo_replay["demo_bonus"] * sample.get(DEMO_KEY).float().reshape(-1))
-            buffer.update_priority(sample.get("index").cpu(), priority.cpu())
-    if count:
-        out["train/loss_critic"] = losses["loss_value"].item()
-        out["train/loss_actor"] = losses["loss_actor"].item()
-        out["train/q"] = losses["pred_value"].mean().item()
-        if "loss_anchor" in terms:
-            out["train/loss_anchor"] = terms["loss_anchor"].item()
-        out["train/skipped_updates"] = guard.skipped
-        if demo_replay["enabled"]:
-            out["train/demo_fraction"] = sample.get(DEMO_KEY).float().mean().item()
-    return out
 
 
 def _resume_signature(cfg: DictConfig) -> dict[str, Any]:
@@ -373,12 +261,9 @@ def _drop_old_replays(checkpoints: Path, keep: str | None) -> None:
             shutil.rmtree(old, ignore_errors=True)
 
 
-def _save_state(path: Path, loss: DDPGLoss, actor_opt, critic_opt, schedulers, noise,
-                run: StageProgress, cfg: DictConfig, replay: str | None) -> None:
+def _save_state(path: Path, learner: DDPGLearner, noise, run: StageProgress, cfg: DictConfig,
+                replay: str | None) -> None:
     save_checkpoint(path, {
-        "replay": replay,
-        "loss": loss.state_dict(), "actor_optimizer": actor_opt.state_dict(),
-        "critic_optimizer": critic_opt.state_dict(),
-        "schedulers": [s.state_dict() for s in schedulers],
+        "replay": replay, **learner.state_dict(),
         "exploration": noise.state_dict(), **run.state(),
         "signature": _resume_signature(cfg)}, kind=STATE_KIND)
