@@ -477,6 +477,18 @@ class BenchEnvSchema:
 
 
 @dataclass
+class BenchRLSchema:
+    """``conf/bench_rl.yaml``."""
+
+    train_rl: list[str] = key(OVERRIDES)
+    updates: int = key(POSITIVE)
+    rounds: int = key(POSITIVE)
+    buffer_frames: int = key(POSITIVE)
+    seed: int = key()
+    output: str = key()
+
+
+@dataclass
 class RenderSheetsSchema:
     """``conf/render_sheets.yaml`` (its ``weather_view`` is checked as a town's config)."""
 
@@ -517,6 +529,10 @@ class PresetSchema:
     train_perception: list[str] = key(OVERRIDES)
     evaluate: list[str] = key(OVERRIDES)
     extras: list[str] | None = key(optional(OVERRIDES))
+    rl_seeds: list[int] = key(Allowed(
+        lambda v: isinstance(v, list) and len(set(v)) == len(v)
+        and all(isinstance(k, int) and k >= 0 for k in v),
+        "a list of distinct integer seeds >= 0 ([] for none)"))
 
 
 @dataclass
@@ -535,7 +551,7 @@ SCHEMAS: dict[str, type] = {
     "town": TownSchema, "crop": CropSchema, "collect_demos": CollectDemosSchema,
     "il": ILSchema, "rl": RLSchema, "a2c": A2CSchema, "evaluate": EvaluateSchema,
     "fuzz_env": FuzzSchema, "train_perception": PerceptionSchema, "drive": DriveSchema,
-    "bench_env": BenchEnvSchema, "render_sheets": RenderSheetsSchema,
+    "bench_env": BenchEnvSchema, "bench_rl": BenchRLSchema, "render_sheets": RenderSheetsSchema,
     "plot_rl_curves": PlotRLCurvesSchema, "preset": PresetSchema, "ablations": AblationsSchema,
 }
 for _name, _schema in SCHEMAS.items():
@@ -636,8 +652,8 @@ def _check_collector(cfg: DictConfig) -> None:
 
 
 RECIPE_CHECKS = ("collect_demos", "train_il", "train_rl", "train_a2c", "evaluate", "fuzz_env",
-                 "train_perception", "drive", "bench_env", "render_sheets", "plot_rl_curves",
-                 "pipeline", "ablations")
+                 "train_perception", "drive", "bench_env", "bench_rl", "render_sheets",
+                 "plot_rl_curves", "pipeline", "ablations")
 """Every recipe in ``recipes/``, each one's config checked by ``check_config``."""
 
 
@@ -684,7 +700,7 @@ def check_config(cfg: DictConfig, recipe: str) -> None:
     anything is built; raises ConfigError naming the key, its value and what is allowed."""
     town = is_town(cfg.get("env"))
     if recipe in ("collect_demos", "evaluate", "fuzz_env", "train_perception", "drive",
-                  "bench_env", "render_sheets", "plot_rl_curves", "ablations"):
+                  "bench_env", "bench_rl", "render_sheets", "plot_rl_curves", "ablations"):
         check_group(cfg, recipe, "")
         if recipe == "collect_demos":
             _check_collection_towns(cfg)

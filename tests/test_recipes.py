@@ -45,6 +45,15 @@ def test_bench_env_prints_the_table_and_writes_json(tmp_path):
     assert all(v > 0 for v in figures.values())
 
 
+def test_bench_rl_times_the_stages_update_beside_plain_pytorch(tmp_path):
+    out = _run("bench_rl.py", "updates=4", "rounds=2", "buffer_frames=600",
+               "train_rl=[rl.replay_buffer.batch_size=32]", f"hydra.run.dir={tmp_path}")
+    assert "stage / plain =" in out
+    figures = json.loads((tmp_path / "bench_rl.json").read_text())
+    assert [len(v) for v in figures["updates_per_s"].values()] == [2, 2]
+    assert figures["batch_size"] == 32 and figures["ratio"] > 0
+
+
 def test_render_sheets_writes_the_pngs(tmp_path):
     _run("render_sheets.py", f"out_dir={tmp_path}", f"hydra.run.dir={tmp_path / 'run'}")
     weathers = Image.open(tmp_path / "weathers.png")
