@@ -151,7 +151,27 @@ def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stag
     if preset.get("extras"):
         stages.append(Stage("score_cirl_extras", "evaluate", "score/cirl_extras",
                             [f"policy={policies['cirl']}", *preset["extras"]]))
-    return stages
+    return stages + seed_stages(preset, run_dir, rl, policies)
+
+
+def seed_stages(preset: Mapping[str, Any], run_dir: Path, rl: Sequence[str],
+                policies: Mapping[str, str | Path]) -> list[Stage]:
+    """CIRL's RL stage again with each of ``preset["rl_seeds"]`` (from the same imitation
+    checkpoint), then the probe for IL, CIRL and each seed (with the preset's ``evaluate``
+    overrides, as every scoring); none where the list is empty."""
+    seeds = list(preset["rl_seeds"])
+    if not seeds:
+        return []
+    il_checkpoint = policies["il"]
+    trained = [Stage(f"train_cirl_seed{k}", "train_rl", f"train_cirl_seed{k}",
+                     ["init=il", f"il_checkpoint={il_checkpoint}", *rl, f"rl.seed={k}"])
+               for k in seeds]
+    probed = {"il": il_checkpoint, "cirl": policies["cirl"],
+              **{f"cirl_seed{k}": run_dir / f"train_cirl_seed{k}" / "checkpoints" / "actor.pt"
+                 for k in seeds}}
+    return trained + [Stage(f"probe_{name}", "evaluate", f"probe/{name}",
+                            [f"policy={policy}", "scope=probe", *preset["evaluate"]])
+                      for name, policy in probed.items()]
 
 
 def merge_results(paths: Sequence[str | Path]) -> Results:
@@ -163,13 +183,25 @@ def merge_results(paths: Sequence[str | Path]) -> Results:
     return merged
 
 
+def probe_cells(path: str | Path) -> dict[str, Any]:
+    """``{condition: {task: cell}}`` of a scoring's ``results.json``, which holds one policy."""
+    results = json.loads(Path(path).read_text())
+    if len(results) != 1:
+        raise ValueError(f"{path} holds {len(results)} policies ({', '.join(results)}); a "
+                         f"probe scores one")
+    return next(iter(results.values()))
+
+
 def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: str | Path,
                  command: str) -> Path:
     """Every stage of ``preset`` (skipping finished ones), then ``report.md``."""
     run_dir = shown_path(run_dir)
     stages = pipeline_stages(preset, run_dir)
     records = run_stages(stages, run_dir, recipes_dir, "pipeline")
-    score_dirs = [run_dir / s.directory for s in stages if s.recipe == "evaluate"]
+    score_dirs = [run_dir / s.directory for s in stages
+                  if s.recipe == "evaluate" and s.name.startswith("score_")]
+    probes = {s.name.removeprefix("probe_"): probe_cells(run_dir / s.directory / "results.json")
+              for s in stages if s.name.startswith("probe_")}
     results = merge_results([d / "results.json" for d in score_dirs])
     atomic_write_text(run_dir / "results.json", json.dumps(results, indent=2))
     (run_dir / "results.md").write_text(results_markdown(results))
@@ -180,7 +212,7 @@ def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: st
     videos = sorted(p for d in score_dirs for p in (d / "videos").glob("*.gif"))
     perception = json.loads((run_dir / "train_perception" / "iou.json").read_text())
     report = write_report(run_dir, preset, command, records, results, curves.name, videos,
-                          perception)
+                          perception, probes)
     print(f"[pipeline] written {report}")
     return report
 
@@ -239,8 +271,10 @@ __all__ = [
     "git_commit",
     "merge_results",
     "pipeline_stages",
+    "probe_cells",
     "run_ablations",
     "run_pipeline",
     "run_stage",
     "run_stages",
+    "seed_stages",
 ]

@@ -206,6 +206,23 @@ def test_the_report_shows_route_completion_and_driving_score_beside_success(tmp_
     assert success < completion < text.index("Against the paper's ordering")
 
 
+def test_the_report_puts_the_rl_seeds_probe_beside_imitation(tmp_path):
+    def probe(straight: float, nd: float) -> dict:
+        return {c: {"straight": _cell(straight, 12), "navigation_dynamic": _cell(nd, 12)}
+                for c in ("training", "new_town")}
+
+    probes = {"il": probe(1.0, 0.5), "cirl": probe(1.0, 0.75), "cirl_seed1": probe(0.5, 1.0)}
+    results = {"il": {"training": {"straight": _cell(1.0)}}}
+    text = write_report(tmp_path, {"name": "tiny"}, "pipeline", [], results,
+                        probes=probes).read_text()
+    section = text.split("## CIRL's RL stage over seeds: the probe")[1]
+    assert "| Policy | Straight | Nav. dynamic | all (48 episodes) |" in section
+    assert "| IL | 100.0 | 50.0 | 75.0 |" in section
+    assert "| CIRL, rl.seed=1 | 50.0 | 100.0 | 75.0 |" in section
+    assert ("| CIRL, mean of 2 seeds (lowest - highest) | 75.0 (50.0 - 100.0) | "
+            "87.5 (75.0 - 100.0) | 81.2 (75.0 - 87.5) |") in section
+
+
 def test_results_scored_before_route_completion_render_with_those_cells_blank():
     # results files written before route completion and the driving score lack both keys
     old = {k: v for k, v in _cell(0.53).items() if k not in ("route_completion", "driving_score")}

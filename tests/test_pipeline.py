@@ -253,6 +253,13 @@ def test_every_stage_of_every_preset_composes_with_its_recipe(preset, tmp_path):
     assert [s.name for s in stages][:6] == ["collect_demos", "train_il", "train_cirl",
                                             "train_scratch", "train_a2c", "train_perception"]
     assert ("score_cirl_extras" in [s.name for s in stages]) == (preset == "paper")
+    seeds = [s for s in stages if s.name.startswith(("train_cirl_seed", "probe_"))]
+    if preset == "default":  # CIRL's RL stage with two more seeds, then the probes
+        assert [s.name for s in seeds] == ["train_cirl_seed1", "train_cirl_seed2", "probe_il",
+                                           "probe_cirl", "probe_cirl_seed1", "probe_cirl_seed2"]
+        assert seeds[0].overrides[-1] == "rl.seed=1" and "scope=probe" in seeds[-1].overrides
+    else:
+        assert seeds == []
 
 
 @pytest.mark.parametrize("launcher, plugin, target", [

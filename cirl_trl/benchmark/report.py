@@ -28,6 +28,7 @@ from cirl_trl.benchmark.tables import (
     paper_table3,
     paper_table4,
     perception_table,
+    seeds_table,
     table1,
     table3,
     table4,
@@ -119,9 +120,11 @@ def _duration(seconds: float) -> str:
 def write_report(run_dir: str | Path, preset: Mapping[str, Any], command: str,
                  stages: Sequence[Mapping[str, Any]], results: Results,
                  curves: str | None = None, videos: Sequence[Path] = (),
-                 perception: Mapping[str, Mapping[str, Any]] | None = None) -> Path:
+                 perception: Mapping[str, Mapping[str, Any]] | None = None,
+                 probes: Mapping[str, Results] | None = None) -> Path:
     """``report.md`` in ``run_dir``: how it was made, the tables, the plots, the videos;
-    ``perception``: MP's ``iou.json``, shown beside its success rates."""
+    ``perception``: MP's ``iou.json``, shown beside its success rates; ``probes``: the probe's
+    ``{condition: {task: cell}}`` per policy (``il``, ``cirl``, ``cirl_seed<k>``)."""
     run_dir = Path(run_dir)
     bars = plot_success_bars(results, run_dir / "success_bars.png")
     total_s = sum(s["wall_s"] for s in stages)
@@ -158,6 +161,12 @@ def write_report(run_dir: str | Path, preset: Mapping[str, Any], command: str,
     if any(c in r for r in results.values() for c in TABLE4_CONDITIONS):
         lines += ["", "## Navigation per weather (the paper's Table 4)", "", table4(results),
                   "", "The paper:", "", paper_table4()]
+    if probes:
+        lines += ["", "## CIRL's RL stage over seeds: the probe", "",
+                  "The RL stage run again from the same imitation checkpoint with other seeds, "
+                  "each policy scored on the experiments' probe (`scope=probe`: the four tasks "
+                  "in the training town and the new town, 6 pose pairs, 2 weathers; success "
+                  "%):", "", seeds_table(probes)]
     if curves:
         lines += ["", "## Learning curves: CIRL against the RL baselines", "",
                   f"![learning curves]({curves})"]

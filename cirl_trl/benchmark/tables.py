@@ -213,7 +213,9 @@ __all__ = [
     "paper_table1",
     "paper_table3",
     "paper_table4",
+    "perception_table",
     "results_markdown",
+    "seeds_table",
     "table1",
     "table3",
     "table4",
@@ -232,3 +234,30 @@ def perception_table(iou: Mapping[str, Mapping[str, Any]], results: Results,
              *(_pct(scored.get(c, {}).get(t, {}).get("success_rate")) for t in tasks)]
             for c in iou]
     return _markdown(header, rows)
+
+
+def _probe_rate(cells: Mapping[str, Mapping[str, Any]], tasks: Sequence[str]) -> float:
+    """Success over the episodes of ``tasks`` in every condition, pooled."""
+    scored = [cell for by_task in cells.values() for t, cell in by_task.items() if t in tasks]
+    episodes = sum(cell["episodes"] for cell in scored)
+    return sum(cell["success_rate"] * cell["episodes"] for cell in scored) / episodes
+
+
+def seeds_table(probes: Mapping[str, Mapping[str, Mapping[str, Mapping[str, Any]]]]) -> str:
+    """The probe per task for IL (``il``), CIRL (``cirl``) and CIRL's other RL seeds
+    (``cirl_seed<k>``), then CIRL's mean over its seeds with the lowest and highest."""
+    tasks = [t for t in TASK_TITLES if any(t in c for p in probes.values() for c in p.values())]
+    columns = [[t] for t in tasks] + [tasks]
+    cirl = [name for name in probes if name == "cirl" or name.startswith("cirl_seed")]
+    titles = {"il": "IL", "cirl": "CIRL (train_cirl)",
+              **{n: f"CIRL, rl.seed={n.removeprefix('cirl_seed')}" for n in cirl[1:]}}
+    rows = [[titles.get(name, name), *(f"{100 * _probe_rate(probes[name], c):.1f}"
+                                       for c in columns)] for name in probes]
+    if len(cirl) > 1:
+        spread = [[100 * _probe_rate(probes[n], c) for n in cirl] for c in columns]
+        rows.append([f"CIRL, mean of {len(cirl)} seeds (lowest - highest)",
+                     *(f"{sum(v) / len(v):.1f} ({min(v):.1f} - {max(v):.1f})" for v in spread)])
+    episodes = sum(cell["episodes"] for cells in next(iter(probes.values())).values()
+                   for cell in cells.values())
+    return _markdown(["Policy", *(TASK_TITLES[t] for t in tasks), f"all ({episodes} episodes)"],
+                     rows)

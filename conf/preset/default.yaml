@@ -10,3 +10,5 @@ train_a2c: []              # the A2C row's budget: the recipe's default (120k fr
 train_perception: []
 evaluate: []
 extras: null
+rl_seeds: [1, 2]           # CIRL's RL stage again with these rl.seed values, from the same imitation
+                           # checkpoint; IL, CIRL and each seed scored on the probe (report.md)

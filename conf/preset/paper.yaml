@@ -12,3 +12,4 @@ train_perception: []
 evaluate: []
 extras: ["conditions=[new_town_path2,new_town_weather2,new_path,new_weather2,weathers_town1,weathers_town2]",
          "tasks=[navigation,navigation_dynamic]"]
+rl_seeds: []               # more RL seeds of CIRL, each scored on the probe with IL and CIRL: none here

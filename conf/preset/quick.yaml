@@ -17,3 +17,4 @@ train_perception: [frames=240, every_k=3, eval_frames=24, envs_per_worker=2, ste
                    eval_every_steps=60, warmup_steps=10]
 evaluate: [poses=1, weathers_per_condition=1, videos.per_condition=0]
 extras: null                # evaluate overrides for CIRL on the paper's extra settings, or null
+rl_seeds: []               # more RL seeds of CIRL, each scored on the probe with IL and CIRL: none here
