@@ -558,3 +558,30 @@ def test_the_plain_pytorch_reference_computes_the_stages_losses():
     torch.testing.assert_close(actor, stage["loss_actor"])
     torch.testing.assert_close(plain_anchor, anchor)
     assert float(anchor) > 0
+
+
+def test_the_flat_soft_update_moves_the_targets_as_torchrls_soft_update():
+    from torchrl.objectives import DDPGLoss, SoftUpdate
+
+    from cirl_trl.reinforcement.learner import FlatSoftUpdate
+
+    def loss() -> DDPGLoss:
+        torch.manual_seed(0)
+        nets = town_networks(SMALL, "scratch", "frozen", [64])
+        return DDPGLoss(nets.actor, nets.critic, delay_actor=True, delay_value=True)
+
+    ours, torchrls = loss(), loss()
+    flat, reference = FlatSoftUpdate(ours, tau=0.1), SoftUpdate(torchrls, tau=0.1)
+    for _ in range(3):
+        for module in (ours, torchrls):  # the same move of every source parameter
+            with torch.no_grad():
+                for p in module.actor_network_params.values(True, True):
+                    p.add_(0.5)
+                for p in module.value_network_params.values(True, True):
+                    p.mul_(1.5)
+        flat.step()
+        reference.step()
+    for name in ("target_actor_network_params", "target_value_network_params"):
+        mine, theirs = getattr(ours, name), getattr(torchrls, name)
+        assert (mine != getattr(ours, name.removeprefix("target_"))).any()  # not just copied
+        torch.testing.assert_close(mine.to_dict(), theirs.to_dict())

@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import ReplayBuffer
+from torchrl.objectives import SoftUpdate
 
 from cirl_trl.guards import FiniteGuard, gradient_norm
 from cirl_trl.reinforcement.networks import DDPGNetworks
@@ -65,6 +66,27 @@ class ImitationAnchor:
             target = self.imitation(sample.select(*self.actor.in_keys).copy()).get("action")
         distance = ((action - target) ** 2 * self.action_weights.to(action)).sum(-1).mean()
         return self.weight * q.detach().abs().mean() * distance
+
+
+class FlatSoftUpdate(SoftUpdate):
+    """torchrl's ``SoftUpdate`` (target <- (1 - tau) target + tau source), stepped as one
+    ``torch._foreach_lerp_`` over every target tensor of the loss: the same update without
+    walking each network's tensordicts at every step (2.6 ms of a ~50 ms update on one
+    core, BENCHMARKS.md)."""
+
+    def init_(self) -> None:
+        super().init_()
+        keys = [k if isinstance(k, tuple) else (k,)
+                for k in self._sources.keys(include_nested=True, leaves_only=True)]
+        # the tensors themselves: optimiser steps and state loads change them in place
+        self._flat_sources = [self._sources.get(k).data for k in keys]
+        self._flat_targets = [self._targets.get((f"target_{k[0]}", *k[1:])).data for k in keys]
+
+    @torch.no_grad()
+    def step(self) -> None:
+        for name in self._target_names:  # as SoftUpdate.step: the loss's target params
+            getattr(self.loss_module, name)
+        torch._foreach_lerp_(self._flat_targets, self._flat_sources, 1.0 - self.eps)
 
 
 def _gradient_norm(optimiser: torch.optim.Optimizer) -> torch.Tensor:
@@ -178,4 +200,4 @@ class DDPGLearner:
             scheduler.load_state_dict(saved)
 
 
-__all__ = ["DDPGLearner", "ImitationAnchor"]
+__all__ = ["DDPGLearner", "FlatSoftUpdate", "ImitationAnchor"]

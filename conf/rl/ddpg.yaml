@@ -42,6 +42,8 @@ loss:
   delay_value: true
   loss_function: l2
 target_net_updater:
+  _target_: cirl_trl.reinforcement.learner.FlatSoftUpdate  # torchrl's SoftUpdate in one
+                              # foreach step (the same update; BENCHMARKS.md)
   tau: 0.001                  # DDPG's soft target update
 actor_optimizer:
   lr: 1.0e-6                  # the paper: 1e-5. On TownBench 1e-5 drives the actor off the
