@@ -35,10 +35,8 @@ directory goes on from there, and a rerun with a larger ``a2c.total_frames`` ext
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,32 +45,27 @@ from typing import Any
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 from torchrl.data import TensorSpec
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, TanhModule, ValueOperator
-from tqdm import tqdm
 
-from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.envs.commands import NUM_COMMANDS
 from cirl_trl.envs.torchrl_env import is_town
 from cirl_trl.errors import ConfigError
 from cirl_trl.guards import FiniteActions, FiniteGuard
-from cirl_trl.loggers import make_logger
 from cirl_trl.models import BranchedActorNet, FeatureEncoder, build_actor, make_actor
-from cirl_trl.reinforcement.collectors import make_collector
-from cirl_trl.reinforcement.envs import make_parallel_env, make_worker_env, probe_specs
+from cirl_trl.reinforcement.envs import probe_specs
 from cirl_trl.reinforcement.networks import DDPGNetworks, check_continuous
 from cirl_trl.reinforcement.stage import (
     Evaluator,
+    StagePlan,
     StageProgress,
-    batch_metrics,
-    check_resume,
-    finished_summary,
     linear_to_zero,
-    save_policy,
     setup_stage,
+    train_stage,
 )
 
 METHOD = "rl_a3c"
@@ -237,105 +230,68 @@ def train_a2c(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> di
         module.to(device)
     finite_actions = FiniteActions()
     collecting = TensorDictSequential(nets.policy, nets.clip, finite_actions)
-    guard = FiniteGuard(a2c["nonfinite"], "a2c update")
-    loss = instantiate(cfg.a2c.loss, actor_network=nets.policy, critic_network=nets.value)
-    loss.set_keys(action=RAW_ACTION)
-    advantage = instantiate(cfg.a2c.value_estimator, value_network=nets.value)
-    parameters = list(loss.parameters())  # the shared encoder once
-    optimiser = instantiate(cfg.a2c.optimizer)(parameters)
     total = a2c["total_frames"]
-    batch_frames = setup.batch_frames
-    total_updates = math.ceil(total / batch_frames)
-    decay = linear_to_zero(total_updates) if a2c["lr_decay"] == "linear" else (lambda _: 1.0)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimiser, decay)
-
-    state_path = run_dir / "checkpoints" / "last.pt"
-    logger.info("a2c for %s in %s: %d frames, workers=%d, device=%s", METHOD, run_dir, total,
-                a2c["workers"], device)
-    run = StageProgress()
-    if state_path.exists():
-        state = read_checkpoint(state_path, STATE_KIND)
-        check_resume(state, _resume_signature(cfg), state_path)
-        loss.load_state_dict(state["loss"])
-        optimiser.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
-        run.restore(state)
-    finished = finished_summary(run_dir, run.frames, total)
-    if finished is not None:
-        return finished
-    metrics_logger = make_logger(cfg.get("logger"), run_dir, "a2c")
+    learner = A2CLearner(cfg, nets, math.ceil(total / setup.batch_frames), finite_actions,
+                         device)
     # the evaluator reads .actor (acts), .critic (its device) and .encoder (none here)
     scoring = DDPGNetworks(nets.actor, nets.value, None, nets.net)
-    evaluator = Evaluator(env_cfg, scoring, a2c)
-    if not run.history:
-        # the untrained policy first: a from-scratch curve starts where learning starts
-        run.evaluate(evaluator, metrics_logger, a2c)
-    remaining = total - run.frames
-    if remaining > 0:
-        collector = make_collector(
-            cfg.get("collector") or {"backend": "local"},
-            functools.partial(make_worker_env, env_cfg, overrides, []),
-            functools.partial(make_parallel_env, env_cfg, overrides, []),
-            collecting, batch_frames, math.ceil(remaining / batch_frames) * batch_frames,
-            device, a2c["seed"] + run.frames)
-        bar = tqdm(total=total, initial=run.frames, unit="frame", desc=f"a2c ({METHOD})",
-                   disable=not progress)
-        every = a2c["eval"]["every_frames"]
-        next_eval = (run.frames // every + 1) * every
-        tick = time.perf_counter()
-        try:
-            for batch in collector:
-                run.timings["collect_s"] += time.perf_counter() - tick
-                n = batch.numel()
-                run.collected(n)
-                finite_actions.frames = run.frames
-                tick = time.perf_counter()
-                losses = _update(loss, advantage, batch.to(device), optimiser, scheduler,
-                                 parameters, a2c["max_grad_norm"], guard, run.updates + 1)
-                run.updated(1)
-                run.timings["update_s"] += time.perf_counter() - tick
-                metrics = {**losses, **batch_metrics(batch),
-                           "train/lr": optimiser.param_groups[0]["lr"],
-                           "train/policy_std": nets.std.mean().item()}
-                for key, value in metrics.items():
-                    metrics_logger.log_scalar(key, value, step=run.frames)
-                collector.update_policy_weights_()
-                bar.update(n)
-                if run.frames >= next_eval or run.frames >= total:
-                    run.evaluate(evaluator, metrics_logger, a2c, bar)
-                    next_eval += every
-                    save_checkpoint(state_path, {
-                        "loss": loss.state_dict(), "optimizer": optimiser.state_dict(),
-                        "scheduler": scheduler.state_dict(), **run.state(),
-                        "signature": _resume_signature(cfg)}, kind=STATE_KIND)
-                    save_policy(run_dir, scoring, cfg, run.frames, METHOD)
-                    logger.info("checkpoint at %d frames: %s", run.frames, state_path)
-                if run.frames >= total:
-                    break
-                tick = time.perf_counter()
-        finally:
-            bar.close()
-            collector.shutdown()
-    return run.write_summary(run_dir, METHOD, is_town(env_cfg))
+    plan = StagePlan("a2c", METHOD, STATE_KIND, _resume_signature(cfg), total,
+                     evaluate_first=True)
+    return train_stage(cfg, setup, run_dir, plan, learner, collecting, [],
+                       Evaluator(env_cfg, scoring, a2c), scoring, progress)
 
 
-def _update(loss, advantage, batch, optimiser: torch.optim.Optimizer, scheduler,
-            parameters: list[nn.Parameter], max_grad_norm: float, guard: FiniteGuard,
-            step: int) -> dict[str, float]:
-    """One A2C step on a collected batch (time last); its losses for the log."""
-    with torch.no_grad():
-        advantage(batch)
-    losses = loss(batch)
-    # loss_entropy is there only with a bonus (loss.entropy_coeff > 0)
-    terms = {k: v for k, v in losses.items() if k.startswith("loss_")}
-    optimiser.zero_grad()
-    sum(terms.values()).backward()
-    norm = nn.utils.clip_grad_norm_(parameters, max_grad_norm)
-    if guard.ok(step, {**terms, "gradient": norm}):
-        optimiser.step()
-    scheduler.step()
-    return {**{f"train/{k}": v.item() for k, v in terms.items()},
-            "train/gradient_norm": norm.item(),
-            "train/value": batch.get("state_value").mean().item(),
-            "train/advantage_abs": batch.get("advantage").abs().mean().item(),
-            "train/skipped_updates": guard.skipped}
+class A2CLearner:
+    """A2C's share of the loop (a ``BatchLearner``): torchrl's ``A2CLoss`` with its
+    advantage estimator, one Adam on every parameter once (the encoder is shared) with its
+    learning-rate schedule over ``total_updates``, the gradient clipped, and the non-finite
+    guard: one update per collected batch (time last), which is then dropped."""
+
+    def __init__(self, cfg: DictConfig, nets: A2CNetworks, total_updates: int,
+                 finite_actions: FiniteActions, device: torch.device) -> None:
+        a2c = cfg.a2c
+        self.nets, self.finite_actions, self.device = nets, finite_actions, device
+        self.max_grad_norm = a2c.max_grad_norm
+        self.guard = FiniteGuard(a2c.nonfinite, "a2c update")
+        self.loss = instantiate(a2c.loss, actor_network=nets.policy, critic_network=nets.value)
+        self.loss.set_keys(action=RAW_ACTION)
+        self.advantage = instantiate(a2c.value_estimator, value_network=nets.value)
+        self.parameters = list(self.loss.parameters())  # the shared encoder once
+        self.optimiser = instantiate(a2c.optimizer)(self.parameters)
+        decay = linear_to_zero(total_updates) if a2c.lr_decay == "linear" else (lambda _: 1.0)
+        self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimiser, decay)
+
+    def learn(self, batch: TensorDictBase, run: StageProgress) -> dict[str, float]:
+        self.finite_actions.frames = run.frames
+        batch = batch.to(self.device)
+        with torch.no_grad():
+            self.advantage(batch)
+        losses = self.loss(batch)
+        # loss_entropy is there only with a bonus (loss.entropy_coeff > 0)
+        terms = {k: v for k, v in losses.items() if k.startswith("loss_")}
+        self.optimiser.zero_grad()
+        sum(terms.values()).backward()
+        norm = nn.utils.clip_grad_norm_(self.parameters, self.max_grad_norm)
+        if self.guard.ok(run.updates + 1, {**terms, "gradient": norm}):
+            self.optimiser.step()
+        self.scheduler.step()
+        run.updated(1)
+        return {**{f"train/{k}": v.item() for k, v in terms.items()},
+                "train/gradient_norm": norm.item(),
+                "train/value": batch.get("state_value").mean().item(),
+                "train/advantage_abs": batch.get("advantage").abs().mean().item(),
+                "train/skipped_updates": self.guard.skipped,
+                "train/lr": self.optimiser.param_groups[0]["lr"],
+                "train/policy_std": self.nets.std.mean().item()}
+
+    def checkpoint_state(self, checkpoints: Path, frames: int) -> dict[str, Any]:
+        return {"loss": self.loss.state_dict(), "optimizer": self.optimiser.state_dict(),
+                "scheduler": self.scheduler.state_dict()}
+
+    def checkpoint_written(self, checkpoints: Path, state: Mapping[str, Any]) -> None:
+        """Nothing is kept beside the checkpoint."""
+
+    def resume(self, state: Mapping[str, Any], checkpoints: Path) -> None:
+        self.loss.load_state_dict(state["loss"])
+        self.optimiser.load_state_dict(state["optimizer"])
+        self.scheduler.load_state_dict(state["scheduler"])

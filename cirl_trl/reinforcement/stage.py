@@ -1,18 +1,21 @@
 """What the two RL stages (imitative DDPG and the A2C baseline) share: their set-up, the
 evaluator of the deterministic policy, the bookkeeping of frames, updates and time with its
-evaluation step, the resume check, the saved actor and the summary in ``eval.json``."""
+evaluation step, the resume check, the saved actor, the summary in ``eval.json``, and the
+loop itself (``train_stage``): resume, collect, learn, evaluate and checkpoint. What each
+stage learns from a batch is its ``BatchLearner``."""
 
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import logging
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import torch
 from hydra.utils import instantiate
@@ -25,16 +28,23 @@ from torchrl.record import VideoRecorder
 from torchrl.record.loggers import Logger
 from tqdm import tqdm
 
-from cirl_trl.checkpoints import save_checkpoint
+from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.config import check_group, resolve_device
 from cirl_trl.envs.torchrl_env import TownBatchEnv, is_town, plain_config
 from cirl_trl.errors import ConfigError
 from cirl_trl.evaluation.episodes import EPISODE_MEANS, episode_steps, run_episodes
 from cirl_trl.evaluation.infractions import INFRACTION_KINDS
 from cirl_trl.files import atomic_write_text
+from cirl_trl.loggers import make_logger
 from cirl_trl.models import with_control
 from cirl_trl.models.checkpoint import describe_transform
-from cirl_trl.reinforcement.envs import probe_specs, town_overrides
+from cirl_trl.reinforcement.collectors import make_collector
+from cirl_trl.reinforcement.envs import (
+    make_parallel_env,
+    make_worker_env,
+    probe_specs,
+    town_overrides,
+)
 from cirl_trl.reinforcement.networks import DDPGNetworks
 from cirl_trl.transforms import REWARD_TERMS
 
@@ -312,3 +322,105 @@ def save_policy(run_dir: Path, nets: DDPGNetworks, cfg: DictConfig, frames: int,
     save_checkpoint(run_dir / "checkpoints" / "actor.pt", {
         "model_config": nets.net.config, "state_dict": nets.net.state_dict(),
         "preprocess": preprocess, "method": method, "frames": frames})
+
+
+class BatchLearner(Protocol):
+    """What a stage learns from each collected batch, and the state it resumes from."""
+
+    def learn(self, batch: TensorDictBase, run: StageProgress) -> dict[str, float]:
+        """Learn from ``batch`` (its frames already counted in ``run``), counting the
+        updates in ``run``; the figures to log at this step."""
+
+    def checkpoint_state(self, checkpoints: Path, frames: int) -> dict[str, Any]:
+        """The entries of the resumable checkpoint about to be written in ``checkpoints``
+        (anything too big for it written beside it first)."""
+
+    def checkpoint_written(self, checkpoints: Path, state: Mapping[str, Any]) -> None:
+        """The checkpoint holding ``state`` is on disk: what it no longer names can go."""
+
+    def resume(self, state: Mapping[str, Any], checkpoints: Path) -> None:
+        """Go on from a checkpoint holding what ``checkpoint_state`` gave."""
+
+
+@dataclass
+class StagePlan:
+    """What the loop needs to know of its stage: ``name`` (``ddpg``, ``a2c``: the log's
+    experiment and the progress bar), the ``method`` its results are labelled, the ``kind``
+    stamped on its checkpoint, the ``signature`` a resume must match, its budget, and
+    whether the untrained policy is scored first (a curve from scratch starts there)."""
+
+    name: str
+    method: str
+    kind: str
+    signature: dict[str, Any]
+    total_frames: int
+    evaluate_first: bool = False
+
+
+def train_stage(cfg: DictConfig, setup: StageSetup, run_dir: Path, plan: StagePlan,
+                learner: BatchLearner, policy: TensorDictModuleBase,
+                extra_transforms: Sequence[Transform], evaluator: Evaluator,
+                scoring: DDPGNetworks, progress: bool = True) -> dict[str, Any]:
+    """The RL stages' loop: resume from ``run_dir/checkpoints/last.pt`` if it is there;
+    collect with ``policy`` through torchrl's collectors (``extra_transforms`` after each
+    env's own), hand each batch to ``learner``; every ``eval.every_frames`` and at the end
+    score with ``evaluator``, write the checkpoint and ``scoring``'s actor. Returns the
+    summary also written to ``run_dir/eval.json``."""
+    settings, env_cfg, total = setup.settings, setup.env_cfg, plan.total_frames
+    state_path = run_dir / "checkpoints" / "last.pt"
+    logger.info("%s for %s in %s: %d frames, workers=%d, device=%s", plan.name, plan.method,
+                run_dir, total, settings["workers"], setup.device)
+    run = StageProgress()
+    if state_path.exists():
+        state = read_checkpoint(state_path, plan.kind)
+        check_resume(state, plan.signature, state_path)
+        learner.resume(state, state_path.parent)
+        run.restore(state)
+    finished = finished_summary(run_dir, run.frames, total)
+    if finished is not None:
+        return finished
+    metrics_logger = make_logger(cfg.get("logger"), run_dir, plan.name)
+    if plan.evaluate_first and not run.history:
+        run.evaluate(evaluator, metrics_logger, settings)
+    remaining = total - run.frames
+    if remaining > 0:
+        batch_frames = setup.batch_frames
+        collector = make_collector(
+            cfg.get("collector") or {"backend": "local"},
+            functools.partial(make_worker_env, env_cfg, setup.overrides, list(extra_transforms)),
+            functools.partial(make_parallel_env, env_cfg, setup.overrides,
+                              list(extra_transforms)),
+            policy, batch_frames, math.ceil(remaining / batch_frames) * batch_frames,
+            setup.device, settings["seed"] + run.frames)
+        bar = tqdm(total=total, initial=run.frames, unit="frame",
+                   desc=f"{plan.name} ({cfg.get('init', plan.method)})", disable=not progress)
+        every = settings["eval"]["every_frames"]
+        next_eval = (run.frames // every + 1) * every
+        tick = time.perf_counter()
+        try:
+            for batch in collector:
+                run.timings["collect_s"] += time.perf_counter() - tick
+                run.collected(batch.numel())
+                tick = time.perf_counter()
+                metrics = learner.learn(batch, run)
+                run.timings["update_s"] += time.perf_counter() - tick
+                for key, value in {**metrics, **batch_metrics(batch)}.items():
+                    metrics_logger.log_scalar(key, value, step=run.frames)
+                collector.update_policy_weights_()
+                bar.update(batch.numel())
+                if run.frames >= next_eval or run.frames >= total:
+                    run.evaluate(evaluator, metrics_logger, settings, bar)
+                    next_eval += every
+                    state = learner.checkpoint_state(state_path.parent, run.frames)
+                    save_checkpoint(state_path, {**state, **run.state(),
+                                                 "signature": plan.signature}, kind=plan.kind)
+                    learner.checkpoint_written(state_path.parent, state)
+                    save_policy(run_dir, scoring, cfg, run.frames, plan.method)
+                    logger.info("checkpoint at %d frames: %s", run.frames, state_path)
+                if run.frames >= total:
+                    break
+                tick = time.perf_counter()
+        finally:
+            bar.close()
+            collector.shutdown()
+    return run.write_summary(run_dir, plan.method, is_town(env_cfg))

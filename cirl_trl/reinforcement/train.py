@@ -11,34 +11,31 @@ linearly to zero over ``total_frames``; ``SoftUpdate`` moves the target networks
 gym episodes) and logged against env frames, and a checkpoint is written: the networks,
 the optimisers, the schedules, the noise, the RNG and (``checkpoint_replay``) the replay
 buffer, so a run killed at any moment and rerun in its directory goes on from there.
+The loop is the one both RL stages share (``stage.train_stage``); the update is
+``learner.DDPGLearner``'s.
 """
 
 from __future__ import annotations
 
-import functools
 import logging
-import math
 import shutil
-import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
-from tensordict.nn import TensorDictSequential
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torchrl.data import ReplayBuffer
 from torchrl.envs import EnvBase
-from tqdm import tqdm
 
-from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.envs.torchrl_env import is_town
 from cirl_trl.files import atomic_path
 from cirl_trl.guards import FiniteActions
-from cirl_trl.loggers import make_logger
 from cirl_trl.models import CILControl, method_control
-from cirl_trl.reinforcement.collectors import make_collector
-from cirl_trl.reinforcement.envs import make_parallel_env, make_worker_env, probe_specs
+from cirl_trl.reinforcement.envs import probe_specs
 from cirl_trl.reinforcement.exploration import ou_exploration
 from cirl_trl.reinforcement.learner import DDPGLearner
 from cirl_trl.reinforcement.networks import (
@@ -55,13 +52,11 @@ from cirl_trl.reinforcement.replay import (
 )
 from cirl_trl.reinforcement.stage import (
     Evaluator,
+    StagePlan,
     StageProgress,
-    batch_metrics,
-    check_resume,
     eval_transforms,
-    finished_summary,
-    save_policy,
     setup_stage,
+    train_stage,
 )
 
 STATE_KIND = "cirl_trl/ddpg-state"
@@ -151,89 +146,60 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     buffer = instantiate(cfg.rl.replay_buffer, **({"writer": writer} if writer else {}))
     if demos is not None:
         buffer.extend(demos)
+    plan = StagePlan("ddpg", method, STATE_KIND, _resume_signature(cfg), total)
+    replay = ReplayLearning(learner, buffer, noise, finite_actions, keys, rl)
+    return train_stage(cfg, setup, run_dir, plan, replay, policy,
+                       [nets.encoder] if nets.encoder else [],
+                       Evaluator(env_cfg, nets, rl, control), nets, progress)
 
-    state_path = run_dir / "checkpoints" / "last.pt"
-    logger.info("ddpg for %s (init=%s) in %s: %d frames, workers=%d, device=%s", method,
-                cfg.init, run_dir, total, rl["workers"], device)
-    run = StageProgress()
-    if state_path.exists():
-        state = read_checkpoint(state_path, STATE_KIND)
-        check_resume(state, _resume_signature(cfg), state_path)
-        learner.load_state_dict(state)
-        noise.load_state_dict(state["exploration"])
-        run.restore(state)
+
+class ReplayLearning:
+    """DDPG's share of the loop (a ``BatchLearner``): each batch into the replay buffer,
+    then the updates it makes due (``updates_per_frame`` per frame collected after
+    ``warmup_frames``; the actor's too once the critic warm-up is over), the exploration
+    noise stepped on; its checkpoint holds the learner and the noise and, with
+    ``checkpoint_replay``, names the buffer's dump beside it."""
+
+    def __init__(self, learner: DDPGLearner, buffer: ReplayBuffer, noise: TensorDictModuleBase,
+                 finite_actions: FiniteActions, keys: Sequence, rl: Mapping[str, Any]) -> None:
+        self.learner, self.buffer, self.noise = learner, buffer, noise
+        self.finite_actions, self.keys, self.rl = finite_actions, keys, rl
+        self.owed = 0.0  # updates due but not yet done (updates_per_frame may be fractional)
+
+    def learn(self, batch: TensorDictBase, run: StageProgress) -> dict[str, float]:
+        n = batch.numel()
+        self.noise.step(n)
+        self.finite_actions.frames = run.frames
+        flat = batch.reshape(-1).select(*self.keys)
+        flat.set(DEMO_KEY, torch.zeros(n, dtype=torch.bool))
+        self.buffer.extend(flat)
+        metrics: dict[str, float] = {}
+        warmup = self.rl["warmup_frames"]
+        if run.frames > warmup:
+            # updates are due for the frames collected after the warm-up only
+            self.owed += (run.frames - max(run.frames - n, warmup)) * self.rl["updates_per_frame"]
+            metrics = self.learner.update(
+                self.buffer, int(self.owed),
+                train_actor=run.frames - n >= self.rl["critic_warmup_frames"], done=run.updates)
+            self.owed -= int(self.owed)
+            run.updated(int(metrics.pop("updates")))
+        return {**metrics, "train/exploration_rate": self.noise.eps.item(),
+                "train/actor_lr": self.learner.actor_opt.param_groups[0]["lr"]}
+
+    def checkpoint_state(self, checkpoints: Path, frames: int) -> dict[str, Any]:
+        replay = (_save_replay(checkpoints, self.buffer, frames)
+                  if self.rl["checkpoint_replay"] else None)
+        return {"replay": replay, **self.learner.state_dict(),
+                "exploration": self.noise.state_dict()}
+
+    def checkpoint_written(self, checkpoints: Path, state: Mapping[str, Any]) -> None:
+        _drop_old_replays(checkpoints, keep=state["replay"])
+
+    def resume(self, state: Mapping[str, Any], checkpoints: Path) -> None:
+        self.learner.load_state_dict(state)
+        self.noise.load_state_dict(state["exploration"])
         if state.get("replay"):
-            buffer.loads(state_path.parent / state["replay"])
-    finished = finished_summary(run_dir, run.frames, total)
-    if finished is not None:
-        return finished
-    metrics_logger = make_logger(cfg.get("logger"), run_dir, "ddpg")
-    evaluator = Evaluator(env_cfg, nets, rl, control)
-    batch_frames = setup.batch_frames
-    remaining = total - run.frames
-    if remaining > 0:
-        extra = [nets.encoder] if nets.encoder else []
-        collector = make_collector(
-            cfg.get("collector") or {"backend": "local"},
-            functools.partial(make_worker_env, env_cfg, overrides, extra),
-            functools.partial(make_parallel_env, env_cfg, overrides, extra),
-            policy, batch_frames, math.ceil(remaining / batch_frames) * batch_frames, device,
-            rl["seed"] + run.frames)
-        bar = tqdm(total=total, initial=run.frames, unit="frame", desc=f"ddpg ({cfg.init})",
-                   disable=not progress)
-        every = rl["eval"]["every_frames"]
-        next_eval = (run.frames // every + 1) * every
-        owed = 0.0  # updates due but not yet done (updates_per_frame may be fractional)
-        tick = time.perf_counter()
-        try:
-            for batch in collector:
-                run.timings["collect_s"] += time.perf_counter() - tick
-                n = batch.numel()
-                run.collected(n)
-                noise.step(n)
-                finite_actions.frames = run.frames
-                flat = batch.reshape(-1).select(*keys)
-                flat.set(DEMO_KEY, torch.zeros(n, dtype=torch.bool))
-                buffer.extend(flat)
-                tick = time.perf_counter()
-                if run.frames > rl["warmup_frames"]:
-                    # updates are due for the frames collected after the warm-up only
-                    fresh = run.frames - max(run.frames - n, rl["warmup_frames"])
-                    owed += fresh * rl["updates_per_frame"]
-                    losses = learner.update(buffer, int(owed),
-                                            run.frames - n >= rl["critic_warmup_frames"],
-                                            run.updates)
-                    owed -= int(owed)
-                    run.updated(int(losses.pop("updates")))
-                    for key, value in losses.items():
-                        metrics_logger.log_scalar(key, value, step=run.frames)
-                run.timings["update_s"] += time.perf_counter() - tick
-                for key, value in batch_metrics(batch).items():
-                    metrics_logger.log_scalar(key, value, step=run.frames)
-                metrics_logger.log_scalar("train/exploration_rate", noise.eps.item(),
-                                          step=run.frames)
-                metrics_logger.log_scalar("train/actor_lr",
-                                          learner.actor_opt.param_groups[0]["lr"],
-                                          step=run.frames)
-                collector.update_policy_weights_()
-                bar.update(n)
-                if run.frames >= next_eval or run.frames >= total:
-                    run.evaluate(evaluator, metrics_logger, rl, bar)
-                    next_eval += every
-                    replay = _save_replay(state_path.parent, buffer, run.frames) if rl[
-                        "checkpoint_replay"] else None
-                    _save_state(state_path, learner, noise, run, cfg, replay)
-                    _drop_old_replays(state_path.parent, keep=replay)
-                    save_policy(run_dir, nets, cfg, run.frames, method)
-                    logger.info("checkpoint at %d frames: %s (replay: %s)", run.frames,
-                                state_path, replay or "not saved")
-                if run.frames >= total:
-                    break
-                tick = time.perf_counter()
-        finally:
-            bar.close()
-            collector.shutdown()
-    return run.write_summary(run_dir, method, is_town(env_cfg))
+            self.buffer.loads(checkpoints / state["replay"])
 
 
 def _resume_signature(cfg: DictConfig) -> dict[str, Any]:
@@ -259,11 +225,3 @@ def _drop_old_replays(checkpoints: Path, keep: str | None) -> None:
     for old in checkpoints.glob("replay_*"):
         if old.name != keep:
             shutil.rmtree(old, ignore_errors=True)
-
-
-def _save_state(path: Path, learner: DDPGLearner, noise, run: StageProgress, cfg: DictConfig,
-                replay: str | None) -> None:
-    save_checkpoint(path, {
-        "replay": replay, **learner.state_dict(),
-        "exploration": noise.state_dict(), **run.state(),
-        "signature": _resume_signature(cfg)}, kind=STATE_KIND)
