@@ -10,6 +10,8 @@ stock_steps: 600         # (a) highway-env intersection-v0 is slow: fewer steps 
 town_steps: 5000         # (b) and (c)
 collector_frames: 8000   # (d)
 num_envs: 8              # towns per TownBatchEnv in (d)
+scoring_envs: 25         # (e), (f): towns of one scoring batch (evaluate.yaml's envs_per_worker)
+scoring_steps: 200       # steps of them all
 seed: 0
 output: bench_env.json   # written in the run directory
 

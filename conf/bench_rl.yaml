@@ -5,8 +5,9 @@ defaults:
   - _self_
 
 train_rl: []             # overrides of the RL stage (conf/train_rl.yaml) whose update is measured
-updates: 300             # timed updates of each, per round
-rounds: 3                # the two take turns, round by round, so a busy moment hits both alike
+updates: 60              # timed updates of each, per round
+rounds: 12               # the two take turns, round by round, so a busy moment hits both alike;
+                         # the ratio printed is the median of the rounds' ratios
 buffer_frames: 20000     # random transitions in each storage (the stage's layout)
 seed: 0
 output: bench_rl.json    # written in the run directory

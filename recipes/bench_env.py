@@ -13,8 +13,10 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from cirl_trl.benchmark.throughput import scoring_town_steps
 from cirl_trl.config import recipe
 from cirl_trl.envs.throughput import measure_all, pin_to_one_core
+from cirl_trl.envs.town_env import TownEnv
 
 ROWS = (
     ("stock_intersection", "(a) highway-env intersection-v0, continuous, 10 Hz"),
@@ -30,6 +32,10 @@ def main(cfg: DictConfig) -> None:
     core = pin_to_one_core()
     results = measure_all(cfg.camera.height_px, cfg.camera.width_px, cfg.stock_steps,
                           cfg.town_steps, cfg.collector_frames, cfg.num_envs, cfg.seed)
+    print("measuring scoring_town_steps ...")
+    camera = {**TownEnv.default_config()["camera"], **cfg.camera}
+    scoring = scoring_town_steps({**TownEnv.default_config(), "camera": camera},
+                                 cfg.scoring_envs, cfg.scoring_steps, cfg.seed)
     ratios = {
         "c_over_a": results["navigation_dynamic"] / results["stock_intersection"],
         "d_over_c": results["navigation_dynamic_collector"] / results["navigation_dynamic"],
@@ -42,9 +48,17 @@ def main(cfg: DictConfig) -> None:
     print(f"\n(c) / (a) = {ratios['c_over_a']:.1f}x (target >= 10x); "
           f"(b) = {results['empty_town']:,.0f} (target >= 1,000); "
           f"(d) / (c) = {ratios['d_over_c']:.2f} (target >= 0.85)")
+    print(f"\nscoring, {cfg.scoring_envs} Nav. dynamic towns stepped together for "
+          f"{cfg.scoring_steps} steps, ms per town step:")
+    print("| figure | ms |\n|---|---:|")
+    print(f"| (e) a town step in a scoring worker (TownBatchEnv, CoRL2017's rules) | "
+          f"{scoring['town_step_ms']:.3f} |")
+    print(f"| (f) MP's rules on the true labels | {scoring['mp_rules_ms']:.3f} |")
+    print("(e) target <= 0.4 ms, (f) target <= 0.2 ms")
     run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
     out = run_dir / cfg.output
     out.write_text(json.dumps({"steps_per_s": results, "ratios": ratios,
+                               "scoring_ms_per_town_step": scoring,
                                "camera": dict(cfg.camera), "num_envs": cfg.num_envs,
                                "core": core}, indent=2))
     print(f"written {out}")

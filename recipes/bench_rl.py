@@ -1,7 +1,7 @@
 """Measure the DDPG stage's update rate beside a plain PyTorch update of the same shapes.
 
     python recipes/bench_rl.py
-    python recipes/bench_rl.py updates=100 rounds=2                  # quicker
+    python recipes/bench_rl.py updates=30 rounds=4                   # quicker
     python recipes/bench_rl.py 'train_rl=[rl.replay_buffer.batch_size=512]'
 """
 
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import platform
+import statistics
 from pathlib import Path
 
 import hydra
@@ -59,7 +60,10 @@ def main(cfg: DictConfig) -> None:
         print(f"round {k + 1}/{cfg.rounds}: stage {rates['stage'][-1]:.1f}, plain "
               f"{rates['plain'][-1]:.1f} updates/s", flush=True)
     best = {name: max(values) for name, values in rates.items()}
-    ratio = best["stage"] / best["plain"]
+    # a round's two figures were measured moments apart: their ratio is robust to the
+    # machine's drift, which moves a rate by up to a third between rounds here
+    ratios = sorted(a / b for a, b in zip(rates["stage"], rates["plain"], strict=True))
+    ratio = statistics.median(ratios)
     print(f"\nDDPG updates/s on one core (core {core}), batch "
           f"{stage.rl.replay_buffer.batch_size}, {platform.processor() or platform.machine()}, "
           f"best of {cfg.rounds} rounds of {cfg.updates}")
@@ -67,7 +71,8 @@ def main(cfg: DictConfig) -> None:
     print(f"| the stage's (DDPGLearner: torchrl DDPGLoss, SoftUpdate, replay buffer) | "
           f"{best['stage']:,.1f} |")
     print(f"| plain PyTorch, the same shapes and work | {best['plain']:,.1f} |")
-    print(f"\nstage / plain = {ratio:.2f} (target >= 0.90)")
+    print(f"\nstage / plain = {ratio:.2f}, the median of the rounds' ratios ({ratios[0]:.2f} - "
+          f"{ratios[-1]:.2f}; target >= 0.90)")
     out = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir) / cfg.output
     out.write_text(json.dumps({"updates_per_s": rates, "best": best, "ratio": ratio,
                                "batch_size": stage.rl.replay_buffer.batch_size,

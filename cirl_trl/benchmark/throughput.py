@@ -1,0 +1,54 @@
+"""Throughput of scoring: a town step in a scoring worker, and MP's rules per town step.
+
+Both on the towns of one scoring batch (``envs`` episodes of the suite's Nav. dynamic cell
+in the training conditions, every weather of it in turn, 20 vehicles and 50 pedestrians
+each), stepped together in one ``TownBatchEnv`` under CoRL2017's rules as a scoring worker
+steps them. The car brakes throughout, so no episode ends and every step drives every town;
+the traffic around it moves as in any episode.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+from torchrl.envs.utils import step_mdp
+
+from cirl_trl.benchmark.suite import suite_episodes
+from cirl_trl.evaluation.episodes import make_episode_env
+from cirl_trl.modular.policy import ModularPolicy
+
+BRAKE = (0.0, 0.0, 1.0)
+"""Steer, throttle, brake: a car that stands, so its episode never ends."""
+
+
+def scoring_town_steps(config: Mapping[str, Any], envs: int, steps: int, seed: int = 0
+                       ) -> dict[str, float]:
+    """Milliseconds per town step of the scoring env alone (``town_step_ms``) and of MP's
+    rules on the renderer's true labels (``mp_rules_ms``), each per town, over ``steps``
+    steps of ``envs`` towns of ``config`` (a town config, its camera as scored)."""
+    episodes = [e for _, _, e in suite_episodes(["training"], ["navigation_dynamic"])][:envs]
+    env = make_episode_env({**config, "labels": True}, episodes)
+    rules = ModularPolicy(config["camera"])
+    env.set_seed(seed)
+    td = env.reset()
+    brake = torch.tensor(BRAKE).expand(len(episodes), 3)
+    env_s = rules_s = 0.0
+    try:
+        for _ in range(steps):
+            tick = time.perf_counter()
+            rules(td)  # its action is not driven: the braking car keeps every town going
+            rules_s += time.perf_counter() - tick
+            td.set("action", brake.clone())
+            tick = time.perf_counter()
+            td = step_mdp(env.step(td))
+            env_s += time.perf_counter() - tick
+    finally:
+        env.close()
+    town_steps = steps * len(episodes)
+    return {"town_step_ms": 1000 * env_s / town_steps, "mp_rules_ms": 1000 * rules_s / town_steps}
+
+
+__all__ = ["scoring_town_steps"]
