@@ -2,7 +2,7 @@
 
     python recipes/bench_rl.py
     python recipes/bench_rl.py updates=30 rounds=4                   # quicker
-    python recipes/bench_rl.py 'train_rl=[rl.replay_buffer.batch_size=512]'
+    python recipes/bench_rl.py "train_rl=['rl.replay_buffer.batch_size=512']"
 """
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ def main(cfg: DictConfig) -> None:
     try:
         stage = hydra.compose("train_rl", overrides=["init=scratch", *cfg.train_rl])
     except HydraException as err:  # a key the RL stage lacks
-        raise ConfigError(f"train_rl={list(cfg.train_rl)}: {err}") from None
+        raise ConfigError(f"train_rl={list(cfg.train_rl)}: {' '.join(str(err).split())}"
+                          ) from None
     check_config(stage, "train_rl")
     torch.manual_seed(cfg.seed)
     torch.set_flush_denormal(True)  # as the stage runs (reinforcement/stage.py)

@@ -50,7 +50,7 @@ def test_bench_env_prints_the_table_and_writes_json(tmp_path):
 
 def test_bench_rl_times_the_stages_update_beside_plain_pytorch(tmp_path):
     out = _run("bench_rl.py", "updates=4", "rounds=2", "buffer_frames=600",
-               "train_rl=[rl.replay_buffer.batch_size=32]", f"hydra.run.dir={tmp_path}")
+               "train_rl=['rl.replay_buffer.batch_size=32']", f"hydra.run.dir={tmp_path}")
     assert "stage / plain =" in out
     figures = json.loads((tmp_path / "bench_rl.json").read_text())
     assert [len(v) for v in figures["updates_per_s"].values()] == [2, 2]

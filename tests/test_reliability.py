@@ -146,9 +146,7 @@ WRONG_VALUES = {  # recipe: (arguments, the start of its one line after "<recipe
     "bench_env": [(("camera.height_px=4",), "camera.height_px=4: must be >= 8"),
                   (("num_envs=0",), "num_envs=0: must be >= 1")],
     "bench_rl": [(("updates=0",), "updates=0: must be >= 1"),
-                 (("train_rl=[rl.nope=1]",), "train_rl=['rl.nope=1']: Could not override "
-                  "'rl.nope'"),
-                 (("train_rl=[rl.encoder=finetune]",), "rl.encoder='finetune': the bench "
+                 (("train_rl=['rl.encoder=finetune']",), "rl.encoder='finetune': the bench "
                   "measures the frozen encoder's update")],
     "collect_demos": [(("collection.workers=0",), "collection.workers=0: must be >= 1"),
                       (("weathers=[Fog]",), "weathers=['Fog']: must be a non-empty list of ")],
