@@ -71,8 +71,8 @@ class ImitationAnchor:
 class FlatSoftUpdate(SoftUpdate):
     """torchrl's ``SoftUpdate`` (target <- (1 - tau) target + tau source), stepped as one
     ``torch._foreach_lerp_`` over every target tensor of the loss: the same update without
-    walking each network's tensordicts at every step (2.6 ms of a ~50 ms update on one
-    core, BENCHMARKS.md)."""
+    walking each network's tensordicts at every step (0.23 ms a step against 3.0-3.3 ms on
+    one core, BENCHMARKS.md)."""
 
     def init_(self) -> None:
         super().init_()

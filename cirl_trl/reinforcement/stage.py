@@ -385,15 +385,15 @@ def train_stage(cfg: DictConfig, setup: StageSetup, run_dir: Path, plan: StagePl
     remaining = total - run.frames
     if remaining > 0:
         batch_frames = setup.batch_frames
+        extra = list(extra_transforms)
         collector = make_collector(
             cfg.get("collector") or {"backend": "local"},
-            functools.partial(make_worker_env, env_cfg, setup.overrides, list(extra_transforms)),
-            functools.partial(make_parallel_env, env_cfg, setup.overrides,
-                              list(extra_transforms)),
+            functools.partial(make_worker_env, env_cfg, setup.overrides, extra),
+            functools.partial(make_parallel_env, env_cfg, setup.overrides, extra),
             policy, batch_frames, math.ceil(remaining / batch_frames) * batch_frames,
             setup.device, settings["seed"] + run.frames)
         bar = tqdm(total=total, initial=run.frames, unit="frame",
-                   desc=f"{plan.name} ({cfg.get('init', plan.method)})", disable=not progress)
+                   desc=f"{plan.name} ({plan.method})", disable=not progress)
         every = settings["eval"]["every_frames"]
         next_eval = (run.frames // every + 1) * every
         tick = time.perf_counter()
