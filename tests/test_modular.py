@@ -12,16 +12,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from torchrl.envs.utils import step_mdp
 
 from cirl_trl.benchmark.policies import load_policy
 from cirl_trl.envs.commands import Command
 from cirl_trl.envs.town_env import TownEnv
 from cirl_trl.errors import CheckpointError
 from cirl_trl.evaluation import run_episodes
-from cirl_trl.modular.policy import ModularPolicy
+from cirl_trl.evaluation.episodes import make_episode_env
+from cirl_trl.modular.policy import STATE_KEY, ModularPolicy
 from cirl_trl.modular.rules import (
     LEFT_TURN_RADIUS_M,
     RIGHT_TURN_RADIUS_M,
+    initial_state,
     manoeuvre_path,
 )
 from cirl_trl.modular.segmentation import SegmentationNet, save_perception
@@ -68,6 +71,36 @@ def test_episodes_of_a_stateful_policy_do_not_depend_on_their_batch():
     alone = run_episodes(ModularPolicy(CAMERA), SCORING, episodes, envs_per_worker=1, workers=1,
                          progress=False)
     assert together == alone and together[0]["steps"] < together[1]["steps"]
+
+
+def test_the_rules_act_on_a_batch_of_envs_as_on_each_env_alone():
+    """The rules are array operations over the envs of a batch: each env's actions and
+    state are the ones it gets driven alone, through junctions and stops alike."""
+    episodes = [{"town": "town1", "task": "one_turn", "pose_index": 1},
+                {"town": "town1", "task": "navigation_dynamic", "pose_index": 3},
+                {"town": "town2", "task": "navigation", "pose_index": 0}]
+    env = make_episode_env(SCORING, episodes)
+    policy = ModularPolicy(CAMERA)
+    env.set_seed(0)
+    td = env.reset()
+    inputs, actions, states = [], [], []
+    for _ in range(160):
+        inputs.append({k: td.get(k).numpy().copy() for k in ("labels", "speed", "command",
+                                                              "steer")})
+        td = policy(td)
+        actions.append(td.get("action").numpy().copy())
+        states.append(td.get(STATE_KEY).numpy().copy())
+        td = step_mdp(env.step(td))
+    env.close()
+    states = np.stack(states)
+    assert (states[..., 0] != 0).any(axis=0).all()  # every env went through a manoeuvre
+    for k in range(len(episodes)):
+        state = initial_state(1)
+        for t, seen in enumerate(inputs):
+            action = policy.driver.act(seen["labels"][k:k + 1], seen["speed"][k:k + 1, 0],
+                                       seen["command"][k:k + 1], seen["steer"][k:k + 1], state)
+            np.testing.assert_allclose(action[0], actions[t][k], atol=1e-5)
+            np.testing.assert_allclose(state[0], states[t, k], atol=1e-4)
 
 
 @pytest.fixture

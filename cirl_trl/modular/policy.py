@@ -59,8 +59,7 @@ class ModularPolicy(TensorDictModuleBase):
         speed = flat.get("speed").reshape(n).cpu().numpy()
         command = flat.get("command").reshape(n).cpu().numpy()
         steer = flat.get("steer").reshape(n).cpu().numpy()
-        actions = np.stack([self.driver.act(labels[k], float(speed[k]), int(command[k]),
-                                            float(steer[k]), state[k]) for k in range(n)])
+        actions = self.driver.act(labels, speed, command, steer, state)
         td.set("action", torch.from_numpy(actions).reshape(*td.batch_size, 3))
         td.set(STATE_KEY, torch.from_numpy(state).reshape(*td.batch_size, -1))
         return td
