@@ -29,11 +29,13 @@ from hydra.errors import HydraException
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from cirl_trl.envs.camera import MAX_CAMERA_PX, MIN_CAMERA_PX
 from cirl_trl.envs.conditions import ALL_CONDITIONS
+from cirl_trl.envs.forward_camera import FORWARD_RANGES, forward_settings_error
 from cirl_trl.envs.pose_pairs import POSES_PER_TASK
 from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.torchrl_env import is_town
-from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.envs.town_env import CAMERA_KINDS, TownEnv
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHER_IDS
 from cirl_trl.errors import RECIPE_ERRORS, ConfigError
@@ -140,10 +142,32 @@ class CameraSizeSchema:
     width_px: int = key(at_least(8))
 
 
+def _open(low: float, high: float) -> Allowed:
+    return Allowed(lambda v: _number(v) and low < v < high, f"in ({low:g}, {high:g})")
+
+
+CAMERA_PX = within(MIN_CAMERA_PX, MAX_CAMERA_PX)
+
+
+@dataclass
+class ForwardCameraSchema:
+    """``camera.forward``: the pinhole camera (``forward_camera.ForwardCamera``); that its
+    pitch shows the ground at its resolution and field of view is checked after these."""
+
+    height_px: int = key(CAMERA_PX)
+    width_px: int = key(CAMERA_PX)
+    mount_height_m: float = key(_open(*FORWARD_RANGES["mount_height_m"]))
+    pitch_down_deg: float = key(_open(*FORWARD_RANGES["pitch_down_deg"]))
+    fov_deg: float = key(_open(*FORWARD_RANGES["fov_deg"]))
+    max_range_m: float = key(_open(*FORWARD_RANGES["max_range_m"]))
+
+
 @dataclass
 class CameraSchema(CameraSizeSchema):
+    kind: str = key(one_of(CAMERA_KINDS))
     m_per_px: float = key(within(0.05, 2.0))
     ego_row_fraction: float = key(Allowed(lambda v: _number(v) and 0 < v < 1, "in (0, 1)"))
+    forward: ForwardCameraSchema = group(ForwardCameraSchema)
 
 
 @dataclass
@@ -626,11 +650,16 @@ def _check_model(cfg: DictConfig) -> None:
 
 def _check_town(cfg: DictConfig) -> None:
     check_group(cfg.env.base_env.config, "town", "env.base_env.config.")
+    camera = cfg.env.base_env.config.camera
+    error = camera.kind == "forward" and forward_settings_error(camera.forward)
+    if error:
+        raise ConfigError(f"env.base_env.config.camera.{error}")
     crop = cfg.env.transforms.get("crop")
     if crop is None:
         return
     check_group(crop, "crop", "env.transforms.crop.")
-    camera = cfg.env.base_env.config.camera
+    if camera.kind == "forward":
+        camera = camera.forward
     if crop.top + crop.height > camera.height_px or crop.left + crop.width > camera.width_px:
         raise ConfigError(
             f"env.transforms.crop rows {crop.top}:{crop.top + crop.height}, columns "

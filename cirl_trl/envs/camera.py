@@ -18,16 +18,33 @@ MIN_CAMERA_PX = 16
 MAX_CAMERA_PX = 512
 
 
+def check_resolution(height_px: int, width_px: int, prefix: str = "") -> None:
+    """Raise ValueError unless both sizes are integers the cameras can render."""
+    for name, value in (("height_px", height_px), ("width_px", width_px)):
+        if not isinstance(value, int) or not MIN_CAMERA_PX <= value <= MAX_CAMERA_PX:
+            raise ValueError(
+                f"camera {prefix}{name}={value!r} cannot be rendered; use an integer in "
+                f"[{MIN_CAMERA_PX}, {MAX_CAMERA_PX}]")
+
+
+def to_world(position: np.ndarray, heading: float, ahead_m: np.ndarray,
+             right_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World x and y [m] of car-frame points (metres ahead of and right of ``position``)."""
+    c, s = np.cos(heading), np.sin(heading)
+    return position[0] + ahead_m * c - right_m * s, position[1] + ahead_m * s + right_m * c
+
+
+def packed_to_rgb(packed: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W, 3) uint8 view of RGB colours packed one per uint32 (``packed_colours``)."""
+    return packed.view(np.uint8).reshape((*shape, 4))[..., :3]
+
+
 class Camera:
     """Renders ``(height_px, width_px)`` views covering ``m_per_px`` metres per pixel."""
 
     def __init__(self, height_px: int, width_px: int, m_per_px: float,
                  ego_row_fraction: float, car_length_m: float, car_width_m: float) -> None:
-        for name, value in (("height_px", height_px), ("width_px", width_px)):
-            if not isinstance(value, int) or not MIN_CAMERA_PX <= value <= MAX_CAMERA_PX:
-                raise ValueError(
-                    f"camera {name}={value!r} cannot be rendered; use an integer in "
-                    f"[{MIN_CAMERA_PX}, {MAX_CAMERA_PX}]")
+        check_resolution(height_px, width_px)
         if not 0.05 <= m_per_px <= 2.0:
             raise ValueError(f"camera m_per_px={m_per_px!r} is outside [0.05, 2.0]")
         if not 0.0 < ego_row_fraction < 1.0:
@@ -48,10 +65,7 @@ class Camera:
 
     def world_points(self, position: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
         """World x and y [m] of every pixel centre, flattened row-major."""
-        c, s = np.cos(heading), np.sin(heading)
-        x = position[0] + self._ahead * c - self._right * s
-        y = position[1] + self._ahead * s + self._right * c
-        return x, y
+        return to_world(position, heading, self._ahead, self._right)
 
     def render(self, raster: TownRaster, position: np.ndarray, heading: float,
                boxes: np.ndarray, dots: np.ndarray, semantic: bool = False) -> np.ndarray:
@@ -66,8 +80,7 @@ class Camera:
             pixels = raster.classes.ravel().take(index, mode="clip").reshape(self.shape)
             paint = _LABELS
         else:
-            packed = raster.packed_colours.take(index, mode="clip")
-            pixels = packed.view(np.uint8).reshape((*self.shape, 4))[..., :3]
+            pixels = packed_to_rgb(raster.packed_colours.take(index, mode="clip"), self.shape)
             paint = _COLOURS
         self._stamp(pixels, position, heading, boxes, dots, paint)
         pixels[self._ego_mask] = paint[SemanticClass.EGO]  # the car always sees itself

@@ -18,6 +18,7 @@ The env's own reward is the route progress of the step [m]; the paper's reward i
 from __future__ import annotations
 
 import copy
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -28,6 +29,7 @@ from highway_env.vehicle.kinematics import Vehicle
 
 from cirl_trl.envs.camera import Camera
 from cirl_trl.envs.commands import NUM_COMMANDS, Command
+from cirl_trl.envs.forward_camera import ForwardCamera
 from cirl_trl.envs.measurements import (
     COLLISION_KINDS,
     CollisionIntensity,
@@ -103,6 +105,35 @@ measurement a step. The env's default ``policy_frequency``; the expert's noise, 
 set's hours, the benchmark's episode lengths, the videos and MP's rules count time in it."""
 
 
+def _merged(defaults: dict, config: Mapping, prefix: str) -> dict:
+    """``defaults`` updated by ``config``, nested dicts key by key; unknown keys are an error."""
+    unknown = set(config) - set(defaults)
+    if unknown:
+        what = f"{prefix.rstrip('.')} keys" if prefix else "config keys"
+        raise ValueError(f"unknown {what} {sorted(unknown)}; valid: "
+                         f"{', '.join(sorted(defaults))}")
+    merged = dict(defaults)
+    for key, value in config.items():
+        if isinstance(defaults[key], dict):
+            merged[key] = _merged(defaults[key], value, f"{prefix}{key}.")
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+CAMERA_KINDS = ("top_down", "forward")
+
+
+def _make_camera(cam: dict) -> Camera | ForwardCamera:
+    """The camera that ``config["camera"]`` selects."""
+    if cam["kind"] == "top_down":
+        return Camera(cam["height_px"], cam["width_px"], cam["m_per_px"],
+                      cam["ego_row_fraction"], EgoCar.LENGTH, EgoCar.WIDTH)
+    if cam["kind"] == "forward":
+        return ForwardCamera(**cam["forward"])
+    raise ValueError(f"camera kind={cam['kind']!r}; valid: {', '.join(CAMERA_KINDS)}")
+
+
 def _budget_s(path_m: float) -> float:
     """CoRL2017's time budget: the route at 10 km/h, plus 10 s."""
     return path_m / 1000.0 / 10.0 * 3600.0 + 10.0
@@ -125,9 +156,7 @@ class TownEnv(gym.Env):
         if cfg["pose_index"] is not None:
             # validates the index and the pose set
             pose_pair(cfg["town"], cfg["task"], cfg["pose_index"], cfg["pose_set"])
-        cam = cfg["camera"]
-        self.camera = Camera(cam["height_px"], cam["width_px"], cam["m_per_px"],
-                             cam["ego_row_fraction"], EgoCar.LENGTH, EgoCar.WIDTH)
+        self.camera = _make_camera(cfg["camera"])
         self.weather = Weather.from_name(cfg["weather"], self.camera.shape)
         freq = cfg["simulation_frequency"], cfg["policy_frequency"]
         if freq[1] <= 0 or freq[0] % freq[1]:
@@ -167,10 +196,19 @@ class TownEnv(gym.Env):
             "pose_index": None,  # int in [0, 25): a benchmark pose pair; None: random route
             "pose_set": "corl2017",  # corl2017 | path2: the new-path Navigation routes
             "camera": {
-                "height_px": 80,
+                "kind": "top_down",  # top_down | forward (the pinhole camera below)
+                "height_px": 80,  # top_down's size and scale
                 "width_px": 96,
                 "m_per_px": 0.5,  # [m/px]: 30 m ahead, 10 m behind, 24 m across
                 "ego_row_fraction": 0.75,  # the car's row, from the top
+                "forward": {  # CARLA CoRL2017's camera, at the CIL crop's size
+                    "height_px": 88,
+                    "width_px": 200,
+                    "mount_height_m": 1.4,  # [m] above the road, 2 m ahead of the centre
+                    "pitch_down_deg": 15.0,  # [deg] below the horizon (CARLA's pitch -15)
+                    "fov_deg": 100.0,  # [deg] horizontal field of view
+                    "max_range_m": 80.0,  # [m] nothing farther is drawn
+                },
             },
             "policy_frequency": POLICY_HZ,  # [Hz]
             "simulation_frequency": 10,  # [Hz]
@@ -184,19 +222,7 @@ class TownEnv(gym.Env):
 
     def configure(self, config: dict) -> None:
         """Merge ``config`` into the configuration; unknown keys are an error."""
-        unknown = set(config) - set(self.config)
-        if unknown:
-            raise ValueError(f"unknown config keys {sorted(unknown)}; valid keys: "
-                             f"{', '.join(sorted(self.config))}")
-        for key, value in config.items():
-            if isinstance(self.config[key], dict):
-                bad = set(value) - set(self.config[key])
-                if bad:
-                    raise ValueError(f"unknown {key} keys {sorted(bad)}; valid: "
-                                     f"{', '.join(sorted(self.config[key]))}")
-                self.config[key] = {**self.config[key], **copy.deepcopy(dict(value))}
-            else:
-                self.config[key] = value
+        self.config = _merged(self.config, config, "")
 
     # -- episode ----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None

@@ -14,10 +14,18 @@ base_env:
     pedestrians: null
     labels: false                   # true: also observe the camera's semantic labels (H x W uint8)
     camera:
-      height_px: 80
+      kind: top_down                # top_down | forward (set the crop to its size, e.g. 88 x 200)
+      height_px: 80                 # top_down's size and scale
       width_px: 96
       m_per_px: 0.5                 # [m/px]: 30 m ahead, 10 m behind, 24 m across
       ego_row_fraction: 0.75
+      forward:                      # kind: forward, a pinhole camera on the car (CARLA's)
+        height_px: 88
+        width_px: 200
+        mount_height_m: 1.4         # [m] above the road, 2 m ahead of the car's centre
+        pitch_down_deg: 15.0        # [deg] below the horizon (CARLA's pitch -15)
+        fov_deg: 100.0              # [deg] horizontal field of view
+        max_range_m: 80.0           # [m] nothing farther is drawn
 transforms:
   image:                            # uint8 H x W x 3 -> float C x H x W in [0, 1]
     _target_: torchrl.envs.transforms.ToTensorImage
