@@ -496,6 +496,7 @@ class BenchEnvSchema:
     town_steps: int = key(POSITIVE)
     collector_frames: int = key(POSITIVE)
     num_envs: int = key(POSITIVE)
+    camera_frames: int = key(POSITIVE)
     scoring_envs: int = key(POSITIVE)
     scoring_steps: int = key(POSITIVE)
     seed: int = key()

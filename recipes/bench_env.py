@@ -23,6 +23,11 @@ ROWS = (
     ("empty_town", "(b) empty town"),
     ("navigation_dynamic", "(c) navigation_dynamic, 20 vehicles + 50 pedestrians"),
     ("navigation_dynamic_collector", "(d) (c) through torchrl Collector, random policy"),
+    ("navigation_dynamic_forward", "(c') (c) with the forward camera (88 x 200)"),
+)
+CAMERA_ROWS = (
+    ("camera_top_down", "(g) top-down camera alone, Nav. dynamic views"),
+    ("camera_forward", "(h) forward camera alone, 88 x 200, Nav. dynamic views"),
 )
 
 
@@ -31,7 +36,8 @@ ROWS = (
 def main(cfg: DictConfig) -> None:
     core = pin_to_one_core()
     results = measure_all(cfg.camera.height_px, cfg.camera.width_px, cfg.stock_steps,
-                          cfg.town_steps, cfg.collector_frames, cfg.num_envs, cfg.seed)
+                          cfg.town_steps, cfg.collector_frames, cfg.num_envs,
+                          cfg.camera_frames, cfg.seed)
     print("measuring scoring_town_steps ...")
     camera = {**TownEnv.default_config()["camera"], **cfg.camera}
     scoring = scoring_town_steps({**TownEnv.default_config(), "camera": camera},
@@ -39,6 +45,9 @@ def main(cfg: DictConfig) -> None:
     ratios = {
         "c_over_a": results["navigation_dynamic"] / results["stock_intersection"],
         "d_over_c": results["navigation_dynamic_collector"] / results["navigation_dynamic"],
+        "c_forward_over_a": results["navigation_dynamic_forward"]
+        / results["stock_intersection"],
+        "forward_over_top_down": results["camera_forward"] / results["camera_top_down"],
     }
     print(f"\nsteps/s on one core (core {core}), camera {cfg.camera.height_px} x "
           f"{cfg.camera.width_px}, {platform.processor() or platform.machine()}")
@@ -47,7 +56,13 @@ def main(cfg: DictConfig) -> None:
         print(f"| {label} | {results[key]:,.0f} |")
     print(f"\n(c) / (a) = {ratios['c_over_a']:.1f}x (target >= 10x); "
           f"(b) = {results['empty_town']:,.0f} (target >= 1,000); "
-          f"(d) / (c) = {ratios['d_over_c']:.2f} (target >= 0.85)")
+          f"(d) / (c) = {ratios['d_over_c']:.2f} (target >= 0.85); "
+          f"(c') / (a) = {ratios['c_forward_over_a']:.1f}x (target >= 10x)")
+    print("\ncamera frames/s on one core (colour image, traffic in view)")
+    print("| figure | frames/s |\n|---|---:|")
+    for key, label in CAMERA_ROWS:
+        print(f"| {label} | {results[key]:,.0f} |")
+    print(f"(h) target >= 1,000; (h) / (g) = {ratios['forward_over_top_down']:.2f}")
     print(f"\nscoring, {cfg.scoring_envs} Nav. dynamic towns stepped together for "
           f"{cfg.scoring_steps} steps, ms per town step:")
     print("| figure | ms |\n|---|---:|")

@@ -23,25 +23,32 @@ from cirl_trl.envs.weathers import WEATHERS
 ENV_CONF = "conf/env/town.yaml"
 
 
-@pytest.mark.parametrize("town", TOWN_NAMES)
-@pytest.mark.parametrize("task", TASK_NAMES)
-def test_gymnasium_check_env(town, task):
-    env = gym.make(ENV_ID, config={"town": town, "task": task}).unwrapped
+# the forward camera on fewer cases: it draws the same towns and tasks
+CAMERA_CASES = [(town, task, "top_down") for town in TOWN_NAMES for task in TASK_NAMES] + [
+    ("town1", "navigation_dynamic", "forward"), ("town2", "straight", "forward")]
+
+
+@pytest.mark.parametrize(("town", "task", "camera"), CAMERA_CASES)
+def test_gymnasium_check_env(town, task, camera):
+    env = gym.make(ENV_ID, config={"town": town, "task": task,
+                                   "camera": {"kind": camera}}).unwrapped
     check_env(env, skip_render_check=True)
 
 
-@pytest.mark.parametrize("town", TOWN_NAMES)
-@pytest.mark.parametrize("task", TASK_NAMES)
-def test_torchrl_check_env_specs_through_the_hydra_config(town, task):
+@pytest.mark.parametrize(("town", "task", "camera"), CAMERA_CASES)
+def test_torchrl_check_env_specs_through_the_hydra_config(town, task, camera):
     cfg = OmegaConf.load(ENV_CONF)
     cfg.base_env.config.town, cfg.base_env.config.task = town, task
+    cfg.base_env.config.camera.kind = camera
+    crop = (64, 96) if camera == "top_down" else (88, 200)  # forward: the whole image
+    cfg.transforms.crop.height, cfg.transforms.crop.width = crop
     cfg.base_env.num_envs = 2
     env = instantiate(cfg)
     env.set_seed(0)
     check_env_specs(env)
     rollout = env.rollout(5, break_when_any_done=False)
     assert rollout.batch_size == (2, 5)
-    assert rollout["next", "image"].shape[-3:] == (3, 64, 96)  # cropped, channel first
+    assert rollout["next", "image"].shape[-3:] == (3, *crop)  # cropped, channel first
     assert rollout["next", "command_onehot"].sum(-1).eq(1).all()
     for term in ("steer", "speed", "offroad", "opposite_lane", "collision"):
         assert ("next", "reward_terms", term) in rollout.keys(True)

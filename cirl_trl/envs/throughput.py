@@ -6,7 +6,10 @@ actions and resets counted (episodes restart as they end):
     simulation, and a grayscale camera of the same size as ours;
 (b) the empty town (no traffic);
 (c) ``navigation_dynamic`` with 20 vehicles and 50 pedestrians;
-(d) (c) through torchrl's ``Collector`` with a random policy, on a ``TownBatchEnv``.
+(d) (c) through torchrl's ``Collector`` with a random policy, on a ``TownBatchEnv``;
+(c') (c) with the forward camera;
+and two in camera frames per second: each camera alone rendering the colour image of
+Nav. dynamic scenes (the car driving its lane from each benchmark start, in traffic).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.envs.utils import RandomPolicy
 
+from cirl_trl.envs.pose_pairs import POSES_PER_TASK
 from cirl_trl.envs.torchrl_env import TownBatchEnv
 from cirl_trl.envs.town_env import TownEnv
 
@@ -77,6 +81,25 @@ def town_collector(config: dict, num_envs: int, frames: int, seed: int) -> float
         collector.shutdown()
 
 
+def camera_frames_per_s(camera: dict, frames: int, seed: int,
+                        steps_per_route: int = 40) -> float:
+    """Frames/s of ``camera`` alone, timed on the views of Nav. dynamic drives: from each
+    benchmark start the car holds its lane for ``steps_per_route`` steps in traffic."""
+    env = TownEnv({"task": "navigation_dynamic", "camera": camera,
+                   "terminate_on_collision": False})
+    elapsed, done = 0.0, 0
+    while done < frames:
+        env.reset(seed=seed, options={"pose_index": (done // steps_per_route) % POSES_PER_TASK})
+        for _ in range(min(steps_per_route, frames - done)):
+            env.step(np.array([0.0, 0.3, 0.0]))
+            args = (env.raster, env.ego.position, env.ego.heading, *env._agents)
+            start = time.perf_counter()
+            env.camera.render(*args)
+            elapsed += time.perf_counter() - start
+            done += 1
+    return frames / elapsed
+
+
 def pin_to_one_core() -> int | None:
     """Run this process (and torch) on one core; the core number, or None if not possible."""
     torch.set_num_threads(1)
@@ -88,11 +111,14 @@ def pin_to_one_core() -> int | None:
 
 
 def measure_all(height_px: int, width_px: int, stock_steps: int, town_steps: int,
-                collector_frames: int, num_envs: int, seed: int,
+                collector_frames: int, num_envs: int, camera_frames: int, seed: int,
                 progress: Callable[[str], None] = print) -> dict[str, float]:
-    """All four figures, in steps/s, keyed ``stock_intersection``, ``empty_town``,
-    ``navigation_dynamic``, ``navigation_dynamic_collector``."""
+    """All figures, keyed ``stock_intersection``, ``empty_town``, ``navigation_dynamic``,
+    ``navigation_dynamic_collector``, ``navigation_dynamic_forward`` (steps/s) and
+    ``camera_top_down``, ``camera_forward`` (frames/s; the forward camera at its default
+    size)."""
     camera = {"height_px": height_px, "width_px": width_px}
+    forward = {"kind": "forward"}
     empty = {"task": "navigation", "camera": camera, "terminate_on_collision": False}
     dynamic = {"task": "navigation_dynamic", "camera": camera, "terminate_on_collision": False}
     results: dict[str, float] = {}
@@ -103,6 +129,10 @@ def measure_all(height_px: int, width_px: int, stock_steps: int, town_steps: int
         ("navigation_dynamic", lambda: town(dynamic, town_steps, seed)),
         ("navigation_dynamic_collector", lambda: town_collector(dynamic, num_envs,
                                                                 collector_frames, seed)),
+        ("navigation_dynamic_forward", lambda: town({**dynamic, "camera": forward},
+                                                    town_steps, seed)),
+        ("camera_top_down", lambda: camera_frames_per_s(camera, camera_frames, seed)),
+        ("camera_forward", lambda: camera_frames_per_s(forward, camera_frames, seed)),
     ):
         progress(f"measuring {name} ...")
         results[name] = float(np.round(run(), 1))

@@ -1,0 +1,167 @@
+"""The forward camera: real renders of the town from the ego car's bonnet."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from cirl_trl.config import _check_town
+from cirl_trl.envs.forward_camera import _FACADE_COLOURS, _KIND_COLOURS, ForwardCamera
+from cirl_trl.envs.raster import CLASS_COLOURS, SemanticClass
+from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.envs.weathers import WEATHERS, Weather
+from cirl_trl.errors import ConfigError
+
+FORWARD = {"kind": "forward"}
+ROAD = (SemanticClass.ROAD, SemanticClass.LANE_MARKING, SemanticClass.JUNCTION)
+NO_DOTS, NO_BOXES = np.zeros((0, 3)), np.zeros((0, 5))
+
+
+def _straight() -> TownEnv:
+    env = TownEnv({"task": "straight", "pose_index": 0, "camera": FORWARD})
+    env.reset(seed=0)
+    return env
+
+
+def _render(env: TownEnv, boxes: np.ndarray = NO_BOXES, dots: np.ndarray = NO_DOTS,
+            semantic: bool = True) -> np.ndarray:
+    return env.camera.render(env.raster, env.ego.position, env.ego.heading, boxes, dots,
+                             semantic=semantic)
+
+
+def _ahead(env: TownEnv, distance_m: float) -> np.ndarray:
+    heading = env.ego.heading
+    return env.ego.position + distance_m * np.array([np.cos(heading), np.sin(heading)])
+
+
+def _horizon_row(env: TownEnv) -> int:
+    """The first image row whose centre column looks down at the ground."""
+    rise = env.camera._rise.reshape(env.camera.shape)[:, env.camera.shape[1] // 2]
+    return int(np.argmax(rise < 0))
+
+
+def _vehicle(env: TownEnv, distance_m: float) -> np.ndarray:
+    return np.array([[*_ahead(env, distance_m), env.ego.heading, 4.5, 2.0]])
+
+
+def test_the_road_ahead_lies_below_the_horizon_in_the_image_centre():
+    env = _straight()
+    labels = _render(env)
+    horizon = _horizon_row(env)
+    assert 5 < horizon < env.camera.shape[0] // 2  # pitched down: more ground than sky
+    centre = labels[horizon + 4:, 90:110]
+    assert np.isin(centre, ROAD).mean() > 0.95
+    assert not np.isin(labels[:horizon], ROAD).any()  # nothing drivable above the horizon
+
+
+def test_a_vehicle_ahead_covers_pixels_and_hides_the_road_behind_it():
+    env = _straight()
+    empty, labels = _render(env), _render(env, _vehicle(env, 10.0))
+    car = labels == SemanticClass.VEHICLE
+    assert car.sum() > 100 and car[:, 90:110].any()
+    assert np.isin(empty[car], ROAD).mean() > 0.5  # those pixels showed the road before
+    assert (np.isin(labels, ROAD).sum() < np.isin(empty, ROAD).sum())
+    image = _render(env, _vehicle(env, 10.0), semantic=False)
+    assert (image[car] == CLASS_COLOURS[SemanticClass.VEHICLE]).all()
+
+
+@pytest.mark.parametrize(("car_m", "person_m"), [(7.0, 15.0), (15.0, 7.0)])
+def test_the_nearer_object_hides_the_farther_one(car_m, person_m):
+    env = _straight()
+    car, person = _vehicle(env, car_m), np.array([[*_ahead(env, person_m), 0.4]])
+    alone = {"car": _render(env, car) == SemanticClass.VEHICLE,
+             "person": _render(env, dots=person) == SemanticClass.PEDESTRIAN}
+    both = _render(env, car, person)
+    near, far = ("car", "person") if car_m < person_m else ("person", "car")
+    label = {"car": SemanticClass.VEHICLE, "person": SemanticClass.PEDESTRIAN}
+    overlap = alone[near] & alone[far]
+    assert overlap.sum() > 10
+    assert (both[alone[near]] == label[near]).all()  # wherever the near one is, it wins
+    assert (both == label[far]).sum() == (alone[far] & ~alone[near]).sum()
+
+
+def test_a_building_beside_the_road_shows_facade_pixels_standing_on_the_ground():
+    env = _straight()
+    image, labels = _render(env, semantic=False), _render(env)
+    packed = np.concatenate([image, np.zeros_like(image[..., :1])], -1).view(np.uint32)[..., 0]
+    facade = np.isin(packed, _FACADE_COLOURS)
+    horizon = _horizon_row(env)
+    for side in (slice(0, 20), slice(180, 200)):  # both sides of a town street
+        wall = facade[:, side]
+        assert wall[:horizon].mean() > 0.5  # above the horizon: the facade, not the sky
+        assert wall[horizon:].any()  # and down to the ground in front of it
+        assert (labels[:, side][wall] == SemanticClass.BUILDING).all()
+    assert (np.isin(packed, _FACADE_COLOURS[2:])).any()  # windows
+
+
+def test_labels_and_image_agree_pixel_for_pixel_while_driving_in_traffic():
+    env = TownEnv({"task": "navigation_dynamic", "pose_index": 2, "camera": FORWARD,
+                   "terminate_on_collision": False})
+    env.reset(seed=0)
+    other = ForwardCamera(**env.config["camera"]["forward"])  # no shared geometry
+    seen: set[int] = set()
+    for _ in range(30):
+        env.step(np.array([0.0, 0.5, 0.0]))
+        args = (env.raster, env.ego.position, env.ego.heading, *env._agents)
+        image, labels = env.camera.render(*args), other.render(*args, semantic=True)
+        seen |= set(np.unique(labels).tolist())
+        for cls in (*ROAD, SemanticClass.SIDEWALK, SemanticClass.VERGE,
+                    SemanticClass.VEHICLE, SemanticClass.PEDESTRIAN):
+            assert (image[labels == cls] == CLASS_COLOURS[cls]).all()
+        packed = np.concatenate([image, np.zeros_like(image[..., :1])], -1).view(
+            np.uint32)[..., 0]
+        prop = labels == SemanticClass.PROP
+        assert np.isin(packed[prop], _KIND_COLOURS[2:]).all()  # poles, trunks, crowns
+    assert {SemanticClass.ROAD, SemanticClass.SIDEWALK, SemanticClass.BUILDING,
+            SemanticClass.PROP} <= seen
+
+
+def test_every_weather_applies_to_the_forward_image():
+    env = _straight()
+    image = _render(env, semantic=False)
+    assert image.shape == (88, 200, 3)
+    for name in WEATHERS.values():
+        out = Weather.from_name(name, env.camera.shape).apply(image, 3)
+        assert out.shape == image.shape and out.dtype == np.uint8
+    obs, _ = TownEnv({"weather": "HardRainSunset", "camera": FORWARD}).reset(seed=0)
+    assert obs["image"].shape == (88, 200, 3)
+
+
+@pytest.mark.parametrize(("forward", "message"), [
+    ({"pitch_down_deg": -40.0}, "forward.pitch_down_deg=-40.0: at fov_deg=100.0 and 88 x 200 "
+                                "px it must be in (-27.4, 62.6)"),
+    ({"pitch_down_deg": 70.0}, "forward.pitch_down_deg=70.0"),
+    ({"fov_deg": 0.0}, "forward.fov_deg=0.0: must be a number in (0, 180)"),
+    ({"fov_deg": -10}, "forward.fov_deg=-10: must be a number in (0, 180)"),
+    ({"fov_deg": 180}, "forward.fov_deg=180: must be a number in (0, 180)"),
+    ({"height_px": 8}, "forward.height_px=8 cannot be rendered; use an integer in [16, 512]"),
+    ({"width_px": 1000}, "forward.width_px=1000 cannot be rendered"),
+    ({"width_px": 200.5}, "forward.width_px=200.5 cannot be rendered"),
+    ({"mount_height_m": 0.0}, "forward.mount_height_m=0.0: must be a number in (0.5, 5)"),
+])
+def test_bad_forward_settings_give_one_error_naming_the_key_value_and_range(forward, message):
+    with pytest.raises(ValueError) as err:
+        TownEnv({"camera": {"kind": "forward", "forward": forward}})
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_an_unknown_camera_kind_lists_the_valid_ones():
+    with pytest.raises(ValueError, match="kind='fisheye'; valid: top_down, forward"):
+        TownEnv({"camera": {"kind": "fisheye"}})
+
+
+@pytest.mark.parametrize(("key", "value", "message"), [
+    ("kind", "fisheye", "camera.kind='fisheye': must be one of top_down, forward"),
+    ("forward.fov_deg", 0, "camera.forward.fov_deg=0.0: must be in (0, 180)"),
+    ("forward.pitch_down_deg", -40, "camera.forward.pitch_down_deg=-40: at fov_deg=100.0"),
+    ("forward.height_px", 600, "camera.forward.height_px=600: must be in [16, 512]"),
+])
+def test_the_config_check_names_a_bad_forward_setting(key, value, message):
+    cfg = OmegaConf.create({"env": OmegaConf.load("conf/env/town.yaml")})
+    camera = cfg.env.base_env.config.camera
+    camera.kind = "forward"
+    OmegaConf.update(camera, key, value)
+    with pytest.raises(ConfigError) as err:
+        _check_town(cfg)
+    assert message in str(err.value)
