@@ -522,6 +522,7 @@ class RenderSheetsSchema:
     out_dir: str = key()
     seed: int = key()
     warmup_steps: int = key(COUNT)
+    forward_steps: list[int] = key(each(COUNT))
 
 
 @dataclass

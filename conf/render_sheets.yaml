@@ -11,6 +11,7 @@ weather_view:            # where the weather sheet's camera stands
   terminate_on_collision: false
 seed: 0
 warmup_steps: 20         # drive this many steps before taking the picture
+forward_steps: [10, 30, 50]  # the forward camera sheet's moments (steps into the same drive)
 
 hydra:
   run:

@@ -1,6 +1,7 @@
-"""Render the documentation sheets: the camera under every weather, and every town.
+"""Render the documentation sheets: the camera under every weather, the forward camera
+beside the top-down one, and every town.
 
-    python recipes/render_sheets.py            # writes docs/weathers.png and docs/towns.png
+    python recipes/render_sheets.py   # docs/weathers.png, docs/forward_camera.png, docs/towns.png
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from omegaconf import DictConfig, OmegaConf
 from PIL import Image
 
 from cirl_trl.config import recipe
-from cirl_trl.envs.sheets import town_sheet, weather_sheet
+from cirl_trl.envs.sheets import forward_sheet, town_sheet, weather_sheet
 from cirl_trl.envs.towns import TOWN_NAMES
 
 
@@ -23,6 +24,7 @@ def main(cfg: DictConfig) -> None:
     out.mkdir(parents=True, exist_ok=True)
     view = OmegaConf.to_container(cfg.weather_view, resolve=True)
     sheets = {"weathers.png": weather_sheet(view, cfg.seed, cfg.warmup_steps),
+              "forward_camera.png": forward_sheet(view, cfg.seed, list(cfg.forward_steps)),
               "towns.png": town_sheet(TOWN_NAMES)}
     for name, sheet in sheets.items():
         Image.fromarray(sheet).save(out / name, optimize=True)

@@ -1,5 +1,5 @@
-"""The documentation sheets ``render_sheets`` writes: the camera under every weather, and
-every town's overview.
+"""The documentation sheets ``render_sheets`` writes: the camera under every weather, the
+forward camera beside the top-down one, and every town's overview.
 
 Kept apart from ``overview``, which ``TownEnv.render()`` imports: the weather sheet builds a
 ``TownEnv``, so here the import runs one way.
@@ -13,8 +13,8 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from cirl_trl.envs.overview import OVERVIEW_M_PER_PX
-from cirl_trl.envs.raster import PX_PER_M, town_raster
-from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.envs.raster import CLASS_COLOURS, PX_PER_M, town_raster
+from cirl_trl.envs.town_env import TownEnv, make_camera
 from cirl_trl.envs.weathers import WEATHERS, Weather
 
 
@@ -48,6 +48,35 @@ def weather_sheet(config: dict, seed: int, warmup_steps: int, columns: int = 7,
     tiles = [_labelled(Weather.from_name(name, env.camera.shape).apply(clear, env.frame),
                        f"{wid} {name}", scale) for wid, name in WEATHERS.items()]
     return _grid(tiles, columns)
+
+
+def forward_sheet(config: dict, seed: int, steps: Sequence[int], scale: int = 2
+                  ) -> np.ndarray:
+    """At each of ``steps`` steps into a drive: the forward camera's image and labels, and
+    the top-down camera's image at the same pose, one row per moment."""
+    env = TownEnv({**config, "camera": {"kind": "forward"}, "labels": True})
+    top_down = make_camera(TownEnv.default_config()["camera"])
+    top_down_weather = Weather.from_name(env.config["weather"], top_down.shape)
+    obs, _ = env.reset(seed=seed)
+    rows = []
+    for step in range(max(steps) + 1):
+        if step in steps:
+            args = (env.raster, env.ego.position, env.ego.heading, *env._agents)
+            tiles = [_labelled(obs["image"], f"forward, step {step}", scale),
+                     _labelled(CLASS_COLOURS[obs["labels"]], "forward labels", scale),
+                     _labelled(top_down_weather.apply(top_down.render(*args), env.frame),
+                               "top-down, same pose", scale)]
+            rows.append(np.concatenate([_grid(tiles[:2], 2), _pad(_grid(tiles[2:], 1),
+                                                                  tiles[0].height + 4)], 1))
+        obs, *_ = env.step(np.array([0.0, 0.4, 0.0]))
+    return np.concatenate(rows, 0)
+
+
+def _pad(image: np.ndarray, height: int) -> np.ndarray:
+    """``image`` on the sheet's background, ``height`` rows tall."""
+    out = np.full((height, *image.shape[1:]), 20, dtype=np.uint8)
+    out[:image.shape[0]] = image
+    return out
 
 
 def town_sheet(names: Sequence[str]) -> np.ndarray:

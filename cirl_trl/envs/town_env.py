@@ -124,7 +124,7 @@ def _merged(defaults: dict, config: Mapping, prefix: str) -> dict:
 CAMERA_KINDS = ("top_down", "forward")
 
 
-def _make_camera(cam: dict) -> Camera | ForwardCamera:
+def make_camera(cam: dict) -> Camera | ForwardCamera:
     """The camera that ``config["camera"]`` selects."""
     if cam["kind"] == "top_down":
         return Camera(cam["height_px"], cam["width_px"], cam["m_per_px"],
@@ -156,7 +156,7 @@ class TownEnv(gym.Env):
         if cfg["pose_index"] is not None:
             # validates the index and the pose set
             pose_pair(cfg["town"], cfg["task"], cfg["pose_index"], cfg["pose_set"])
-        self.camera = _make_camera(cfg["camera"])
+        self.camera = make_camera(cfg["camera"])
         self.weather = Weather.from_name(cfg["weather"], self.camera.shape)
         freq = cfg["simulation_frequency"], cfg["policy_frequency"]
         if freq[1] <= 0 or freq[0] % freq[1]:
