@@ -26,7 +26,7 @@ from torchrl.envs.utils import RandomPolicy
 
 from cirl_trl.envs.pose_pairs import POSES_PER_TASK
 from cirl_trl.envs.torchrl_env import TownBatchEnv
-from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.envs.town_env import TownEnv, make_camera
 
 
 def _steps_per_s(env: gym.Env, steps: int, seed: int) -> float:
@@ -87,6 +87,7 @@ def camera_frames_per_s(camera: dict, frames: int, seed: int,
     benchmark start the car holds its lane for ``steps_per_route`` steps in traffic."""
     env = TownEnv({"task": "navigation_dynamic", "camera": camera,
                    "terminate_on_collision": False})
+    timed = make_camera(env.config["camera"])  # not the env's: it has seen the pose already
     elapsed, done = 0.0, 0
     while done < frames:
         env.reset(seed=seed, options={"pose_index": (done // steps_per_route) % POSES_PER_TASK})
@@ -94,7 +95,7 @@ def camera_frames_per_s(camera: dict, frames: int, seed: int,
             env.step(np.array([0.0, 0.3, 0.0]))
             args = (env.raster, env.ego.position, env.ego.heading, *env._agents)
             start = time.perf_counter()
-            env.camera.render(*args)
+            timed.render(*args)
             elapsed += time.perf_counter() - start
             done += 1
     return frames / elapsed
