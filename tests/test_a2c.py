@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
+from _routes import SHORT_STRAIGHT
 from hydra import compose, initialize
 from omegaconf import OmegaConf
 from tensordict import TensorDict
@@ -31,7 +32,7 @@ SMALL = OmegaConf.to_container(OmegaConf.load("conf/model/cil_small.yaml"))
 
 # one process of towns on random straight routes; evaluated on one fixed route
 TINY_TOWN = ("a2c.workers=1", "a2c.envs_per_worker=4", "a2c.steps_per_batch=16",
-             "a2c.eval.poses=[0]", "a2c.eval.tasks=[straight]", "tasks=[straight]",
+             f"a2c.eval.poses=[{SHORT_STRAIGHT}]", "a2c.eval.tasks=[straight]", "tasks=[straight]",
              "weathers=[ClearNoon]", "a2c.value_cells=[64]")
 
 

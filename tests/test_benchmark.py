@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 from _kill import kill_when
+from _routes import SHORT_DYNAMIC, SHORT_STRAIGHT
 from PIL import Image
 from tensordict.nn import TensorDictModule
 
@@ -88,10 +89,10 @@ class _SteerRight(torch.nn.Module):
 
 def test_infractions_are_counted_once_each_as_carlas_metrics_count_them():
     policy = TensorDictModule(_SteerRight(), in_keys=["speed"], out_keys=["action"])
-    [result] = run_episodes(policy, {}, [{"task": "straight", "pose_index": 0}], workers=1,
-                            envs_per_worker=1, progress=False)
+    [result] = run_episodes(policy, {}, [{"task": "straight", "pose_index": SHORT_STRAIGHT}],
+                            workers=1, envs_per_worker=1, progress=False)
     assert not result["success"]
-    # onto the sidewalk and against what stands there for 80 s: one of each
+    # onto the sidewalk and against what stands there for the rest of the budget: one of each
     assert result["offroad"] == result["collision_static"] == 1 and result["collided"]
     assert result["driving_score"] == pytest.approx(0.65 * result["route_completion"])
 
@@ -112,7 +113,7 @@ def test_a_collision_in_a_static_task_counts_nothing_in_corl2017s_table():
 
 
 def test_episode_results_do_not_depend_on_the_batching():
-    routes = [{"task": "navigation_dynamic", "pose_index": p} for p in (0, 1, 2)]
+    routes = [{"task": "navigation_dynamic", "pose_index": p} for p in SHORT_DYNAMIC]
     one = run_episodes(autopilot_policy(), {}, routes, envs_per_worker=3, workers=1,
                        expert=True, seed=5, progress=False)
     split = run_episodes(autopilot_policy(), {}, routes, envs_per_worker=1, workers=2,

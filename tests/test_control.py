@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from _routes import SHORT_STRAIGHT
 from _standing_actor import standing_checkpoint
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
@@ -59,7 +60,7 @@ def test_an_actor_that_stands_drives_off_through_the_rules(tmp_path):
     # the bare net stands for the whole episode, CIL's agent pulls away
     path = standing_checkpoint(tmp_path / "best.pt")
     config = ENV["base_env"]["config"]
-    episode = {"task": "straight", "pose_index": 0, "weather": "ClearNoon"}
+    episode = {"task": "straight", "pose_index": SHORT_STRAIGHT, "weather": "ClearNoon"}
     transforms = [instantiate(ENV["transforms"][k]) for k in ("image", "crop")]
     speeds = {}
     for control in ("raw", "cil"):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
+from _routes import SHORT_STRAIGHT
 from hydra import compose, initialize
 
 from cirl_trl.errors import ConfigError
@@ -89,7 +90,8 @@ def test_evaluation_videos_go_through_the_video_recorder_to_the_logger(tmp_path)
         cfg = compose("train_rl", overrides=[
             "init=scratch", "rl.total_frames=40", "rl.warmup_frames=20", "rl.workers=1",
             "rl.envs_per_worker=2", "rl.steps_per_batch=20", "rl.replay_buffer.batch_size=16",
-            "rl.critic_warmup_frames=0", "rl.eval.every_frames=40", "rl.eval.poses=[0]",
+            "rl.critic_warmup_frames=0", "rl.eval.every_frames=40",
+            f"rl.eval.poses=[{SHORT_STRAIGHT}]",
             "rl.eval.tasks=[straight]", "rl.eval.video=true", "rl.eval.video_frame_every=10",
             "rl.checkpoint_replay=false"])
     train_ddpg(cfg, tmp_path, progress=False)

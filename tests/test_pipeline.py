@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from _routes import SHORT_STRAIGHT
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from PIL import Image
@@ -162,9 +163,11 @@ def test_the_pipeline_end_to_end_at_a_tiny_budget(tmp_path):
         _listed("preset.train_rl", "rl.total_frames=120", "rl.warmup_frames=40",
                 "rl.critic_warmup_frames=80", "rl.workers=1", "rl.envs_per_worker=2",
                 "rl.steps_per_batch=20", "rl.replay_buffer.batch_size=16",
-                "rl.eval.every_frames=120", "rl.eval.poses=[0]", "rl.eval.tasks=[straight]"),
+                "rl.eval.every_frames=120", f"rl.eval.poses=[{SHORT_STRAIGHT}]",
+                "rl.eval.tasks=[straight]"),
         _listed("preset.train_a2c", "a2c.total_frames=64", "a2c.workers=1",
-                "a2c.envs_per_worker=2", "a2c.eval.every_frames=64", "a2c.eval.poses=[0]",
+                "a2c.envs_per_worker=2", "a2c.eval.every_frames=64",
+                f"a2c.eval.poses=[{SHORT_STRAIGHT}]",
                 "a2c.eval.tasks=[straight]", "a2c.value_cells=[64]"),
         _listed("preset.train_perception", "frames=48", "eval_frames=8", "every_k=3",
                 "workers=1", "envs_per_worker=2", "steps=4", "batch_size=8",

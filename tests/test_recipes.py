@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from _routes import SHORT_STRAIGHT
 from PIL import Image
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,7 +88,8 @@ def test_demonstrations_imitation_and_scoring_chain(tmp_path):
     _run("train_rl.py", "init=il", f"il_checkpoint={checkpoint}", "rl.total_frames=120",
          "rl.warmup_frames=40", "rl.critic_warmup_frames=80", "rl.workers=1",
          "rl.envs_per_worker=2", "rl.steps_per_batch=20", "rl.replay_buffer.batch_size=16",
-         "rl.eval.every_frames=120", "rl.eval.poses=[0]", "rl.eval.tasks=[straight]",
+         "rl.eval.every_frames=120", f"rl.eval.poses=[{SHORT_STRAIGHT}]",
+         "rl.eval.tasks=[straight]",
          f"hydra.run.dir={tmp_path / 'rl'}")
     summary = json.loads((tmp_path / "rl" / "eval.json").read_text())
     assert summary["method"] == "cirl" and summary["frames"] == 120

@@ -13,6 +13,7 @@ import pytest
 import torch
 import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
 from _kill import kill_when
+from _routes import SHORT_STRAIGHT
 from _standing_actor import standing_checkpoint
 from hydra import compose, initialize
 from hydra.utils import instantiate
@@ -317,7 +318,8 @@ def test_demonstrations_become_transitions_with_the_next_frames_features(demos):
 TINY_TOWN = ("init=scratch", "rl.total_frames=160", "rl.warmup_frames=40", "rl.workers=1",
              "rl.envs_per_worker=2", "rl.steps_per_batch=20", "rl.critic_warmup_frames=80",
              "rl.replay_buffer.batch_size=16", "rl.replay_buffer.storage.max_size=4000",
-             "rl.eval.every_frames=160", "rl.eval.poses=[0]", "rl.eval.tasks=[straight]",
+             "rl.eval.every_frames=160", f"rl.eval.poses=[{SHORT_STRAIGHT}]",
+             "rl.eval.tasks=[straight]",
              "tasks=[navigation]", "weathers=[ClearNoon]")
 
 
