@@ -7,7 +7,7 @@ import pytest
 
 from cirl_trl.envs.camera import Camera
 from cirl_trl.envs.raster import CLASS_COLOURS, SemanticClass, town_raster
-from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.envs.town_env import TownEnv, observe_towns
 
 
 def _env() -> TownEnv:
@@ -72,3 +72,26 @@ def test_positive_steer_turns_right_on_screen():
         env.step(np.array([0.5, 0.3, 0.0]))
     # a growing heading turns towards +y, the car's right in highway-env's y-down frame
     assert env.ego.heading > start + 0.05
+
+
+def test_towns_observed_together_see_what_each_sees_alone():
+    """A scoring batch renders and weathers its towns together (``observe_towns``): towns of
+    two models, under two weathers, one with labels, in traffic, each see their own view."""
+    towns = [TownEnv({"town": town, "weather": weather, "task": "navigation_dynamic",
+                      "pose_index": pose, "labels": True})
+             for town, weather, pose in (("town1", "ClearNoon", 2), ("town1", "HardRainNoon", 5),
+                                         ("town2", "ClearNoon", 1), ("town1", "ClearNoon", 7))]
+    for k, town in enumerate(towns):
+        town.reset(seed=k)
+    painted = 0
+    for _ in range(12):
+        for town in towns:
+            town.advance(np.array([0.2, 0.6, 0.0]))
+        together = observe_towns(towns)
+        for town, seen in zip(towns, together, strict=True):
+            alone = observe_towns([town])[0]
+            assert seen.keys() == alone.keys()
+            for key in seen:
+                assert np.array_equal(seen[key], alone[key]), key
+            painted += int((seen["labels"] == SemanticClass.VEHICLE).sum())
+    assert painted > 0  # other cars were in view

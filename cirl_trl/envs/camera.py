@@ -8,6 +8,8 @@ stamped in: it costs tens of microseconds, not a pygame redraw of the town.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from cirl_trl.envs.raster import CLASS_COLOURS, SemanticClass, TownRaster
@@ -34,8 +36,8 @@ def to_world(position: np.ndarray, heading: float, ahead_m: np.ndarray,
     return position[0] + ahead_m * c - right_m * s, position[1] + ahead_m * s + right_m * c
 
 
-def packed_to_rgb(packed: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """(H, W, 3) uint8 view of RGB colours packed one per uint32 (``packed_colours``)."""
+def packed_to_rgb(packed: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """(*shape, 3) uint8 view of RGB colours packed one per uint32 (``packed_colours``)."""
     return packed.view(np.uint8).reshape((*shape, 4))[..., :3]
 
 
@@ -74,31 +76,48 @@ class Camera:
         ``boxes`` are other vehicles (n, 5): x, y, heading, length, width; ``dots`` are
         pedestrians (m, 3): x, y, radius, all in metres and radians.
         """
-        x, y = self.world_points(position, heading)
-        index = raster.flat_index(x, y)
+        return self.render_batch(raster, position[None], np.array([heading]), [boxes], [dots],
+                                 semantic)[0]
+
+    def render_batch(self, raster: TownRaster, positions: np.ndarray, headings: np.ndarray,
+                     boxes: Sequence[np.ndarray], dots: Sequence[np.ndarray],
+                     semantic: bool = False) -> np.ndarray:
+        """The views from ``k`` poses in one town (``positions`` (k, 2), ``headings`` (k,),
+        each pose's vehicles and pedestrians as for ``render``), stacked: (k, H, W, 3)
+        colours or (k, H, W) labels. One gather and one stamp serve every pose, so a
+        scoring batch's towns cost about as much as one town's numpy calls."""
+        index = raster.flat_index(*to_world(positions.T[:, :, None], headings[:, None],
+                                            self._ahead, self._right))
+        k = len(positions)
         if semantic:
-            pixels = raster.classes.ravel().take(index, mode="clip").reshape(self.shape)
+            pixels = raster.classes.ravel().take(index, mode="clip").reshape(k, *self.shape)
             paint = _LABELS
         else:
-            pixels = packed_to_rgb(raster.packed_colours.take(index, mode="clip"), self.shape)
+            pixels = packed_to_rgb(raster.packed_colours.take(index, mode="clip"),
+                                   (k, *self.shape))
             paint = _COLOURS
-        self._stamp(pixels, position, heading, boxes, dots, paint)
-        pixels[self._ego_mask] = paint[SemanticClass.EGO]  # the car always sees itself
+        self._stamp(pixels, positions, headings, boxes, dots, paint)
+        pixels[:, self._ego_mask] = paint[SemanticClass.EGO]  # the car always sees itself
         return pixels
 
-    def _stamp(self, pixels: np.ndarray, position: np.ndarray, heading: float,
-               boxes: np.ndarray, dots: np.ndarray, paint: dict) -> None:
-        """Paint vehicles and pedestrians over the pixels whose centres they cover.
+    def _stamp(self, pixels: np.ndarray, positions: np.ndarray, headings: np.ndarray,
+               boxes: Sequence[np.ndarray], dots: Sequence[np.ndarray], paint: dict) -> None:
+        """Paint vehicles and pedestrians over the pixels (of the view of each pose) whose
+        centres they cover.
 
-        Each object tests only the pixel window around it, all objects of a kind at once,
-        so the cost grows with the number of visible objects, not with the image size.
+        Each object tests only the pixel window around it, all objects of a kind in every
+        view at once, so the cost grows with the number of visible objects, not with the
+        image size or the number of views.
         """
-        c, s = np.cos(heading), np.sin(heading)
         h, w = self.shape
-        for objects, kind in ((boxes, SemanticClass.VEHICLE), (dots, SemanticClass.PEDESTRIAN)):
-            if not len(objects):
+        for per_view, kind in ((boxes, SemanticClass.VEHICLE), (dots, SemanticClass.PEDESTRIAN)):
+            view = np.repeat(np.arange(len(per_view)), [len(o) for o in per_view])
+            if not len(view):
                 continue
-            dx, dy = objects[:, 0] - position[0], objects[:, 1] - position[1]
+            objects = np.concatenate(per_view)
+            heading = headings[view]
+            c, s = np.cos(heading), np.sin(heading)
+            dx, dy = objects[:, 0] - positions[view, 0], objects[:, 1] - positions[view, 1]
             ahead, right = dx * c + dy * s, -dx * s + dy * c
             if kind == SemanticClass.VEHICLE:
                 rel = objects[:, 2] - heading
@@ -124,5 +143,5 @@ class Camera:
                       & (np.abs(dr * cr - da * sr) <= half_w[v, None, None])
                       & ((rows >= 0) & (rows < h))[:, :, None]
                       & ((cols >= 0) & (cols < w))[:, None, :])
-            k, i, j = np.nonzero(inside)
-            pixels[rows[k, i], cols[k, j]] = paint[kind]
+            o, i, j = np.nonzero(inside)
+            pixels[view[v[o]], rows[o, i], cols[o, j]] = paint[kind]

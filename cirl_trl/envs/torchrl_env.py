@@ -22,7 +22,7 @@ from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
 from cirl_trl.envs.commands import NUM_COMMANDS
 from cirl_trl.envs.raster import SemanticClass
 from cirl_trl.envs.tasks import TASK_NAMES
-from cirl_trl.envs.town_env import INFO_KEYS, MAX_SPEED_KMH, TownEnv
+from cirl_trl.envs.town_env import INFO_KEYS, MAX_SPEED_KMH, TownEnv, observe_towns
 from cirl_trl.envs.towns import TOWN_NAMES
 
 BOOL_INFO_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static", "success")
@@ -136,13 +136,14 @@ class TownBatchEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get("action").detach().cpu().numpy()
         rewards = np.zeros((len(self.towns), 1), dtype=np.float32)
-        for k, town in enumerate(self.towns):
-            # an ended episode is frozen until its env is reset: a batch of episodes of
-            # different lengths costs only the steps that are driven
-            if not any(self._ended[k]):
-                obs, rewards[k, 0], term, trunc, info = town.step(actions[k])
-                self._last[k] = (obs, info)
-                self._ended[k] = (term, trunc)
+        # an ended episode is frozen until its env is reset: a batch of episodes of
+        # different lengths costs only the steps that are driven
+        driven = [k for k in range(len(self.towns)) if not any(self._ended[k])]
+        for k in driven:
+            rewards[k, 0], *ended = self.towns[k].advance(actions[k])
+            self._ended[k] = tuple(ended)
+        for k, obs in zip(driven, observe_towns([self.towns[k] for k in driven]), strict=True):
+            self._last[k] = (obs, self.towns[k]._info())
         term = np.array([[t] for t, _ in self._ended])
         trunc = np.array([[t] for _, t in self._ended])
         return self._batch(self._last, {"reward": rewards, "terminated": term,

@@ -18,7 +18,8 @@ The env's own reward is the route progress of the step [m]; the paper's reward i
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping
+import json
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -158,6 +159,8 @@ class TownEnv(gym.Env):
             pose_pair(cfg["town"], cfg["task"], cfg["pose_index"], cfg["pose_set"])
         self.camera = make_camera(cfg["camera"])
         self.weather = Weather.from_name(cfg["weather"], self.camera.shape)
+        # towns with equal views render together (``observe_towns``)
+        self._view_key = (cfg["town"], cfg["weather"], json.dumps(cfg["camera"], sort_keys=True))
         freq = cfg["simulation_frequency"], cfg["policy_frequency"]
         if freq[1] <= 0 or freq[0] % freq[1]:
             raise ValueError(f"simulation_frequency={freq[0]} must be a positive multiple of "
@@ -263,6 +266,13 @@ class TownEnv(gym.Env):
         raise RuntimeError(f"no random {self.task.name} route found in {self.town.name}")
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
+        reward, terminated, truncated = self.advance(action)
+        return self._observe(), reward, terminated, truncated, self._info()
+
+    def advance(self, action: np.ndarray) -> tuple[float, bool, bool]:
+        """``step`` without the observation: the reward, terminated and truncated.
+        ``TownBatchEnv`` observes its towns together after advancing each
+        (``observe_towns``); ``step`` observes this one alone."""
         if self.ego is None:
             raise RuntimeError("call reset() before step()")
         action = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -302,8 +312,7 @@ class TownEnv(gym.Env):
                              <= self.config["success_distance_m"])
         terminated = self._success or (m.collided and self.config["terminate_on_collision"])
         truncated = not terminated and self.time_s >= self.budget_s
-        reward = float(previous - self.distance_to_goal_m)
-        return self._observe(), reward, terminated, truncated, self._info()
+        return float(previous - self.distance_to_goal_m), terminated, truncated
 
     # -- simulation pieces --------------------------------------------------------------------
     def _measure(self, velocity_ms: np.ndarray) -> Measurements:
@@ -385,17 +394,7 @@ class TownEnv(gym.Env):
         return min(max(self.lane_s, 0.0), float(self.town.lane_length[self.lane]))
 
     def _observe(self) -> dict:
-        ego = self.ego
-        image = self.camera.render(self.raster, ego.position, ego.heading, *self._agents)
-        obs = {
-            "image": self.weather.apply(image, self.frame),
-            "speed": np.array([ego.speed * 3.6], dtype=np.float32),
-            "command": int(self.command()),
-        }
-        if self.config["labels"]:  # the classes of exactly the pixels of the image
-            obs["labels"] = self.camera.render(self.raster, ego.position, ego.heading,
-                                               *self._agents, semantic=True)
-        return obs
+        return observe_towns([self])[0]
 
     def _info(self) -> dict[str, Any]:
         m, a = self.measurements, self._action
@@ -426,3 +425,47 @@ class TownEnv(gym.Env):
         from cirl_trl.envs.overview import render_frame
 
         return render_frame(self)
+
+
+def observe_towns(towns: Sequence[TownEnv]) -> list[dict]:
+    """The observations of ``towns`` at their current step, one dict each.
+
+    Towns of one town model under one weather that look through equal top-down cameras are
+    rendered and weathered as one batch: a scoring batch of 25 towns costs a few gathers,
+    not 25 times as many numpy calls. The images are exactly those of each town alone.
+    """
+    groups: dict[tuple, list[int]] = {}
+    for k, town in enumerate(towns):
+        # a forward camera renders each town on its own
+        groups.setdefault(town._view_key if isinstance(town.camera, Camera) else (k,),
+                          []).append(k)
+    images, labels = [None] * len(towns), [None] * len(towns)
+    for members in groups.values():
+        first = towns[members[0]]
+        weathered = first.weather.apply_batch(_render(towns, members, False),
+                                              np.array([towns[k].frame for k in members]))
+        views = _render(towns, members, True) if first.config["labels"] else [None] * len(members)
+        for k, image, view in zip(members, weathered, views, strict=True):
+            images[k], labels[k] = image, view
+    observations = []
+    for k, town in enumerate(towns):
+        obs = {"image": images[k], "speed": np.array([town.ego.speed * 3.6], dtype=np.float32),
+               "command": int(town.command())}
+        if town.config["labels"]:  # the classes of exactly the pixels of the image
+            obs["labels"] = labels[k]
+        observations.append(obs)
+    return observations
+
+
+def _render(towns: Sequence[TownEnv], members: list[int], semantic: bool) -> np.ndarray:
+    """The camera views (k, H, W[, 3]) of ``towns[k]`` for ``k`` in ``members``: one batch
+    through a shared top-down camera, else the one town's own camera."""
+    first = towns[members[0]]
+    if not isinstance(first.camera, Camera):
+        return first.camera.render(first.raster, first.ego.position, first.ego.heading,
+                                   *first._agents, semantic=semantic)[None]
+    return first.camera.render_batch(
+        first.raster, np.stack([towns[k].ego.position for k in members]),
+        np.array([towns[k].ego.heading for k in members]),
+        [towns[k]._agents[0] for k in members], [towns[k]._agents[1] for k in members],
+        semantic)

@@ -315,13 +315,19 @@ class Weather:
 
         Rain textures repeat every ``NUM_RAIN_FRAMES`` frames; other weathers ignore
         ``frame_index``."""
-        if image.shape != self.image_shape or image.dtype != np.uint8:
+        return self.apply_batch(image[None], np.array([frame_index]))[0]
+
+    def apply_batch(self, images: np.ndarray, frame_indices: np.ndarray) -> np.ndarray:
+        """``apply`` to a stack of uint8 images (k, H, W, 3), image ``i`` at frame
+        ``frame_indices[i]``, in one lookup."""
+        if images.shape[1:] != self.image_shape or images.dtype != np.uint8:
             raise ValueError(
                 f"weather {self.name} expects uint8 images of shape {self.image_shape}, "
-                f"got {image.dtype} {image.shape}"
+                f"got {images.dtype} {images.shape[1:]}"
             )
-        index = image.reshape(-1) + self._offsets[frame_index % len(self._offsets)]
-        return self._tables.take(index).reshape(self.image_shape)
+        frames = np.asarray(frame_indices) % len(self._offsets)
+        index = images.reshape(len(images), -1) + self._offsets[frames]
+        return self._tables.take(index).reshape(images.shape)
 
     def __repr__(self) -> str:
         return f"Weather({self.name!r}, id={self.id}, image_shape={self.image_shape[:2]})"
