@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from cirl_trl.envs.camera import check_resolution, packed_to_rgb, to_world
+from cirl_trl.envs.camera import check_resolution, packed_to_rgb
 from cirl_trl.envs.raster import (
     CLASS_COLOURS,
     POLE_RADIUS_M,
@@ -57,10 +57,13 @@ _NEAR_M = 0.05
 _FINE_STEP_M = 0.5
 _FINE_UNTIL_M = 4.0
 _STEP_GROWTH = 1.1
-_BISECTIONS = 5
+_REFINE = 32
 """Wall rays sample every 0.5 m to 4 m, then 10 % further each (so a sample costs the same
-share of a wall's rows at every distance); bisection then places the wall within 1/32 of
-the step. A building corner thinner than a step can be missed (beyond 20 m: 2 m)."""
+share of a wall's rows at every distance); a second pass samples the step that ends at the
+first building sample at 32 points, placing the wall within 1/32 of the step. A building
+corner thinner than a step can be missed (beyond 20 m: 2 m)."""
+_WINDOW_M = np.array([1.0, 2.2])
+"""Bottom and top of the window row in each storey, above the storey's floor [m]."""
 
 
 def _packed(rgb: tuple[int, int, int] | np.ndarray) -> np.uint32:
@@ -148,6 +151,8 @@ class ForwardCamera:
         self.mount_height_m = float(mount_height_m)
         self.max_range_m = float(max_range_m)
         self.focal_px = _focal_px(width_px, fov_deg)
+        self._half_shape = np.array([[height_px / 2], [width_px / 2]])
+        self._shape_limit = np.array([[height_px], [width_px]])
         self._pitch = math.radians(pitch_down_deg)
         # each pixel's ray: horizontal unit direction (ahead, right) and rise per metre
         x = (np.arange(width_px) + 0.5 - width_px / 2)[None, :] / self.focal_px
@@ -156,35 +161,59 @@ class ForwardCamera:
         ahead, up = np.broadcast_to(cp - y * sp, self.shape), np.broadcast_to(-sp - y * cp,
                                                                               self.shape)
         length = np.hypot(ahead, x)
-        self._ray_ahead, self._ray_right = (ahead / length).ravel(), (x / length).ravel()
+        ray_ahead, ray_right = (ahead / length).ravel(), (x / length).ravel()
         self._rise = (up / length).ravel()
-        self._rays = np.stack([self._ray_ahead, self._ray_right, self._rise])
-        ground = self._rise < 0
-        self._ground_pix = np.flatnonzero(ground)
+        self._rays = np.stack([ray_ahead, ray_right, self._rise])
+        # the rise falls down each column, so the ground is every row from one on
+        self._ground_start = int(np.argmax(self._rise[::width_px] < 0)) * width_px
+        ground = slice(self._ground_start, None)
         self._ground_m = np.full(self._rise.shape, np.inf)
         self._ground_m[ground] = np.minimum(self.mount_height_m / -self._rise[ground],
                                             self.max_range_m)
         g = self._ground_m[ground]
-        self._ground_ahead = CAMERA_AHEAD_M + g * self._ray_ahead[ground]
-        self._ground_right = g * self._ray_right[ground]
         # the fan of wall rays, and which of them each pixel reads
-        bearing = np.arctan2(self._ray_right, self._ray_ahead)
+        bearing = np.arctan2(ray_right, ray_ahead)
         rays = width_px
         low, high = bearing.min(), bearing.max()
         self._cone_tan = math.tan(max(-low, high))
-        self._pixel_ray = np.rint((bearing - low) / (high - low) * (rays - 1)).astype(np.intp)
+        pixel_ray = np.rint((bearing - low) / (high - low) * (rays - 1)).astype(np.intp)
         fan = np.linspace(low, high, rays)
-        self._fan = np.cos(fan), np.sin(fan)
+        self._fan = np.stack([np.cos(fan), np.sin(fan)])
+        self._fan_ids = np.arange(rays)
         fine = np.arange(_FINE_STEP_M, _FINE_UNTIL_M, _FINE_STEP_M)
         count = math.ceil(math.log(self.max_range_m / _FINE_UNTIL_M) / math.log(_STEP_GROWTH))
         coarse = _FINE_UNTIL_M * _STEP_GROWTH ** np.arange(count + 1)
-        self._march_m = np.minimum(np.concatenate([fine, coarse]), self.max_range_m)
+        march = np.minimum(np.concatenate([fine, coarse]), self.max_range_m)
+        self._march_m, self._march_before_m = march, np.concatenate([[0.0], march[:-1]])
+        self._refine = np.arange(_REFINE + 1) / _REFINE
+        # the ground points and the march samples in the car's frame in raster pixels, and
+        # 1: one product with the pose's affine map places them all on the raster
+        march_car = self._fan[:, :, None] * march
+        march_car[0] += CAMERA_AHEAD_M
+        ground_car = np.stack([CAMERA_AHEAD_M + g * ray_ahead[ground], g * ray_right[ground]])
+        car = np.concatenate([ground_car, march_car.reshape(2, -1)], axis=1)
+        # (float32 and int32: half the memory traffic; off by a rounding near cell edges)
+        self._points = np.concatenate([PX_PER_M * car, np.ones((1, car.shape[1]))]).astype(
+            np.float32)
+        self._ground_count = g.size
+        # pixels sorted by (fan ray, rise): a ray's wall pixels are one run of that order, cut
+        # into wall and window runs at the heights of the window rows' edges
+        span = 2.0 * (np.abs(self._rise).max() + 1.0)
+        self._ray_key = (self._fan_ids * span)[:, None]
+        key = pixel_ray * span + self._rise
+        self._wall_order = np.argsort(key, kind="stable")
+        self._wall_key = key[self._wall_order]
+        floors = np.arange(0.0, BUILDING_HEIGHT_M - _WINDOW_M[0], FLOOR_M)
+        windows = np.minimum(floors[:, None] + _WINDOW_M, BUILDING_HEIGHT_M).ravel()
+        self._band_m = np.concatenate([[0.0], windows, [BUILDING_HEIGHT_M]]) - mount_height_m
+        self._band_facade = np.arange(len(self._band_m) - 1) % 2 == 1  # wall, window, ...
         # the sky pales towards the horizon, as it does by day
         up = np.clip(self._rise / 0.35, 0.0, 1.0)[:, None] ** 0.8
         sky = (_SKY_HORIZON + up * (_SKY_TOP - _SKY_HORIZON)).astype(np.uint8)
         self._sky = np.concatenate([sky, np.zeros_like(sky[:, :1])], -1).view(
             np.uint32).ravel()
         self._town: tuple[TownRaster, np.ndarray, np.ndarray] | None = None
+        self._objects: tuple[tuple, np.ndarray] | None = None
         self._last: tuple[tuple, _Scene] | None = None
 
     # -- the scene --------------------------------------------------------------------------
@@ -201,169 +230,212 @@ class ForwardCamera:
         scene = self._last[1]
         if semantic:
             out = np.full(self._rise.shape, SemanticClass.BUILDING, dtype=np.uint8)
-            out[self._ground_pix] = raster.classes.ravel().take(scene.ground_index,
-                                                                mode="clip")
+            np.take(raster.classes, scene.ground_index, out=out[self._ground_start:],
+                    mode="clip")
             out[scene.wall] = SemanticClass.BUILDING
             out[scene.object_pix] = _KIND_LABELS[scene.object_kind]
             return out.reshape(self.shape)
         out = self._sky.copy()
-        out[self._ground_pix] = raster.packed_colours.take(scene.ground_index, mode="clip")
-        out[scene.wall] = _FACADE_COLOURS[scene.facade]
+        np.take(raster.packed_colours, scene.ground_index, out=out[self._ground_start:],
+                mode="clip")
+        out[scene.wall] = scene.facade
         out[scene.object_pix] = _KIND_COLOURS[scene.object_kind]
         return packed_to_rgb(out, self.shape)
 
     def _scene(self, raster: TownRaster, position: np.ndarray, heading: float,
                boxes: np.ndarray, dots: np.ndarray) -> _Scene:
-        building, props = self._town_objects(raster)
-        gx, gy = to_world(position, heading, self._ground_ahead, self._ground_right)
-        ground_index = raster.flat_index(gx, gy)
-        hit, wall_m, facing_x, along_m = self._cast_walls(raster, building, position, heading)
-        # each pixel reads its ray of the fan: wall where the ray is below the roof there
-        ray = self._pixel_ray
-        distance = wall_m[ray]
-        height = self.mount_height_m + self._rise * distance
-        wall = (height >= 0) & (height <= BUILDING_HEIGHT_M) & hit[ray]
-        depth = np.where(wall, distance, self._ground_m)
-        wall_pix = np.flatnonzero(wall)
-        h = height[wall_pix]
-        along = along_m[ray[wall_pix]]
-        window = ((h % FLOOR_M > 1.0) & (h % FLOOR_M < 2.2) & (along % BAY_M > 1.2)
-                  & (along % BAY_M < 2.8))
-        facade = np.where(window, 2, facing_x[ray[wall_pix]].astype(np.intp))
-        objects = self._objects_in_view(position, heading, boxes, dots, props)
+        building = self._town_building(raster)
+        c, s = math.cos(heading), math.sin(heading)
+        col0, row0 = PX_PER_M * (position - raster.origin)
+        pose = np.array([[c, -s, col0], [s, c, row0]], dtype=np.float32)
+        index = (pose @ self._points).astype(np.int32)
+        flat = index[1]
+        flat *= raster.classes.shape[1]
+        flat += index[0]
+        samples = building.take(flat[self._ground_count:], mode="clip").reshape(
+            len(self._fan_ids), -1)
+        camera = position + CAMERA_AHEAD_M * np.array([c, s])
+        hit, wall_m, facade = self._cast_walls(raster, building, samples, camera, c, s)
+        wall, wall_colour, wall_depth = self._wall_pixels(hit, wall_m, facade)
+        depth = self._ground_m.copy()
+        depth[wall] = wall_depth
+        objects = self._objects_in_view(raster, camera, c, s, boxes, dots)
         object_pix, object_kind = self._draw_boxes(objects, depth)
-        return _Scene(ground_index, wall_pix, facade, object_pix, object_kind)
+        return _Scene(flat[:self._ground_count], wall, wall_colour, object_pix, object_kind)
 
-    def _town_objects(self, raster: TownRaster) -> tuple[np.ndarray, np.ndarray]:
-        """The raster's building cells (flat bool) and its props as upright boxes, once per
-        town: rows of (x, y, heading, length, width, bottom, top, kind)."""
+    def _town_building(self, raster: TownRaster) -> np.ndarray:
+        """The raster's building cells, flat, once per town."""
         if self._town is None or self._town[0] is not raster:
-            building = (raster.classes == SemanticClass.BUILDING).ravel()
+            self._town = raster, (raster.classes == SemanticClass.BUILDING).ravel()
+        return self._town[1]
+
+    def _cast_walls(self, raster: TownRaster, building: np.ndarray, samples: np.ndarray,
+                    camera: np.ndarray, c: float, s: float) -> tuple[np.ndarray, ...]:
+        """Per fan ray, from its march ``samples`` (building or not): whether it meets a
+        building cell in range, the distance to the first one [m] and its facade's colour
+        in each band of ``_band_m``."""
+        first = samples.argmax(axis=1)
+        hit = samples[self._fan_ids, first]
+        near = self._march_before_m[first]
+        # the step that ends at the first building sample, at _REFINE points past its start
+        distance = near[:, None] + (self._march_m[first] - near)[:, None] * self._refine
+        step = PX_PER_M * (np.array([[c, -s], [s, c]]) @ self._fan)  # world, raster px
+        start = PX_PER_M * (camera - raster.origin)[:, None]
+        col, row = (start[:, :, None].astype(np.float32) + step[:, :, None].astype(np.float32)
+                    * distance[:, 1:].astype(np.float32)).astype(np.int32)
+        inside = building.take(row * raster.classes.shape[1] + col, mode="clip")
+        inside[:, -1] = True  # the march's own building sample, whatever the rounding
+        last = inside.argmax(axis=1)[:, None] + [0, 1]
+        bracket = distance[self._fan_ids[:, None], last]  # (rays, 2): outside, inside
+        ends = start[:, :, None] + step[:, :, None] * bracket  # (2, rays, 2) raster px
+        col = ends[0].astype(np.intp)
+        facing_x = col[:, 0] != col[:, 1]  # the ray crossed a column edge: an x-facing wall
+        far = ends[:, :, 1] / PX_PER_M + raster.origin[:, None]  # world [m]
+        along = np.where(facing_x, far[1], far[0]) % BAY_M
+        wall = np.where(facing_x, _FACADE_COLOURS[1], _FACADE_COLOURS[0])[:, None]
+        window = (along > 1.2) & (along < 2.8)
+        bands = np.where(self._band_facade & window[:, None], _FACADE_COLOURS[2], wall)
+        return hit, bracket[:, 1], bands
+
+    def _wall_pixels(self, hit: np.ndarray, wall_m: np.ndarray, facade: np.ndarray
+                     ) -> tuple[np.ndarray, ...]:
+        """Flat pixels showing a facade, their colours and depths [m]: those whose fan ray
+        meets a wall between the ground and the roof, runs of ``_wall_order``."""
+        bounds = self._ray_key + self._band_m / wall_m[:, None]  # rise at each band edge
+        # a wall from h >= 0, a window from h > its bottom to h < its top, the roof h <= top:
+        # "> b" is ">= the float after b", so one sorted search finds every edge
+        bounds[:, 1::2] = np.nextafter(bounds[:, 1::2], np.inf)
+        edges = self._wall_key.searchsorted(bounds.ravel()).reshape(bounds.shape)
+        counts = edges[:, 1:] - edges[:, :-1]
+        counts *= hit[:, None]
+        counts = counts.ravel()
+        ends = counts.cumsum()
+        run = np.arange(ends[-1]) + (edges[:, :-1].ravel() - ends + counts).repeat(counts)
+        colour = facade.ravel().repeat(counts)
+        distance = wall_m.repeat(self._band_facade.size).repeat(counts)
+        return self._wall_order.take(run), colour, distance
+
+    def _objects_in_view(self, raster: TownRaster, camera: np.ndarray, c: float, s: float,
+                         boxes: np.ndarray, dots: np.ndarray) -> np.ndarray:
+        """Vehicles, pedestrians and props as upright boxes in the camera's frame, far to
+        near: fields (ahead, right, heading, length, width, bottom, top, kind) by boxes."""
+        n, m = len(boxes), len(dots)
+        objects = self._object_fields(raster, n, m).copy()
+        objects[:5, :n] = boxes.T
+        objects[:2, n:n + m] = dots[:, :2].T
+        objects[3:5, n:n + m] = 2 * dots[:, 2]
+        car = np.array([[c, s], [-s, c]]) @ (objects[:2] - camera[:, None])  # ahead, right
+        reach = np.hypot(objects[3], objects[4]) / 2
+        near = car[0] - reach
+        # behind the camera, or outside a cone that holds the whole field of view
+        visible = ((near > -2 * reach) & (near < self.max_range_m)
+                   & (np.abs(car[1]) - 2 * reach < np.maximum(car[0], 0) * self._cone_tan))
+        order = visible.nonzero()[0]
+        order = order.take((-near.take(order)).argsort(kind="stable"))
+        objects = objects.take(order, axis=1)
+        objects[:2] = car.take(order, axis=1)
+        objects[2] -= math.atan2(s, c)
+        return objects
+
+    def _object_fields(self, raster: TownRaster, n: int, m: int) -> np.ndarray:
+        """``n`` vehicles', ``m`` pedestrians' and the town's props' fields (x, y, heading,
+        length, width, bottom, top, kind), the agents' poses and sizes left to fill; kept
+        while the town and the counts stay."""
+        key = (id(raster), n, m)
+        if self._objects is None or self._objects[0] != key:
             x, y, radius = raster.props.T.reshape(3, -1)
             pole = np.isclose(radius, POLE_RADIUS_M)
-            zero, one = np.zeros_like(x), np.ones_like(x)
-            poles = np.column_stack([x, y, zero, 2 * radius, 2 * radius, zero,
-                                     POLE_HEIGHT_M * one, _POLE * one])[pole]
-            trunks = np.column_stack([x, y, zero, TRUNK_WIDTH_M * one, TRUNK_WIDTH_M * one,
-                                      zero, TRUNK_TOP_M * one, _TRUNK * one])[~pole]
-            crowns = np.column_stack([x, y, zero, 2 * radius, 2 * radius,
-                                      CROWN_BOTTOM_M * one, CROWN_TOP_M * one,
-                                      _CROWN * one])[~pole]
-            self._town = raster, building, np.concatenate([poles, trunks, crowns])
-        return self._town[1], self._town[2]
-
-    def _cast_walls(self, raster: TownRaster, building: np.ndarray, position: np.ndarray,
-                    heading: float) -> tuple[np.ndarray, ...]:
-        """Per fan ray: whether it meets a building cell in range, the distance to the
-        first one [m], whether that wall faces along x, and the world coordinate along the
-        wall [m]."""
-        c, s = math.cos(heading), math.sin(heading)
-        ox = position[0] + CAMERA_AHEAD_M * c
-        oy = position[1] + CAMERA_AHEAD_M * s
-        fa, fr = self._fan
-        dx, dy = fa * c - fr * s, fa * s + fr * c  # world directions of the fan
-
-        def solid(distance: np.ndarray) -> np.ndarray:
-            x, y = ox + dx[..., None] * distance, oy + dy[..., None] * distance
-            return building.take(raster.flat_index(x, y), mode="clip")
-
-        samples = solid(self._march_m[None, :])
-        first = samples.argmax(axis=1)
-        hit = samples[np.arange(len(first)), first]
-        far = self._march_m[first]
-        near = np.where(first > 0, self._march_m[np.maximum(first - 1, 0)], 0.0)
-        for _ in range(_BISECTIONS):
-            mid = (near + far) / 2
-            inside = solid(mid[:, None])[:, 0]
-            far, near = np.where(inside, mid, far), np.where(inside, near, mid)
-        col_far = ((ox + dx * far - raster.origin[0]) * PX_PER_M).astype(np.intp)
-        col_near = ((ox + dx * near - raster.origin[0]) * PX_PER_M).astype(np.intp)
-        facing_x = col_far != col_near  # the ray crossed a column edge: an x-facing wall
-        along = np.where(facing_x, oy + dy * far, ox + dx * far)
-        return hit, far, facing_x, along
-
-    def _objects_in_view(self, position: np.ndarray, heading: float, boxes: np.ndarray,
-                         dots: np.ndarray, props: np.ndarray) -> np.ndarray:
-        """Vehicles, pedestrians and props as upright boxes in the camera's frame, far to
-        near: rows of (ahead, right, heading, length, width, bottom, top, kind)."""
-        n, m = len(boxes), len(dots)
-        agents = np.zeros((n + m, 8))
-        agents[:n, :5] = boxes
-        agents[:n, 6], agents[:n, 7] = VEHICLE_HEIGHT_M, _VEHICLE
-        agents[n:, :2], agents[n:, 3], agents[n:, 4] = dots[:, :2], 2 * dots[:, 2], 2 * dots[:, 2]
-        agents[n:, 6], agents[n:, 7] = PEDESTRIAN_HEIGHT_M, _PEDESTRIAN
-        objects = np.concatenate([agents, props])
-        c, s = math.cos(heading), math.sin(heading)
-        dx = objects[:, 0] - position[0] - CAMERA_AHEAD_M * c
-        dy = objects[:, 1] - position[1] - CAMERA_AHEAD_M * s
-        ahead, right = dx * c + dy * s, -dx * s + dy * c
-        reach = np.hypot(objects[:, 3], objects[:, 4]) / 2
-        near = ahead - reach
-        # behind the camera, or outside a cone that holds the whole field of view
-        visible = ((ahead + reach > 0) & (near < self.max_range_m)
-                   & (np.abs(right) - reach < np.maximum(ahead, 0) * self._cone_tan + reach))
-        objects = objects[visible]
-        objects[:, 0], objects[:, 1] = ahead[visible], right[visible]
-        objects[:, 2] -= heading
-        return objects[np.argsort(-near[visible], kind="stable")]
+            one = np.ones_like(x)
+            size = np.where(pole, 2 * radius, TRUNK_WIDTH_M)
+            trunks = np.stack([x, y, 0 * one, size, size, 0 * one,
+                               np.where(pole, POLE_HEIGHT_M, TRUNK_TOP_M),
+                               np.where(pole, _POLE, _TRUNK)])
+            crowns = np.stack([x, y, 0 * one, 2 * radius, 2 * radius, CROWN_BOTTOM_M * one,
+                               CROWN_TOP_M * one, _CROWN * one])[:, ~pole]
+            agents = np.zeros((8, n + m))
+            agents[6:, :n] = [[VEHICLE_HEIGHT_M], [_VEHICLE]]
+            agents[6:, n:] = [[PEDESTRIAN_HEIGHT_M], [_PEDESTRIAN]]
+            self._objects = key, np.concatenate([agents, trunks, crowns], axis=1)
+        return self._objects[1]
 
     def _draw_boxes(self, objects: np.ndarray, depth: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
         """Pixels the boxes cover in front of ``depth``, far boxes first, and their kinds."""
-        if not len(objects):
+        if not objects.shape[1]:
             return np.zeros(0, np.intp), np.zeros(0, np.intp)
         w = self.shape[1]
-        r0, r1, c0, c1 = self._image_rectangles(objects)
-        rows, cols = r1 - r0, c1 - c0
-        counts = rows * cols
-        obj = np.repeat(np.arange(len(objects)), counts)
-        local = np.arange(len(obj)) - np.repeat(np.cumsum(counts) - counts, counts)
-        pix = (r0[obj] + local // cols[obj]) * w + c0[obj] + local % cols[obj]
-        # per box: its axes, the camera in its frame, its half sizes and heights, and kind
-        ahead, right, psi, length, width, bottom, top, kind = objects.T
-        cp, sp = np.cos(psi), np.sin(psi)
-        box = np.column_stack([cp, sp, -ahead * cp - right * sp, ahead * sp - right * cp,
-                               length / 2, width / 2, bottom, top, kind])[obj]
-        cp, sp, ox, oy, half_l, half_w, bottom, top, kind = box.T
-        ra, rr, rise = self._rays[:, pix]
-        da, dr = ra * cp + rr * sp, rr * cp - ra * sp  # the pixel's ray in the box's frame
+        ahead, right, psi, length, width, bottom, top, kind = objects
+        cos, sin = np.cos(psi), np.sin(psi)
+        r0, r1, c0, c1 = self._image_rectangles(objects, cos, sin)
+        cols = c1 - c0
+        counts = (r1 - r0) * cols
+        first = counts.cumsum() - counts
+        ox, oy = -ahead * cos - right * sin, ahead * sin - right * cos  # camera, box frame
+        # per box, repeated over its rectangle's pixels: where its pixels start, its width
+        # and first pixel, the jump at each row's end, its axes, its slabs' bounds along
+        # them from the camera, its heights and kind
+        per_box = np.repeat([first, cols, r0 * w + c0 - first, w - cols, cos, sin,
+                             -length / 2 - ox, length / 2 - ox, -width / 2 - oy,
+                             width / 2 - oy, bottom, top, kind], counts, axis=1)
+        first, cols, start, jump, cos, sin, a1, a2, r1, r2, bottom, top, kind = per_box
+        local = np.arange(len(first), dtype=float)
+        pix = (local + start + (local - first) // cols * jump).astype(np.intp)
+        ray_ahead, ray_right, rise = self._rays.take(pix, axis=1)
+        along = ray_ahead * cos + ray_right * sin  # the pixel's ray along the box's axes
+        across = ray_right * cos - ray_ahead * sin
         with np.errstate(divide="ignore", invalid="ignore"):  # rays along a side: +-inf
-            ta1, ta2 = (-half_l - ox) / da, (half_l - ox) / da
-            tr1, tr2 = (-half_w - oy) / dr, (half_w - oy) / dr
-        enter = np.maximum(np.maximum(np.minimum(ta1, ta2), np.minimum(tr1, tr2)), 0.0)
-        leave = np.minimum(np.maximum(ta1, ta2), np.maximum(tr1, tr2))
+            a1 /= along
+            a2 /= along
+            r1 /= across
+            r2 /= across
+        enter = np.maximum(np.maximum(np.minimum(a1, a2), np.minimum(r1, r2)), 0.0)
+        leave = np.minimum(np.maximum(a1, a2), np.maximum(r1, r2))
         z_enter = self.mount_height_m + rise * enter
         z_leave = np.maximum(self.mount_height_m + rise * leave, 0.0)  # the ground stops it
         covered = ((enter <= leave) & (z_enter >= 0)
                    & (np.minimum(z_enter, z_leave) <= top)
                    & (np.maximum(z_enter, z_leave) >= bottom)
-                   & (enter < depth[pix]))
+                   & (enter < depth.take(pix)))
         # in order, so a nearer box's pixels are written after (over) a farther one's
         return pix[covered], kind[covered].astype(np.intp)
 
-    def _image_rectangles(self, objects: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Image rows [r0, r1) and columns [c0, c1) that hold each box's projection."""
-        h, w = self.shape
-        ahead, right, psi, length, width, bottom, top = objects[:, :7].T
-        corner_l = np.array([-0.5, 0.5, 0.5, -0.5])[:, None] * length
-        corner_w = np.array([-0.5, -0.5, 0.5, 0.5])[:, None] * width
-        a = ahead + corner_l * np.cos(psi) - corner_w * np.sin(psi)  # (4, n)
-        r = right + corner_l * np.sin(psi) + corner_w * np.cos(psi)
-        a, r = np.concatenate([a, a]), np.concatenate([r, r])
-        up = np.concatenate([np.broadcast_to(bottom, (4, len(ahead))),
-                             np.broadcast_to(top, (4, len(ahead)))]) - self.mount_height_m
+    def _image_rectangles(self, objects: np.ndarray, cos: np.ndarray, sin: np.ndarray
+                          ) -> tuple[np.ndarray, ...]:
+        """Image rows [r0, r1) and columns [c0, c1) that hold each box's projection, from
+        its heading's ``cos`` and ``sin``."""
+        ahead, right, _, length, width, bottom, top = objects[:7]
+        cl, cw = _CORNER_L * length, _CORNER_W * width  # (8, n): bottom corners, then top
+        a = ahead + cl * cos - cw * sin
+        up = np.where(_CORNER_TOP, top, bottom) - self.mount_height_m
         cp, sp = math.cos(self._pitch), math.sin(self._pitch)
         z = a * cp - up * sp
-        x, y = self.focal_px * r, self.focal_px * (-a * sp - up * cp)
-        # a box cut by the near plane: its cut edges project between its corners seen at
-        # the near plane, so those bound it too
+        image = np.empty((2, *z.shape))  # the corners' rows and columns, before the division
+        np.multiply(right + cl * sin + cw * cos, self.focal_px, out=image[1])
+        np.multiply(a * sp + up * cp, -self.focal_px, out=image[0])
+        low, high = np.empty((2, 2, len(ahead)))
+        np.divide(image, np.maximum(z, _NEAR_M), out=image)
+        image.min(axis=1, out=low)
+        image.max(axis=1, out=high)
         cut = (z < _NEAR_M).any(axis=0)
-        z = np.where(cut, np.concatenate([np.maximum(z, _NEAR_M), np.full_like(z, _NEAR_M)]),
-                     np.concatenate([z, z]))
-        col, row = w / 2 + np.concatenate([x, x]) / z, h / 2 + np.concatenate([y, y]) / z
-        c0, c1 = np.clip(np.floor(col.min(axis=0)), 0, w), np.clip(col.max(axis=0) + 1, 0, w)
-        r0, r1 = np.clip(np.floor(row.min(axis=0)), 0, h), np.clip(row.max(axis=0) + 1, 0, h)
-        return r0.astype(np.intp), r1.astype(np.intp), c0.astype(np.intp), c1.astype(np.intp)
+        if cut.any():
+            # a box cut by the near plane: its cut edges project between its corners seen
+            # at the near plane, so those bound it too
+            seen = image[:, :, cut] * np.maximum(z[:, cut], _NEAR_M) / _NEAR_M
+            low[:, cut] = np.minimum(low[:, cut], seen.min(axis=1))
+            high[:, cut] = np.maximum(high[:, cut], seen.max(axis=1))
+        low += self._half_shape
+        np.floor(low, out=low)
+        high += self._half_shape + 1
+        for bound in (low, high):
+            np.minimum(np.maximum(bound, 0, out=bound), self._shape_limit, out=bound)
+        (r0, c0), (r1, c1) = low.astype(np.intp), high.astype(np.intp)
+        return r0, r1, c0, c1
+
+
+_CORNER_L = np.array([-0.5, 0.5, 0.5, -0.5] * 2)[:, None]
+_CORNER_W = np.array([-0.5, -0.5, 0.5, 0.5] * 2)[:, None]
+_CORNER_TOP = np.repeat([False, True], 4)[:, None]
+"""A box's corners: along its length and width in those units, and at its top or bottom."""
 
 
 @dataclass(frozen=True)
@@ -371,9 +443,9 @@ class _Scene:
     """What one pose sees, before painting: colours and labels share it."""
 
     ground_index: np.ndarray
-    """Raster flat index under every ground pixel (``_ground_pix``)."""
+    """Raster flat index under every ground pixel (rows from ``_ground_start`` on)."""
     wall: np.ndarray
-    """Flat pixels showing a facade, and their facade codes."""
+    """Flat pixels showing a facade, and their packed colours."""
     facade: np.ndarray
     object_pix: np.ndarray
     """Flat pixels showing a box, far boxes first, and each one's kind."""
