@@ -9,7 +9,7 @@ import pytest
 
 from cirl_trl.envs.measurements import EGO_MASS_KG, box_circles_overlap, boxes_overlap
 from cirl_trl.envs.raster import POLE_RADIUS_M, town_raster
-from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.envs.town_env import TownEnv, measure_towns
 from cirl_trl.evaluation.infractions import (
     STATIC_COLLISION_RULE,
     VEHICLE_COLLISION_RULE,
@@ -193,3 +193,23 @@ def test_time_budget_runs_out():
         steps += 1
         assert not terminated
     assert steps == int(np.ceil(env.budget_s * 10)) and info["time_left_s"] <= 0
+
+
+def test_towns_measured_together_measure_what_each_measures_alone():
+    """A scoring batch measures its towns together (``measure_towns``): towns of two
+    models in traffic, steered into what lines their roads, each get their own hits."""
+    towns = [TownEnv({"town": town, "task": "navigation_dynamic", "pose_index": pose})
+             for town, pose in (("town1", 2), ("town2", 1), ("town1", 5), ("town2", 4))]
+    for k, town in enumerate(towns):
+        town.reset(seed=k)
+    hits = 0
+    for step in range(60):
+        for k, town in enumerate(towns):
+            town.move(np.array([0.6 if (step + k) % 20 < 10 else -0.6, 0.8, 0.0]))
+        together = measure_towns(towns)
+        for town, m in zip(towns, together, strict=True):
+            assert m == measure_towns([town])[0]
+            hits += m.collided
+        for town, m in zip(towns, together, strict=True):
+            town.settle(m)
+    assert hits > 0

@@ -100,33 +100,45 @@ class Footprint:
 
     def points(self, position: np.ndarray, heading: float) -> np.ndarray:
         """World positions (n, 2) [m] of the footprint points."""
-        c, s = np.cos(heading), np.sin(heading)
-        return np.stack([position[0] + self._ahead * c - self._right * s,
-                         position[1] + self._ahead * s + self._right * c], axis=1)
+        return self.points_batch(position[None], np.array([heading]))[0]
+
+    def points_batch(self, positions: np.ndarray, headings: np.ndarray) -> np.ndarray:
+        """World positions (k, n, 2) [m] of the footprint points of ``k`` poses."""
+        c, s = np.cos(headings)[:, None], np.sin(headings)[:, None]
+        return np.stack([positions[:, :1] + self._ahead * c - self._right * s,
+                         positions[:, 1:] + self._ahead * s + self._right * c], axis=2)
 
     def overlaps(self, raster: TownRaster, position: np.ndarray, heading: float
                  ) -> tuple[float, float, bool]:
         """Off-road fraction, opposite-lane fraction and whether the car is in a building."""
-        points = self.points(position, heading)
-        index = raster.flat_index(points[:, 0], points[:, 1])
+        offroad, opposite, solid = self.overlaps_batch(raster, position[None],
+                                                       np.array([heading]))
+        return float(offroad[0]), float(opposite[0]), bool(solid[0])
+
+    def overlaps_batch(self, raster: TownRaster, positions: np.ndarray, headings: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``overlaps`` of ``k`` poses in one town, as three (k,) arrays."""
+        points = self.points_batch(positions, headings)
+        index = raster.flat_index(points[..., 0], points[..., 1])
         classes = raster.classes.ravel().take(index, mode="clip")
         lane_heading = raster.lane_heading.ravel().take(index, mode="clip")
         # a point is in the opposite lane when the lane under it runs against the car
-        opposite = np.cos(lane_heading - heading) < 0.0  # NaN (no lane) compares False
-        return (float(_OFFROAD[classes].mean()), float(opposite.mean()),
-                bool(_SOLID[classes].any()))
+        opposite = np.cos(lane_heading - headings[:, None]) < 0.0  # NaN (no lane): False
+        return _OFFROAD[classes].mean(axis=1), opposite.mean(axis=1), _SOLID[classes].any(axis=1)
 
 
 def boxes_overlap(box: np.ndarray, others: np.ndarray) -> np.ndarray:
-    """Which of ``others`` (n, 5) overlap ``box`` (5,); boxes are x, y, heading, length, width.
+    """Which of ``others`` (n, 5) overlap ``box`` (5,), or each its own box of ``box``
+    (n, 5); boxes are x, y, heading, length, width.
 
     Separating-axis test on the four box axes, vectorised over ``others``.
     """
     if not len(others):
         return np.zeros(0, dtype=bool)
-    d = others[:, :2] - box[:2]
+    box = np.broadcast_to(box, others.shape)
+    d = others[:, :2] - box[:, :2]
     # unit length (u) and width (v) axes of the box and of each other box, (n, 2) each
-    u_a = np.broadcast_to([np.cos(box[2]), np.sin(box[2])], d.shape)
+    u_a = np.stack([np.cos(box[:, 2]), np.sin(box[:, 2])], axis=1)
     u_b = np.stack([np.cos(others[:, 2]), np.sin(others[:, 2])], axis=1)
     v_a, v_b = u_a[:, ::-1] * [-1, 1], u_b[:, ::-1] * [-1, 1]
     separated = np.zeros(len(others), dtype=bool)
@@ -134,20 +146,22 @@ def boxes_overlap(box: np.ndarray, others: np.ndarray) -> np.ndarray:
         def proj(v: np.ndarray, axis: np.ndarray = axis) -> np.ndarray:
             return np.abs(np.sum(v * axis, axis=1))
 
-        reach = (box[3] / 2 * proj(u_a) + box[4] / 2 * proj(v_a)
+        reach = (box[:, 3] / 2 * proj(u_a) + box[:, 4] / 2 * proj(v_a)
                  + others[:, 3] / 2 * proj(u_b) + others[:, 4] / 2 * proj(v_b))
         separated |= proj(d) > reach
     return ~separated
 
 
 def box_circles_overlap(box: np.ndarray, circles: np.ndarray) -> np.ndarray:
-    """Which circles (n, 3: x, y, radius) overlap ``box`` (x, y, heading, length, width)."""
+    """Which circles (n, 3: x, y, radius) overlap ``box`` (x, y, heading, length, width),
+    or each its own box of ``box`` (n, 5)."""
     if not len(circles):
         return np.zeros(0, dtype=bool)
-    d = circles[:, :2] - box[:2]
-    c, s = np.cos(box[2]), np.sin(box[2])
+    box = np.broadcast_to(box, (len(circles), 5))
+    d = circles[:, :2] - box[:, :2]
+    c, s = np.cos(box[:, 2]), np.sin(box[:, 2])
     ahead, right = d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c
     # distance from each centre to the nearest point of the box
-    ex = np.maximum(np.abs(ahead) - box[3] / 2, 0.0)
-    ey = np.maximum(np.abs(right) - box[4] / 2, 0.0)
+    ex = np.maximum(np.abs(ahead) - box[:, 3] / 2, 0.0)
+    ey = np.maximum(np.abs(right) - box[:, 4] / 2, 0.0)
     return ex**2 + ey**2 <= circles[:, 2] ** 2

@@ -22,7 +22,13 @@ from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
 from cirl_trl.envs.commands import NUM_COMMANDS
 from cirl_trl.envs.raster import SemanticClass
 from cirl_trl.envs.tasks import TASK_NAMES
-from cirl_trl.envs.town_env import INFO_KEYS, MAX_SPEED_KMH, TownEnv, observe_towns
+from cirl_trl.envs.town_env import (
+    INFO_KEYS,
+    MAX_SPEED_KMH,
+    TownEnv,
+    measure_towns,
+    observe_towns,
+)
 from cirl_trl.envs.towns import TOWN_NAMES
 
 BOOL_INFO_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static", "success")
@@ -139,11 +145,15 @@ class TownBatchEnv(EnvBase):
         # an ended episode is frozen until its env is reset: a batch of episodes of
         # different lengths costs only the steps that are driven
         driven = [k for k in range(len(self.towns)) if not any(self._ended[k])]
-        for k in driven:
-            rewards[k, 0], *ended = self.towns[k].advance(actions[k])
+        towns = [self.towns[k] for k in driven]
+        # a step in three parts (TownEnv.advance), the middle one over the towns at once
+        for k, town in zip(driven, towns, strict=True):
+            town.move(actions[k])
+        for k, town, m in zip(driven, towns, measure_towns(towns), strict=True):
+            rewards[k, 0], *ended = town.settle(m)
             self._ended[k] = tuple(ended)
-        for k, obs in zip(driven, observe_towns([self.towns[k] for k in driven]), strict=True):
-            self._last[k] = (obs, self.towns[k]._info())
+        for k, town, obs in zip(driven, towns, observe_towns(towns), strict=True):
+            self._last[k] = (obs, town._info())
         term = np.array([[t] for t, _ in self._ended])
         trunc = np.array([[t] for _, t in self._ended])
         return self._batch(self._last, {"reward": rewards, "terminated": term,

@@ -96,8 +96,9 @@ def resistance_ms2(speed_ms: float) -> float:
 
 
 def _near(objects: np.ndarray, position: np.ndarray, radius_m: float) -> np.ndarray:
-    """Which rows of ``objects`` (x, y, ...) lie within a square of half-side ``radius_m``."""
-    return np.abs(objects[:, :2] - position).max(axis=1) < radius_m
+    """Which rows of ``objects`` (..., x, y, ...) lie within a square of half-side
+    ``radius_m`` around ``position`` (broadcast against them)."""
+    return np.abs(objects[..., :2] - position).max(axis=-1) < radius_m
 
 
 POLICY_HZ = 10
@@ -271,8 +272,17 @@ class TownEnv(gym.Env):
 
     def advance(self, action: np.ndarray) -> tuple[float, bool, bool]:
         """``step`` without the observation: the reward, terminated and truncated.
-        ``TownBatchEnv`` observes its towns together after advancing each
-        (``observe_towns``); ``step`` observes this one alone."""
+
+        A step is three parts: ``move`` (the car and the traffic), ``measure_towns`` (what
+        the car overlaps where it moved) and ``settle`` (a hit puts it back; the route, the
+        end of the episode). ``TownBatchEnv`` measures and observes its towns together
+        (``observe_towns``) between the parts; ``step`` does it for this one alone."""
+        self.move(action)
+        return self.settle(measure_towns([self])[0])
+
+    def move(self, action: np.ndarray) -> None:
+        """The car acts on ``action`` (steer, throttle, brake) for a policy step, and the
+        traffic around it moves."""
         if self.ego is None:
             raise RuntimeError("call reset() before step()")
         action = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -283,7 +293,7 @@ class TownEnv(gym.Env):
         steer, throttle, brake = action
         self._action = action
         ego = self.ego
-        before = ego.position.copy(), ego.heading
+        self._before = ego.position.copy(), ego.heading
         accel = throttle_accel_ms2(throttle, ego.speed) - brake * MAX_BRAKE_MS2 - (
             resistance_ms2(ego.speed))
         ego.act({"steering": steer * MAX_STEER_RAD, "acceleration": accel})
@@ -293,8 +303,12 @@ class TownEnv(gym.Env):
         self.frame += 1
         self.time_s = self.frame / self.config["policy_frequency"]  # no drift from summing
         self._agents = self.traffic.vehicle_boxes(), self.traffic.pedestrian_dots()
+
+    def settle(self, m: Measurements) -> tuple[float, bool, bool]:
+        """The end of a step from what the car overlaps where it moved (``m``): the reward,
+        terminated and truncated."""
+        ego, before = self.ego, self._before
         displacement_m = ego.position - before[0]
-        m = self._measure(displacement_m * self.config["policy_frequency"])
         if m.collided:
             # the car is stopped where it was, as a real car stops at what it hits
             ego.position, ego.heading, ego.speed = before[0], before[1], 0.0
@@ -315,39 +329,6 @@ class TownEnv(gym.Env):
         return float(previous - self.distance_to_goal_m), terminated, truncated
 
     # -- simulation pieces --------------------------------------------------------------------
-    def _measure(self, velocity_ms: np.ndarray) -> Measurements:
-        """What the car at its new pose overlaps; ``velocity_ms``: its velocity in the
-        step [m/s], for the speed of each hit."""
-        ego = self.ego
-        offroad, opposite, in_building = self.footprint.overlaps(self.raster, ego.position,
-                                                                 ego.heading)
-        box = np.array([*ego.position, ego.heading, EgoCar.LENGTH, EgoCar.WIDTH])
-        props = self.raster.props[_near(self.raster.props, ego.position, 4.0)]
-        vehicles = self._agents[0]
-        near = np.flatnonzero(_near(vehicles, ego.position, 6.0))
-        hit_vehicles = near[boxes_overlap(box, vehicles[near])]
-        pedestrians = self._agents[1][_near(self._agents[1], ego.position, 4.0)]
-        m = Measurements(
-            offroad_fraction=offroad,
-            opposite_lane_fraction=opposite,
-            collision_vehicle=bool(len(hit_vehicles)),
-            collision_pedestrian=bool(box_circles_overlap(box, pedestrians).any()),
-            collision_static=in_building or bool(box_circles_overlap(box, props).any()),
-        )
-        speed_ms = float(np.linalg.norm(velocity_ms))
-        if m.collision_vehicle:  # the other car's velocity counts: it may drive into the ego
-            heading = vehicles[hit_vehicles, 2]
-            theirs = self.traffic.vehicle_speeds_ms()[hit_vehicles, None] * np.column_stack(
-                [np.cos(heading), np.sin(heading)])
-            m.closing_speed_ms["vehicle"] = float(
-                np.linalg.norm(velocity_ms - theirs, axis=1).max())
-        # pedestrians walk at most 1.6 m/s and never step into a car box: the car's speed
-        if m.collision_pedestrian:
-            m.closing_speed_ms["pedestrian"] = speed_ms
-        if m.collision_static:
-            m.closing_speed_ms["static"] = speed_ms
-        return m
-
     def _track_route(self) -> None:
         """Follow the car from lane to lane, and plan again if it left the route."""
         town, ego = self.town, self.ego
@@ -425,6 +406,63 @@ class TownEnv(gym.Env):
         from cirl_trl.envs.overview import render_frame
 
         return render_frame(self)
+
+
+def measure_towns(towns: Sequence[TownEnv]) -> list[Measurements]:
+    """What the car of each of ``towns`` overlaps where it moved this step (``move``): the
+    footprint's lane overlaps under it and what it hits, every test over all the towns at
+    once (one footprint gather per town model, one box test over every town's traffic)."""
+    n = len(towns)
+    positions = np.stack([town.ego.position for town in towns])
+    headings = np.array([town.ego.heading for town in towns])
+    boxes = np.column_stack([positions, headings, np.full(n, EgoCar.LENGTH),
+                             np.full(n, EgoCar.WIDTH)])
+    offroad, opposite = np.empty(n), np.empty(n)
+    static = np.zeros(n, dtype=bool)
+    by_model: dict[str, list[int]] = {}
+    for k, town in enumerate(towns):
+        by_model.setdefault(town.config["town"], []).append(k)
+    for members in by_model.values():
+        m, raster = np.array(members), towns[members[0]].raster
+        offroad[m], opposite[m], static[m] = towns[members[0]].footprint.overlaps_batch(
+            raster, positions[m], headings[m])  # in a building: a static collision
+        near, prop = np.nonzero(_near(raster.props[None], positions[m, None], 4.0))
+        static[m[near[box_circles_overlap(boxes[m[near]], raster.props[prop])]]] = True
+    hits = {}
+    for kind, index, radius_m in ((SemanticClass.VEHICLE, 0, 6.0),
+                                  (SemanticClass.PEDESTRIAN, 1, 4.0)):
+        agents = [town._agents[index] for town in towns]
+        owner = np.repeat(np.arange(n), [len(a) for a in agents])
+        agents = np.concatenate(agents)
+        near = np.flatnonzero(_near(agents, positions[owner], radius_m))
+        test = boxes_overlap if kind == SemanticClass.VEHICLE else box_circles_overlap
+        hit = near[test(boxes[owner[near]], agents[near])]
+        # each town's hits, as indices into its own agents
+        hits[kind] = [hit[owner[hit] == k] - np.searchsorted(owner, k) for k in range(n)]
+    return [_measurements(town, offroad[k], opposite[k], hits[SemanticClass.VEHICLE][k],
+                          bool(len(hits[SemanticClass.PEDESTRIAN][k])), bool(static[k]))
+            for k, town in enumerate(towns)]
+
+
+def _measurements(town: TownEnv, offroad: float, opposite: float, hit_vehicles: np.ndarray,
+                  pedestrian: bool, static: bool) -> Measurements:
+    """One town's ``Measurements``, with the closing speed of each kind it hit."""
+    m = Measurements(offroad_fraction=float(offroad), opposite_lane_fraction=float(opposite),
+                     collision_vehicle=bool(len(hit_vehicles)), collision_pedestrian=pedestrian,
+                     collision_static=static)
+    velocity_ms = (town.ego.position - town._before[0]) * town.config["policy_frequency"]
+    speed_ms = float(np.linalg.norm(velocity_ms))
+    if m.collision_vehicle:  # the other car's velocity counts: it may drive into the ego
+        heading = town._agents[0][hit_vehicles, 2]
+        theirs = town.traffic.vehicle_speeds_ms()[hit_vehicles, None] * np.column_stack(
+            [np.cos(heading), np.sin(heading)])
+        m.closing_speed_ms["vehicle"] = float(np.linalg.norm(velocity_ms - theirs, axis=1).max())
+    # pedestrians walk at most 1.6 m/s and never step into a car box: the car's speed
+    if m.collision_pedestrian:
+        m.closing_speed_ms["pedestrian"] = speed_ms
+    if m.collision_static:
+        m.closing_speed_ms["static"] = speed_ms
+    return m
 
 
 def observe_towns(towns: Sequence[TownEnv]) -> list[dict]:
