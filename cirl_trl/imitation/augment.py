@@ -30,9 +30,12 @@ def photometric_augment(images: torch.Tensor, settings: Mapping[str, float],
     contrast = factor(settings["contrast"], 1, 1, 1)
     colour = factor(settings["colour"], 3, 1, 1)
     mean = flat.mean(dim=(-3, -2, -1), keepdim=True)
-    out = ((flat - mean) * contrast + mean) * brightness * colour
+    # ((x - mean) * contrast + mean) * brightness * colour as one x * gain + offset pass:
+    # equal within float rounding, in half the passes over the images
+    scale = brightness * colour
+    out = torch.addcmul((mean - mean * contrast) * scale, flat, contrast * scale)
     if settings["noise_std"] > 0:
-        out = out + settings["noise_std"] * torch.randn(out.shape, generator=generator)
+        out.add_(torch.randn(out.shape, generator=generator), alpha=settings["noise_std"])
     chosen = torch.rand(n, 1, 1, 1, generator=generator) < settings["probability"]
-    out = torch.where(chosen, out, flat).clamp(0.0, 1.0)
+    out = torch.where(chosen, out, flat).clamp_(0.0, 1.0)
     return out.reshape(*lead, *out.shape[-3:])
