@@ -7,8 +7,15 @@ import pytest
 from omegaconf import OmegaConf
 
 from cirl_trl.config import _check_town
-from cirl_trl.envs.forward_camera import _FACADE_COLOURS, _KIND_COLOURS, ForwardCamera
-from cirl_trl.envs.raster import CLASS_COLOURS, SemanticClass
+from cirl_trl.envs.forward_camera import (
+    _FACADE_COLOURS,
+    _KIND_COLOURS,
+    BUILDING_HEIGHT_M,
+    CAMERA_AHEAD_M,
+    FLOOR_M,
+    ForwardCamera,
+)
+from cirl_trl.envs.raster import CLASS_COLOURS, PX_PER_M, SemanticClass
 from cirl_trl.envs.town_env import TownEnv
 from cirl_trl.envs.weathers import WEATHERS, Weather
 from cirl_trl.errors import ConfigError
@@ -165,3 +172,33 @@ def test_the_config_check_names_a_bad_forward_setting(key, value, message):
     with pytest.raises(ConfigError) as err:
         _check_town(cfg)
     assert message in str(err.value)
+
+
+def test_the_wall_runs_are_the_pixels_whose_ray_is_between_the_ground_and_the_roof():
+    """The sorted-runs wall lookup against its per-pixel definition, facade colours too."""
+    env = TownEnv({"task": "navigation_dynamic", "pose_index": 2, "camera": FORWARD})
+    env.reset(seed=0)
+    cam = env.camera
+    cam.render(env.raster, env.ego.position, env.ego.heading, NO_BOXES, NO_DOTS)
+    wall, colour = cam._last[1].wall, cam._last[1].facade
+    # each pixel's fan ray, back from the sort key (ray * span + rise)
+    ray = np.empty(cam._rise.shape, np.intp)
+    ray[cam._wall_order] = np.rint((cam._wall_key - cam._rise[cam._wall_order])
+                                   / cam._ray_key[1, 0])
+    heading = env.ego.heading
+    camera = env.ego.position + CAMERA_AHEAD_M * np.array([np.cos(heading), np.sin(heading)])
+    building = (env.raster.classes == SemanticClass.BUILDING).ravel()
+    index = (np.array([[np.cos(heading), -np.sin(heading), 0.0],
+                       [np.sin(heading), np.cos(heading), 0.0]])
+             @ cam._points[:, cam._ground_count:].astype(float))
+    col, row = (index + (PX_PER_M * (env.ego.position - env.raster.origin))[:, None]).astype(int)
+    samples = building.take(row * env.raster.classes.shape[1] + col, mode="clip")
+    hit, wall_m, _ = cam._cast_walls(env.raster, building, samples.reshape(len(cam._fan_ids), -1),
+                                     camera, np.cos(heading), np.sin(heading))
+    height = cam.mount_height_m + cam._rise * wall_m[ray]
+    expected = hit[ray] & (height >= 0) & (height <= BUILDING_HEIGHT_M)
+    assert expected.sum() > 1000 and np.array_equal(np.sort(wall), np.flatnonzero(expected))
+    storey = height[wall] % FLOOR_M
+    in_window_row = (storey > 1.0) & (storey < 2.2)
+    assert not (colour[~in_window_row] == _FACADE_COLOURS[2]).any()
+    assert (colour[in_window_row] == _FACADE_COLOURS[2]).mean() > 0.2  # window bays

@@ -9,10 +9,13 @@ depends only on the camera precomputed once:
 - building facades: a 2.5D caster. A fan of horizontal rays, one per column, is marched
   through the raster to the first building cell; each pixel reads the fan ray nearest its
   own bearing (a pitched camera's columns are not vertical in the world) and is wall where
-  its own ray is between the ground and the roof (``BUILDING_HEIGHT_M``) there;
+  its own ray is between the ground and the roof (``BUILDING_HEIGHT_M``) there. The pixels
+  are sorted once by (fan ray, rise), so a ray's wall and window pixels are runs of that
+  order, found by one sorted search of the rises at the band edges;
 - vehicles, pedestrians, poles and trees as upright boxes: each pixel in a box's image
-  rectangle intersects its ray with the box, and keeps it if it is nearer than the ground
-  or the wall behind; boxes are drawn far to near, so a nearer one hides a farther one;
+  rectangle intersects its ray with the box (three slabs), and keeps it if it is nearer
+  than the ground or the wall behind; boxes are drawn far to near, so a nearer one hides a
+  farther one;
 - the sky above what the rays hit.
 
 Depth is the horizontal distance along a pixel's ray, the same measure for the ground, the
@@ -163,7 +166,10 @@ class ForwardCamera:
         length = np.hypot(ahead, x)
         ray_ahead, ray_right = (ahead / length).ravel(), (x / length).ravel()
         self._rise = (up / length).ravel()
-        self._rays = np.stack([ray_ahead, ray_right, self._rise])
+        # per pixel, for the boxes: its horizontal direction and metres per metre of rise
+        # (a level ray's, huge, of the sign that keeps the slab test right)
+        per_rise = 1 / np.where(self._rise == 0, 1e-300, self._rise)
+        self._rays = np.stack([ray_ahead, ray_right, per_rise])
         # the rise falls down each column, so the ground is every row from one on
         self._ground_start = int(np.argmax(self._rise[::width_px] < 0)) * width_px
         ground = slice(self._ground_start, None)
@@ -376,25 +382,28 @@ class ForwardCamera:
         # them from the camera, its heights and kind
         per_box = np.repeat([first, cols, r0 * w + c0 - first, w - cols, cos, sin,
                              -length / 2 - ox, length / 2 - ox, -width / 2 - oy,
-                             width / 2 - oy, bottom, top, kind], counts, axis=1)
-        first, cols, start, jump, cos, sin, a1, a2, r1, r2, bottom, top, kind = per_box
+                             width / 2 - oy, bottom - self.mount_height_m,
+                             top - self.mount_height_m, kind], counts, axis=1)
+        first, cols, start, jump, cos, sin, a1, a2, r1, r2, b1, b2, kind = per_box
         local = np.arange(len(first), dtype=float)
         pix = (local + start + (local - first) // cols * jump).astype(np.intp)
-        ray_ahead, ray_right, rise = self._rays.take(pix, axis=1)
+        ray_ahead, ray_right, per_rise = self._rays.take(pix, axis=1)
         along = ray_ahead * cos + ray_right * sin  # the pixel's ray along the box's axes
         across = ray_right * cos - ray_ahead * sin
+        # the ray's distances [m] to each slab's two faces: along, across, up
         with np.errstate(divide="ignore", invalid="ignore"):  # rays along a side: +-inf
             a1 /= along
             a2 /= along
             r1 /= across
             r2 /= across
+        b1 *= per_rise
+        b2 *= per_rise
         enter = np.maximum(np.maximum(np.minimum(a1, a2), np.minimum(r1, r2)), 0.0)
         leave = np.minimum(np.maximum(a1, a2), np.maximum(r1, r2))
-        z_enter = self.mount_height_m + rise * enter
-        z_leave = np.maximum(self.mount_height_m + rise * leave, 0.0)  # the ground stops it
-        covered = ((enter <= leave) & (z_enter >= 0)
-                   & (np.minimum(z_enter, z_leave) <= top)
-                   & (np.maximum(z_enter, z_leave) >= bottom)
+        # in the box: in its footprint between its bottom and top; a box stands on the
+        # ground (bottom >= 0), so the ray meets it before the ground if at all
+        covered = ((np.maximum(enter, np.minimum(b1, b2)) <= np.minimum(leave,
+                                                                         np.maximum(b1, b2)))
                    & (enter < depth.take(pix)))
         # in order, so a nearer box's pixels are written after (over) a farther one's
         return pix[covered], kind[covered].astype(np.intp)
