@@ -98,10 +98,6 @@ class Footprint:
         aa, cc = np.meshgrid(a * length_m, c * width_m, indexing="ij")
         self._ahead, self._right = aa.ravel(), cc.ravel()
 
-    def points(self, position: np.ndarray, heading: float) -> np.ndarray:
-        """World positions (n, 2) [m] of the footprint points."""
-        return self.points_batch(position[None], np.array([heading]))[0]
-
     def points_batch(self, positions: np.ndarray, headings: np.ndarray) -> np.ndarray:
         """World positions (k, n, 2) [m] of the footprint points of ``k`` poses."""
         c, s = np.cos(headings)[:, None], np.sin(headings)[:, None]

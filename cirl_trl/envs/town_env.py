@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import copy
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -428,20 +428,35 @@ def measure_towns(towns: Sequence[TownEnv]) -> list[Measurements]:
             raster, positions[m], headings[m])  # in a building: a static collision
         near, prop = np.nonzero(_near(raster.props[None], positions[m, None], 4.0))
         static[m[near[box_circles_overlap(boxes[m[near]], raster.props[prop])]]] = True
-    hits = {}
-    for kind, index, radius_m in ((SemanticClass.VEHICLE, 0, 6.0),
-                                  (SemanticClass.PEDESTRIAN, 1, 4.0)):
-        agents = [town._agents[index] for town in towns]
-        owner = np.repeat(np.arange(n), [len(a) for a in agents])
-        agents = np.concatenate(agents)
-        near = np.flatnonzero(_near(agents, positions[owner], radius_m))
-        test = boxes_overlap if kind == SemanticClass.VEHICLE else box_circles_overlap
-        hit = near[test(boxes[owner[near]], agents[near])]
-        # each town's hits, as indices into its own agents
-        hits[kind] = [hit[owner[hit] == k] - np.searchsorted(owner, k) for k in range(n)]
-    return [_measurements(town, offroad[k], opposite[k], hits[SemanticClass.VEHICLE][k],
-                          bool(len(hits[SemanticClass.PEDESTRIAN][k])), bool(static[k]))
+    vehicle_town, vehicle = _agent_hits(towns, boxes, 0, 6.0, boxes_overlap)
+    pedestrian_town, _ = _agent_hits(towns, boxes, 1, 4.0, box_circles_overlap)
+    pedestrian = np.zeros(n, dtype=bool)
+    pedestrian[pedestrian_town] = True
+    # hits are rare: only the towns with one look up theirs
+    hit_vehicles = {k: vehicle[vehicle_town == k] for k in np.unique(vehicle_town)}
+    return [_measurements(town, offroad[k], opposite[k], hit_vehicles.get(k, _NO_HITS),
+                          bool(pedestrian[k]), bool(static[k]))
             for k, town in enumerate(towns)]
+
+
+_NO_HITS = np.zeros(0, dtype=np.intp)
+
+
+def _agent_hits(towns: Sequence[TownEnv], boxes: np.ndarray, which: int, radius_m: float,
+                test: Callable[[np.ndarray, np.ndarray], np.ndarray]
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The agents (``which``: 0 vehicles, 1 pedestrians, of ``TownEnv._agents``) that each
+    town's car (``boxes``) touches, tested within ``radius_m`` of it: their towns, and
+    their indices among their town's agents."""
+    agents = [town._agents[which] for town in towns]
+    sizes = [len(a) for a in agents]
+    if not sum(sizes):  # no traffic of this kind (a static task)
+        return _NO_HITS, _NO_HITS
+    owner = np.repeat(np.arange(len(towns)), sizes)
+    agents = np.concatenate(agents)
+    near = np.flatnonzero(_near(agents, boxes[owner, :2], radius_m))
+    hit = near[test(boxes[owner[near]], agents[near])]
+    return owner[hit], hit - np.cumsum([0, *sizes])[owner[hit]]
 
 
 def _measurements(town: TownEnv, offroad: float, opposite: float, hit_vehicles: np.ndarray,
@@ -450,6 +465,8 @@ def _measurements(town: TownEnv, offroad: float, opposite: float, hit_vehicles: 
     m = Measurements(offroad_fraction=float(offroad), opposite_lane_fraction=float(opposite),
                      collision_vehicle=bool(len(hit_vehicles)), collision_pedestrian=pedestrian,
                      collision_static=static)
+    if not m.collided:
+        return m
     velocity_ms = (town.ego.position - town._before[0]) * town.config["policy_frequency"]
     speed_ms = float(np.linalg.norm(velocity_ms))
     if m.collision_vehicle:  # the other car's velocity counts: it may drive into the ego
