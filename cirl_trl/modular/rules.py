@@ -460,6 +460,6 @@ def _pad(values: np.ndarray, width: int) -> np.ndarray:
     """``values`` (envs, points, ...) with zeros (False) appended up to ``width`` points."""
     extra = width - values.shape[1]
     if extra == 0:
-        return values.copy()
+        return values
     return np.concatenate([values, np.zeros((len(values), extra, *values.shape[2:]),
                                             dtype=values.dtype)], axis=1)
