@@ -1,4 +1,4 @@
-"""Render the documentation sheets: the camera under every weather, the forward camera
+"""Render the documentation sheets: both cameras under every weather, the forward camera
 beside the top-down one, and every town.
 
     python recipes/render_sheets.py   # docs/weathers.png, docs/forward_camera.png, docs/towns.png

@@ -1,5 +1,5 @@
-"""The documentation sheets ``render_sheets`` writes: the camera under every weather, the
-forward camera beside the top-down one, and every town's overview.
+"""The documentation sheets ``render_sheets`` writes: both cameras under every weather, the
+forward camera beside the top-down one along a drive, and every town's overview.
 
 Kept apart from ``overview``, which ``TownEnv.render()`` imports: the weather sheet builds a
 ``TownEnv``, so here the import runs one way.
@@ -36,17 +36,26 @@ def _grid(tiles: Sequence[Image.Image], columns: int) -> np.ndarray:
     return np.asarray(sheet)
 
 
-def weather_sheet(config: dict, seed: int, warmup_steps: int, columns: int = 7,
+def weather_sheet(config: dict, seed: int, warmup_steps: int, columns: int = 3,
                   scale: int = 2) -> np.ndarray:
-    """The same camera view under every weather, labelled with the weather's name."""
-    env = TownEnv(config)
+    """The same pose under every weather, labelled with the weather's name: the top-down
+    camera's view beside the forward camera's."""
+    env = TownEnv({**config, "camera": {"kind": "forward"}})
+    top_down = make_camera(TownEnv.default_config()["camera"])
     env.reset(seed=seed)
     for _ in range(warmup_steps):  # drive a little, so the view shows a junction or traffic
         env.step(np.array([0.0, 0.4, 0.0]))
-    clear = env.camera.render(env.raster, env.ego.position, env.ego.heading,
-                              env.traffic.vehicle_boxes(), env.traffic.pedestrian_dots())
-    tiles = [_labelled(Weather.from_name(name, env.camera.shape).apply(clear, env.frame),
-                       f"{wid} {name}", scale) for wid, name in WEATHERS.items()]
+    args = (env.raster, env.ego.position, env.ego.heading, env.traffic.vehicle_boxes(),
+            env.traffic.pedestrian_dots())
+    views = [(camera, camera.render(*args)) for camera in (top_down, env.camera)]
+    tiles = []
+    for wid, name in WEATHERS.items():
+        pair = [_labelled(Weather.from_name(name, camera.shape).apply(clear, env.frame),
+                          f"{wid} {name}" if k == 0 else "forward", scale)
+                for k, (camera, clear) in enumerate(views)]
+        height = max(t.height for t in pair)
+        tiles.append(Image.fromarray(np.concatenate(
+            [_pad(np.asarray(t), height) for t in pair], 1)))
     return _grid(tiles, columns)
 
 
