@@ -202,3 +202,15 @@ def test_the_wall_runs_are_the_pixels_whose_ray_is_between_the_ground_and_the_ro
     in_window_row = (storey > 1.0) & (storey < 2.2)
     assert not (colour[~in_window_row] == _FACADE_COLOURS[2]).any()
     assert (colour[in_window_row] == _FACADE_COLOURS[2]).mean() > 0.2  # window bays
+
+
+def test_each_ground_pixel_is_the_pixel_that_sees_its_ground_point():
+    camera = ForwardCamera(**TownEnv.default_config()["camera"]["forward"])
+    ground = np.flatnonzero(camera._ground_m < camera.max_range_m)
+    reach_m = camera._ground_m[ground]
+    ahead_m = CAMERA_AHEAD_M + reach_m * camera._rays[0][ground]
+    right_m = reach_m * camera._rays[1][ground]
+    assert np.array_equal(camera.ground_pixels(ahead_m, right_m), ground)
+    # behind the camera, beside it, and beyond its range no pixel sees the ground
+    assert (camera.ground_pixels(np.array([0.0, 5.0, 100.0]), np.array([0.0, 30.0, 0.0]))
+            == -1).all()

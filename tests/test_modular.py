@@ -12,18 +12,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from _routes import SHORT_STRAIGHT
 from torchrl.envs.utils import step_mdp
 
 from cirl_trl.benchmark.policies import load_policy
 from cirl_trl.envs.commands import Command
-from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.envs.raster import SemanticClass
+from cirl_trl.envs.town_env import TownEnv, make_camera
 from cirl_trl.errors import CheckpointError
 from cirl_trl.evaluation import run_episodes
 from cirl_trl.evaluation.episodes import make_episode_env
+from cirl_trl.modular.birds_eye import BirdsEyeView
 from cirl_trl.modular.policy import STATE_KEY, ModularPolicy
 from cirl_trl.modular.rules import (
     LEFT_TURN_RADIUS_M,
     RIGHT_TURN_RADIUS_M,
+    UNSEEN,
+    CameraGeometry,
+    RuleDriver,
     initial_state,
     manoeuvre_path,
 )
@@ -59,6 +65,54 @@ def test_the_rules_on_true_labels_complete_fixed_routes(town, task, poses):
                             workers=1, progress=False)
     assert [o["success"] for o in outcomes] == [True] * len(poses)
     assert all(o["collision_static"] == 0 and o["offroad"] == 0 for o in outcomes)
+
+
+GROUND = [SemanticClass.VERGE, SemanticClass.SIDEWALK, SemanticClass.ROAD,
+          SemanticClass.JUNCTION, SemanticClass.LANE_MARKING]
+
+
+def test_the_forward_labels_seen_from_above_lie_where_the_top_down_camera_sees_them():
+    env = TownEnv({"task": "navigation", "pose_index": 2, "labels": True,
+                   "camera": {"kind": "forward"}})
+    top_down = make_camera(CAMERA)
+    view = BirdsEyeView(env.camera, CameraGeometry(CAMERA["height_px"], CAMERA["width_px"],
+                                                   CAMERA["m_per_px"], CAMERA["ego_row_fraction"]))
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        truth = top_down.render(env.raster, env.ego.position, env.ego.heading, *env._agents,
+                                semantic=True)
+        mapped = view(obs["labels"][None])[0]
+        # the ground both see (a wall or a car seen from the side lands behind its foot)
+        both = np.isin(truth, GROUND) & np.isin(mapped, GROUND)
+        assert both.sum() > 1000
+        assert (mapped[both] == truth[both]).mean() > 0.8  # mirrored: 0.22
+        assert (mapped[~view.seen.reshape(truth.shape)] == UNSEEN).all()
+        for _ in range(20):
+            obs, *_ = env.step(np.array([0.0, 0.5, 0.0]))
+
+
+def test_a_row_whose_road_edge_is_not_seen_does_not_place_the_lane():
+    driver = RuleDriver(CameraGeometry(CAMERA["height_px"], CAMERA["width_px"],
+                                       CAMERA["m_per_px"], CAMERA["ego_row_fraction"]))
+    road = np.full((1, CAMERA["height_px"], CAMERA["width_px"]), SemanticClass.SIDEWALK,
+                   dtype=np.uint8)
+    centre = CAMERA["width_px"] // 2
+    road[:, :, centre - 4:centre + 10] = SemanticClass.ROAD  # 7 m: a two-lane road
+    unseen = road.copy()
+    unseen[:, :, centre + 10:] = UNSEEN  # the right edge lies where nothing is seen
+    no_junction = np.full(1, np.nan)
+    offset, slope, valid = driver.lane_line(road, no_junction)
+    assert valid[0] and offset[0] == pytest.approx(10 * CAMERA["m_per_px"] - 2.25)
+    assert slope[0] == pytest.approx(0.0)
+    assert not driver.lane_line(unseen, no_junction)[2][0]
+
+
+def test_the_rules_drive_a_straight_route_on_the_forward_camera():
+    camera = {**CAMERA, "kind": "forward"}
+    episodes = [{"task": "straight", "pose_index": SHORT_STRAIGHT}]
+    outcome, = run_episodes(ModularPolicy(camera), {**SCORING, "camera": camera}, episodes,
+                            workers=1, progress=False)
+    assert outcome["success"] and not outcome["collided"]
 
 
 def test_episodes_of_a_stateful_policy_do_not_depend_on_their_batch():

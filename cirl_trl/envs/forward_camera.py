@@ -222,6 +222,24 @@ class ForwardCamera:
         self._objects: tuple[tuple, np.ndarray] | None = None
         self._last: tuple[tuple, _Scene] | None = None
 
+    def ground_pixels(self, ahead_m: np.ndarray, right_m: np.ndarray) -> np.ndarray:
+        """The flat index of the pixel whose ray meets the ground at each car-frame point
+        (metres ahead of and right of the car's centre), or -1 where no pixel does: behind
+        the camera, outside the view, or beyond ``max_range_m``. What the pixel shows may
+        stand in front of that point (a wall, a car)."""
+        ahead = np.asarray(ahead_m, dtype=float) - CAMERA_AHEAD_M
+        right = np.asarray(right_m, dtype=float)
+        up = -self.mount_height_m
+        cp, sp = math.cos(self._pitch), math.sin(self._pitch)
+        depth = ahead * cp - up * sp  # along the optical axis
+        seen = depth > 1e-6
+        depth = np.where(seen, depth, 1.0)
+        col = np.floor(right / depth * self.focal_px + self.shape[1] / 2)
+        row = np.floor(-(ahead * sp + up * cp) / depth * self.focal_px + self.shape[0] / 2)
+        seen &= (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
+        seen &= np.hypot(ahead, right) <= self.max_range_m
+        return np.where(seen, row * self.shape[1] + col, -1).astype(np.intp)
+
     # -- the scene --------------------------------------------------------------------------
     def render(self, raster: TownRaster, position: np.ndarray, heading: float,
                boxes: np.ndarray, dots: np.ndarray, semantic: bool = False) -> np.ndarray:

@@ -5,7 +5,8 @@
 and carries the rules' state in ``mp_state`` from step to step. With a segmentation net
 the labels are predicted from the image (the MP baseline, ``method=mp``); without one it
 reads the renderer's ``labels`` (an env with ``labels: true``): the rules on perfect
-perception, which tells the rules' failures from perception's.
+perception, which tells the rules' failures from perception's. On the forward camera the
+labels are mapped onto the ground first (``birds_eye``), so the same rules drive.
 """
 
 from __future__ import annotations
@@ -18,7 +19,9 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from cirl_trl.envs.forward_camera import ForwardCamera
 from cirl_trl.envs.town_env import POLICY_HZ
+from cirl_trl.modular.birds_eye import BirdsEyeView
 from cirl_trl.modular.rules import (
     CameraGeometry,
     RuleDriver,
@@ -36,18 +39,23 @@ class ModularPolicy(TensorDictModuleBase):
     def __init__(self, camera: Mapping[str, Any], net: SegmentationNet | None = None,
                  settings: RuleSettings | None = None, dt_s: float = 1 / POLICY_HZ) -> None:
         super().__init__()
+        # the rules read the top-down camera's map; a forward camera's is mapped onto it
         geometry = CameraGeometry(int(camera["height_px"]), int(camera["width_px"]),
                                   float(camera["m_per_px"]), float(camera["ego_row_fraction"]))
+        self.birds_eye = (BirdsEyeView(ForwardCamera(**camera["forward"]), geometry)
+                          if camera.get("kind", "top_down") == "forward" else None)
         self.driver = RuleDriver(geometry, settings, dt_s)
         self.net = net
         self.in_keys = ["image" if net is not None else "labels", "speed", "command", "steer"]
         self.out_keys = ["action", STATE_KEY]
 
     def labels(self, td: TensorDictBase) -> np.ndarray:
-        """The label map of every env: (n, H, W) ints."""
+        """The top-down label map of every env: (n, H, W) ints."""
         if self.net is None:
-            return td.get("labels").cpu().numpy()
-        return predict_labels(self.net, td.get("image").cpu()).numpy()
+            labels = td.get("labels").cpu().numpy()
+        else:
+            labels = predict_labels(self.net, td.get("image").cpu()).numpy()
+        return labels if self.birds_eye is None else self.birds_eye(labels)
 
     @torch.no_grad()
     def forward(self, td: TensorDictBase) -> TensorDictBase:

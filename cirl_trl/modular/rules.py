@@ -35,11 +35,14 @@ from cirl_trl.envs.raster import SemanticClass
 from cirl_trl.envs.town_env import MAX_STEER_RAD, POLICY_HZ, EgoCar
 from cirl_trl.envs.towns import LANE_WIDTH_M, NODE_HALF_SIZE_M
 
-DRIVABLE = np.zeros(len(SemanticClass), dtype=bool)
+UNSEEN = len(SemanticClass)
+"""The label of a cell of the map that the camera does not see (the forward camera's map
+seen from above, ``birds_eye``): read as outside the view, never a road edge."""
+DRIVABLE = np.zeros(len(SemanticClass) + 1, dtype=bool)
 DRIVABLE[[SemanticClass.ROAD, SemanticClass.JUNCTION, SemanticClass.LANE_MARKING,
           SemanticClass.EGO, SemanticClass.VEHICLE, SemanticClass.PEDESTRIAN]] = True
 """Classes a car may drive over (an agent on the road still marks road under it)."""
-HAZARD = np.zeros(len(SemanticClass), dtype=bool)
+HAZARD = np.zeros(len(SemanticClass) + 1, dtype=bool)
 HAZARD[[SemanticClass.VEHICLE, SemanticClass.PEDESTRIAN]] = True
 
 STATE_FIELDS = ("manoeuvre", "junction_m", "manoeuvre_steps", "x_m", "y_m", "heading_rad",
@@ -234,12 +237,14 @@ class RuleDriver:
     def _read(self, labels: np.ndarray, row: np.ndarray, col: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray]:
         """The labels of env ``k`` at pixels ``row[k], col[k]`` (any trailing shape), and
-        which of those pixels are in the image (the others read as class 0)."""
+        which of those pixels are in the image and seen (the others read as class 0)."""
         g = self.geometry
         inside = g.inside(row, col)
         flat = np.where(inside, row * g.width_px + col, 0).reshape(len(labels), -1)
         values = np.take_along_axis(labels.reshape(len(labels), -1), flat, axis=1)
-        return np.where(inside, values.reshape(row.shape), 0), inside
+        values = values.reshape(row.shape)
+        inside &= values != UNSEEN
+        return np.where(inside, values, 0), inside
 
     # -- perception of the lane ----------------------------------------------------------------
     def lane_line(self, labels: np.ndarray, before_m: np.ndarray
@@ -259,8 +264,13 @@ class RuleDriver:
         drivable = DRIVABLE[rows]
         right_side = ~drivable[:, :, self._ego_col:]
         left_side = ~drivable[:, :, :self._ego_col][:, :, ::-1]
-        # the first non-road pixel on each side; rows open to the image's border drop out
+        # the first non-road pixel on each side; rows open to the image's border, or whose
+        # edge is not seen, drop out
         right_px, left_px = right_side.argmax(axis=2), left_side.argmax(axis=2)
+        edges_seen = (
+            (np.take_along_axis(rows[:, :, self._ego_col:], right_px[..., None], 2) != UNSEEN)
+            & (np.take_along_axis(rows[:, :, :self._ego_col][:, :, ::-1], left_px[..., None], 2)
+               != UNSEEN))[..., 0]
         width_m = (right_px + left_px) * g.m_per_px
         # junction pixels on the row's road, right of its leftmost pixel: it crosses a
         # junction, not a plain road
@@ -270,6 +280,7 @@ class RuleDriver:
                     | (left_j.any(axis=2) & (left_j.argmax(axis=2) < left_px - 1)))
         ahead = self._lane_rows_ahead_m
         keep = (drivable[:, :, self._ego_col] & right_side.any(axis=2) & left_side.any(axis=2)
+                & edges_seen
                 & (np.abs(width_m - ROAD_WIDTH_M) <= s.road_width_tolerance_m) & ~crossing
                 & (np.isnan(before_m)[:, None] | (ahead <= before_m[:, None] - 1.0)))
         centres = right_px * g.m_per_px - s.edge_to_lane_centre_m
