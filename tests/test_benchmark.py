@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
 from pathlib import Path
@@ -12,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 from _kill import kill_when
-from _routes import SHORT_DYNAMIC, SHORT_STRAIGHT, shortest_poses
+from _routes import SHORT_DYNAMIC, SHORT_STRAIGHT
 from PIL import Image
 from tensordict.nn import TensorDictModule
 
@@ -21,9 +20,7 @@ from cirl_trl.benchmark.report import write_report
 from cirl_trl.benchmark.suite import suite_episodes
 from cirl_trl.envs.conditions import ALL_CONDITIONS
 from cirl_trl.envs.overview import write_gif
-from cirl_trl.envs.town_env import POLICY_HZ, pose_pair_budget_s
 from cirl_trl.evaluation import autopilot_policy, run_episodes
-from cirl_trl.evaluation.episodes import budget_order
 from cirl_trl.evaluation.infractions import INFRACTION_KINDS
 from cirl_trl.evaluation.videos import (
     MAX_FRAME_EVERY,
@@ -31,15 +28,6 @@ from cirl_trl.evaluation.videos import (
     record_episodes,
     video_episodes,
 )
-
-
-class _Brake(torch.nn.Module):
-    def forward(self, speed: torch.Tensor) -> torch.Tensor:
-        return torch.tensor([0.0, 0.0, 1.0]).expand(speed.shape[0], 3)
-
-
-BRAKING = TensorDictModule(_Brake(), in_keys=["speed"], out_keys=["action"])
-"""A policy whose car stands: it fails every episode at the end of its time budget."""
 
 ROUTES = [
     {"town": "town1", "task": "one_turn", "pose_index": 3},
@@ -131,18 +119,6 @@ def test_episode_results_do_not_depend_on_the_batching():
     split = run_episodes(autopilot_policy(), {}, routes, envs_per_worker=1, workers=2,
                          expert=True, seed=5, progress=False)
     assert one == split
-
-
-def test_episodes_are_batched_by_time_budget_and_their_results_come_back_in_order():
-    # a car that stands fails each episode at the end of its own time budget
-    pose_of = {pose_pair_budget_s("town1", "straight", p): p
-               for p in shortest_poses("straight", 8)}
-    budgets_s = sorted(pose_of)[:4]  # shortest first: the batching turns the order round
-    routes = [{"task": "straight", "pose_index": pose_of[b]} for b in budgets_s]
-    assert budget_order({}, routes) == [3, 2, 1, 0]
-    results = run_episodes(BRAKING, {}, routes, envs_per_worker=2, workers=1, progress=False)
-    assert [r["steps"] for r in results] == [math.ceil(b * POLICY_HZ) for b in budgets_s]
-    assert not any(r["success"] for r in results)
 
 
 def test_suite_episode_counts_per_cell():

@@ -161,15 +161,9 @@ class TownBatchEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         """Seed env ``k`` with ``seed + k``; it takes effect at each env's next reset."""
-        if seed is not None:
-            self.seed_each([seed + k for k in range(len(self.towns))])
-
-    def seed_each(self, seeds: Sequence[int]) -> None:
-        """Seed env ``k`` with ``seeds[k]`` at its next reset, so an episode keeps its seed
-        whatever the other episodes of its batch."""
-        if len(seeds) != len(self.towns):
-            raise ValueError(f"{len(seeds)} seeds for {len(self.towns)} envs")
-        self._seeds = list(seeds)
+        if seed is None:
+            return
+        self._seeds = [seed + k for k in range(len(self.towns))]
 
 
 def make_town_env(config: Mapping[str, Any] | None = None, num_envs: int = 1,

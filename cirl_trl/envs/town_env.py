@@ -141,12 +141,6 @@ def _budget_s(path_m: float) -> float:
     return path_m / 1000.0 / 10.0 * 3600.0 + 10.0
 
 
-def pose_pair_budget_s(town: str, task: str, pose_index: int, pose_set: str = "corl2017"
-                       ) -> float:
-    """The time budget of a benchmark episode, known before its env is built [s]."""
-    return _budget_s(Route(load_town(town), *pose_pair(town, task, pose_index, pose_set)).length_m)
-
-
 class TownEnv(gym.Env):
     """A TownBench episode: drive from a start pose to a goal pose within the time budget."""
 

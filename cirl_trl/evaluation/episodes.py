@@ -1,10 +1,10 @@
 """Closed-loop episodes of a policy on benchmark pose pairs, in parallel over the cores.
 
 Every env of a batch drives exactly one episode (a pose pair under a weather) with
-CoRL2017's rules: collisions do not end it, the time budget does. The episodes, longest
-time budget first, are cut into batches of ``envs_per_worker``; each worker process drives
-whole batches with its own copy of the policy (a ``TownBatchEnv`` stepped in the process,
-the policy on the towns still driving), so the workers never wait for each other.
+CoRL2017's rules: collisions do not end it, the time budget does. The episodes are cut
+into batches of ``envs_per_worker``; each worker process drives whole batches with its
+own copy of the policy (a ``TownBatchEnv`` stepped in the process, the policy on the
+towns still driving), so the workers never wait for each other.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from tqdm import tqdm
 
 from cirl_trl.envs.torchrl_env import TownBatchEnv
-from cirl_trl.envs.town_env import POLICY_HZ, TownEnv, pose_pair_budget_s
+from cirl_trl.envs.town_env import POLICY_HZ
 from cirl_trl.errors import ConfigError
 from cirl_trl.evaluation.infractions import (
     INFRACTION_RULES,
@@ -80,32 +80,14 @@ def _init_worker(*args: Any) -> None:
     _set_worker(*args)
 
 
-def _drive_batch(episodes: Sequence[Mapping[str, Any]], seeds: Sequence[int]
-                 ) -> list[dict[str, Any]]:
+def _drive_batch(episodes: Sequence[Mapping[str, Any]], seed: int) -> list[dict[str, Any]]:
     env = make_episode_env(_WORKER["config"], episodes, _WORKER["transforms"],
                            _WORKER["expert"])
-    (env.base_env if isinstance(env, TransformedEnv) else env).seed_each(seeds)
+    env.set_seed(seed)
     try:
         return _drive(env, _WORKER["policy"])
     finally:
         env.close()
-
-
-def budget_order(config: Mapping[str, Any], episodes: Sequence[Mapping[str, Any]]) -> list[int]:
-    """The indices of ``episodes``, longest time budget first (random routes last).
-
-    A batch waits for its longest episode, and a failed episode drives its whole budget:
-    batched in this order, a batch's towns end close together, so the policy runs on full
-    batches, and the short batches at the end fill the workers' last gaps.
-    """
-    def budget_s(episode: Mapping[str, Any]) -> float:
-        cfg = {**TownEnv.default_config(), **config, **episode}
-        if cfg["pose_index"] is None:
-            return 0.0
-        return pose_pair_budget_s(cfg["town"], cfg["task"], cfg["pose_index"], cfg["pose_set"])
-
-    budgets = [budget_s(e) for e in episodes]
-    return sorted(range(len(episodes)), key=lambda i: -budgets[i])
 
 
 def _journal_signature(episodes: Sequence[Mapping[str, Any]], seed: int, envs_per_worker: int,
@@ -113,7 +95,6 @@ def _journal_signature(episodes: Sequence[Mapping[str, Any]], seed: int, envs_pe
     listed = json.dumps([dict(e) for e in episodes], sort_keys=True).encode()
     return {"identity": dict(identity), "episodes": hashlib.sha256(listed).hexdigest(),
             "seed": seed, "envs_per_worker": envs_per_worker, "expert": expert,
-            "batch_order": "longest_budget_first",
             # the results of another counting rule are not these
             "infraction_rules": {k: asdict(r) for k, r in INFRACTION_RULES.items()}}
 
@@ -150,8 +131,7 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
 
     Episode ``i`` is seeded with ``seed + i`` whatever the batching, so the results do
     not depend on ``workers`` or ``envs_per_worker``. ``workers=1`` drives in this process.
-    A batch drives at most ``envs_per_worker`` towns, fewer where that gives every worker one,
-    of episodes of similar time budgets (``budget_order``).
+    A batch drives at most ``envs_per_worker`` towns, fewer where that gives every worker one.
     With ``journal`` (a file), each finished batch is appended to it, and a rerun with the
     same episodes, seed, batching and ``identity`` (the policy, the env config) drives only
     the batches not there yet.
@@ -167,10 +147,8 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
         raise ValueError(f"workers={workers} and envs_per_worker={envs_per_worker} must be >= 1")
     # a few episodes are spread over the workers rather than batched in one of them
     envs_per_worker = min(envs_per_worker, max(1, math.ceil(len(episodes) / workers)))
-    order = budget_order(config, episodes)
-    # a batch by its start in that order: the episodes' indices
-    batches = {start: order[start:start + envs_per_worker]
-               for start in range(0, len(episodes), envs_per_worker)}
+    starts = range(0, len(episodes), envs_per_worker)
+    batches = {start: list(episodes[start:start + envs_per_worker]) for start in starts}
     results: dict[int, list[dict[str, Any]]] = {}
     log = None
     if journal is not None:
@@ -205,14 +183,12 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
         if workers == 1 or len(todo) <= 1:
             _set_worker(*init)
             for start, batch in todo.items():
-                finished(start, _drive_batch([episodes[i] for i in batch],
-                                             [seed + i for i in batch]))
+                finished(start, _drive_batch(batch, seed + start))
         else:
             context = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(min(workers, len(todo)), context, _init_worker,
                                      init) as pool:
-                futures = {pool.submit(_drive_batch, [episodes[i] for i in batch],
-                                       [seed + i for i in batch]): start
+                futures = {pool.submit(_drive_batch, batch, seed + start): start
                            for start, batch in todo.items()}
                 for future in as_completed(futures):
                     finished(futures[future], future.result())
@@ -220,9 +196,7 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
         bar.close()
         if log is not None:
             log.close()
-    by_index = {i: r for start, batch in batches.items() for i, r in zip(batch, results[start],
-                                                                          strict=True)}
-    return [by_index[i] for i in range(len(episodes))]
+    return [r for start in sorted(results) for r in results[start]]
 
 
 def _act(policy: TensorDictModuleBase, td: TensorDictBase, running: torch.Tensor

@@ -42,9 +42,11 @@ class ExpertTownEnv(TownBatchEnv):
         self.observation_spec["expert_draws"] = Bounded(0.0, 1.0, (num_envs, DRAWS), device=device)
         self._draw_rngs = [np.random.default_rng() for _ in self.towns]
 
-    def seed_each(self, seeds: Sequence[int]) -> None:
-        super().seed_each(seeds)
-        self._draw_rngs = [np.random.default_rng((seed, DRAWS)) for seed in seeds]
+    def _set_seed(self, seed: int | None) -> None:
+        super()._set_seed(seed)
+        if seed is not None:
+            self._draw_rngs = [np.random.default_rng((seed + k, DRAWS))
+                               for k in range(len(self.towns))]
 
     def extra_observations(self) -> dict[str, np.ndarray]:
         return {
