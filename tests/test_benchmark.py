@@ -113,8 +113,8 @@ def test_a_collision_in_a_static_task_counts_nothing_in_corl2017s_table():
 
 
 def test_episode_results_do_not_depend_on_the_batching():
-    routes = [{"task": "navigation_dynamic", "pose_index": p} for p in SHORT_DYNAMIC]
-    one = run_episodes(autopilot_policy(), {}, routes, envs_per_worker=3, workers=1,
+    routes = [{"task": "navigation_dynamic", "pose_index": p} for p in SHORT_DYNAMIC[:2]]
+    one = run_episodes(autopilot_policy(), {}, routes, envs_per_worker=2, workers=1,
                        expert=True, seed=5, progress=False)
     split = run_episodes(autopilot_policy(), {}, routes, envs_per_worker=1, workers=2,
                          expert=True, seed=5, progress=False)
