@@ -25,6 +25,7 @@ from cirl_trl.benchmark.policies import load_policy, policy_source
 from cirl_trl.benchmark.tables import perception_table
 from cirl_trl.config import recipe
 from cirl_trl.data.demos import file_sha256
+from cirl_trl.evaluation.episodes import journaled_steps
 from cirl_trl.evaluation.videos import record_episodes, video_episodes
 
 
@@ -48,17 +49,21 @@ def main(cfg: DictConfig) -> None:
     # a rerun in the same run directory drives only the episodes not journaled yet
     identity = {"policy": source if isinstance(source, str) else file_sha256(source),
                 "config": config}
+    journal = run_dir / "episodes.jsonl"
+    resumed_steps = journaled_steps(journal)
     start = time.perf_counter()
     results = evaluate(policy, config, list(cfg.conditions), list(cfg.tasks), cfg.poses,
                        transforms, expert, cfg.nocrash, cfg.workers, cfg.envs_per_worker,
-                       cfg.seed, weathers=weathers, journal=run_dir / "episodes.jsonl",
+                       cfg.seed, weathers=weathers, journal=journal,
                        identity=identity, weathers_per_condition=cfg.weathers_per_condition)
     wall_s = time.perf_counter() - start
     (run_dir / "results.json").write_text(json.dumps({method: results}, indent=2))
-    # env steps driven over the scoring's wall time (a resumed scoring counts them all)
+    # env steps driven in this run over its wall time (a resumed scoring's journaled ones apart)
     steps = sum(cell["steps"] for cells in results.values() for cell in cells.values())
+    steps -= resumed_steps
     speed = {"steps": steps, "wall_s": round(wall_s, 1), "steps_per_s": round(steps / wall_s, 1),
-             "workers": cfg.workers, "envs_per_worker": cfg.envs_per_worker}
+             "resumed_steps": resumed_steps, "workers": cfg.workers,
+             "envs_per_worker": cfg.envs_per_worker}
     (run_dir / "scoring.json").write_text(json.dumps(speed, indent=2) + "\n")
     markdown = results_markdown({method: results}, cfg.nocrash)
     if method == "mp":  # perception quality beside success, where its run measured it

@@ -290,6 +290,11 @@ def test_a_killed_scoring_goes_on_from_its_journal_to_the_same_results(tmp_path)
         assert result.returncode == 0, result.stderr[-3000:]
     resumed, never = (json.loads((run / "results.json").read_text()) for run in (killed, whole))
     assert resumed == never and resumed["autopilot"]["training"]["straight"]["episodes"] == 3
+    # the rerun's rate counts only the episodes it drove itself
+    speed, whole_speed = (json.loads((run / "scoring.json").read_text()) for run in (killed, whole))
+    assert whole_speed["resumed_steps"] == 0
+    assert 0 < speed["resumed_steps"] < whole_speed["steps"]
+    assert speed["steps"] + speed["resumed_steps"] == whole_speed["steps"]
     assert len(journal.read_text().splitlines()) == 1 + 3
 
     other = subprocess.run([*SCORING, "seed=7", f"hydra.run.dir={killed}"], cwd=ROOT,

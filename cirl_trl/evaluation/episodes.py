@@ -122,6 +122,12 @@ def _read_journal(path: Path, signature: Mapping[str, Any]) -> dict[int, list[di
     return done
 
 
+def journaled_steps(path: str | Path) -> int:
+    """Env steps of the episodes a scoring's journal holds (0 without one), so a resumed
+    scoring's rate counts only what it drives itself."""
+    return sum(r["steps"] for batch in _read_journal(Path(path), {}).values() for r in batch)
+
+
 def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
                  episodes: Sequence[Mapping[str, Any]], transforms: Sequence[Transform] = (),
                  envs_per_worker: int = 8, workers: int = 2, expert: bool = False,
