@@ -30,7 +30,8 @@ def main(cfg: DictConfig) -> None:
     summary, _ = train_imitation(hydra.utils.to_absolute_path(cfg.data_path), run_dir,
                               OmegaConf.to_container(cfg.model, resolve=True), transforms,
                               OmegaConf.to_container(cfg.il, resolve=True),
-                              logger_cfg=cfg.logger, device=resolve_device(cfg.device))
+                              logger_cfg=cfg.logger, device=resolve_device(cfg.device),
+                              camera=OmegaConf.to_container(cfg.env.base_env.config.camera))
     print(json.dumps(summary, indent=2))
 
 

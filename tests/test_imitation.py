@@ -14,6 +14,7 @@ from omegaconf import OmegaConf
 from cirl_trl.checkpoints import save_checkpoint
 from cirl_trl.data import load_demos
 from cirl_trl.data.collect import collect_demos
+from cirl_trl.envs.town_env import camera_view
 from cirl_trl.errors import CheckpointError, DatasetError
 from cirl_trl.imitation import train_imitation
 from cirl_trl.imitation.train import _preprocess, batch_sampler
@@ -72,6 +73,19 @@ def test_a_small_data_set_can_be_overfit(demos, tmp_path):
     baseline = (batch["expert_action"] - batch["expert_action"].mean(0)).pow(2).mean()
     assert error < 0.2 * baseline, (float(error), float(baseline))
     assert summary["steps"] == 150
+
+
+def test_the_checkpoint_records_the_camera_its_data_was_seen_through(demos, tmp_path):
+    camera = OmegaConf.to_container(ENV.base_env.config.camera)
+    train_imitation(demos, tmp_path / "run", SMALL, _transforms(), _il(steps=10),
+                    progress=False, camera=camera)
+    _, payload = load_actor(tmp_path / "run" / "checkpoints" / "best.pt", SMALL)
+    assert payload["camera"] == camera_view(camera) and payload["camera"]["kind"] == "top_down"
+    # the data set holds top-down frames: another camera's run is refused before it trains
+    with pytest.raises(DatasetError, match="80 x 96, the env's forward camera gives 88 x 200"):
+        train_imitation(demos, tmp_path / "forward", SMALL, _transforms(), _il(steps=10),
+                        progress=False, camera={**camera, "kind": "forward"})
+    assert not (tmp_path / "forward" / "checkpoints").exists()
 
 
 def test_checkpoint_reloads_into_an_identical_policy(demos, tmp_path):

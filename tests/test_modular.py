@@ -18,7 +18,7 @@ from torchrl.envs.utils import step_mdp
 from cirl_trl.benchmark.policies import load_policy
 from cirl_trl.envs.commands import Command
 from cirl_trl.envs.raster import SemanticClass
-from cirl_trl.envs.town_env import TownEnv, make_camera
+from cirl_trl.envs.town_env import TownEnv, camera_view, make_camera
 from cirl_trl.errors import CheckpointError
 from cirl_trl.evaluation import run_episodes
 from cirl_trl.evaluation.episodes import make_episode_env
@@ -33,7 +33,7 @@ from cirl_trl.modular.rules import (
     initial_state,
     manoeuvre_path,
 )
-from cirl_trl.modular.segmentation import SegmentationNet, save_perception
+from cirl_trl.modular.segmentation import SegmentationNet, load_perception, save_perception
 
 ROOT = Path(__file__).resolve().parents[1]
 CAMERA = TownEnv.default_config()["camera"]
@@ -190,6 +190,24 @@ def test_the_evaluate_recipe_scores_mp_through_the_suite_and_shows_its_iou(
     assert list(json.loads((out / "results.json").read_text())) == ["mp"]
     markdown = (out / "results.md").read_text()
     assert "mean IoU" in markdown and "| Training | 0.250 | 8 |" in markdown
+
+
+def test_a_policy_is_refused_on_a_camera_it_did_not_learn_from(perception_checkpoint):
+    forward = TownEnv.default_config()
+    forward["camera"]["kind"] = "forward"
+    # a checkpoint that records no camera learnt top-down, as every one before the forward
+    for spec in (perception_checkpoint, "il"):
+        with pytest.raises(CheckpointError, match="learnt from the camera kind=top_down, the "
+                                                  "env has kind=forward"):
+            load_policy(spec, forward)
+    net, _ = load_perception(perception_checkpoint)
+    recorded = save_perception(perception_checkpoint.parent / "recorded.pt", net, {
+        "camera": camera_view(TownEnv.default_config()["camera"])})
+    coarse = TownEnv.default_config()
+    coarse["camera"]["m_per_px"] = 1.0
+    with pytest.raises(CheckpointError, match=r"m_per_px=0\.5.*m_per_px=1\.0"):
+        load_policy(recorded, coarse)
+    assert load_policy(recorded, TownEnv.default_config()).method == "mp"
 
 
 def test_a_file_that_is_no_policy_is_refused_naming_what_is_valid(tmp_path):

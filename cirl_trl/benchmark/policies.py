@@ -17,6 +17,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Transform
 
 from cirl_trl.benchmark.shipped import shipped_checkpoint, shipped_manifest
+from cirl_trl.envs.town_env import camera_view
 from cirl_trl.errors import CheckpointError
 from cirl_trl.evaluation.episodes import autopilot_policy
 from cirl_trl.models import make_actor, method_control, with_control
@@ -65,6 +66,25 @@ def policy_source(spec: str | Path) -> str | Path:
     return Path(spec)
 
 
+def _check_camera(spec: str | Path, payload: Mapping[str, Any], camera: Mapping[str, Any]
+                  ) -> None:
+    """A policy is scored on the camera it learnt from: another camera's images would still
+    fit its crop (a top-down crop lies inside a forward frame) and score nonsense. A
+    checkpoint that records no camera predates the forward camera: it learnt top-down."""
+    scored = camera_view(camera)
+    learnt = payload.get("camera")
+    if learnt is None:
+        learnt, scored = {"kind": "top_down"}, {"kind": scored["kind"]}
+    if dict(learnt) != scored:
+        raise CheckpointError(
+            f"policy={spec} learnt from the camera {_settings(learnt)}, the env has "
+            f"{_settings(scored)}; set env.base_env.config.camera as it was trained")
+
+
+def _settings(view: Mapping[str, Any]) -> str:
+    return ", ".join(f"{k}={v}" for k, v in view.items())
+
+
 def load_policy(spec: str | Path, env_config: Mapping[str, Any],
                 fallback_transforms: list[Transform] | None = None,
                 control: str = "cil") -> LoadedPolicy:
@@ -92,11 +112,13 @@ def load_policy(spec: str | Path, env_config: Mapping[str, Any],
         raise CheckpointError(f"policy={spec}: {path} does not exist; {valid}")
     try:
         if _kind(path) == PERCEPTION_KIND:
-            net, _ = load_perception(path)
+            net, payload = load_perception(path)
+            _check_camera(spec, payload, camera)
             return LoadedPolicy(ModularPolicy(camera, net), "mp")
         net, payload = load_actor(path)
     except CheckpointError as err:
         raise CheckpointError(f"policy={spec}: {err}; {valid}") from None
+    _check_camera(spec, payload, camera)
     transforms = preprocess_transforms(payload)
     # imitation checkpoints are "il"; the RL stages' actor.pt say which row they are
     method = payload.get("method", "il")

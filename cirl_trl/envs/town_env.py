@@ -136,6 +136,17 @@ def make_camera(cam: dict) -> Camera | ForwardCamera:
     raise ValueError(f"camera kind={cam['kind']!r}; valid: {', '.join(CAMERA_KINDS)}")
 
 
+TOP_DOWN_VIEW_KEYS = ("height_px", "width_px", "m_per_px", "ego_row_fraction")
+
+
+def camera_view(cam: Mapping[str, Any]) -> dict[str, Any]:
+    """What a camera config shows a policy: its kind and that kind's settings (the other
+    kind's are unused). A checkpoint records it, so it is scored on the camera it learnt."""
+    if cam["kind"] == "forward":
+        return {"kind": "forward", **cam["forward"]}
+    return {"kind": cam["kind"], **{k: cam[k] for k in TOP_DOWN_VIEW_KEYS}}
+
+
 def _budget_s(path_m: float) -> float:
     """CoRL2017's time budget: the route at 10 km/h, plus 10 s."""
     return path_m / 1000.0 / 10.0 * 3600.0 + 10.0

@@ -26,6 +26,7 @@ from tqdm import tqdm
 from cirl_trl.checkpoints import save_checkpoint
 from cirl_trl.data.demos import episode_split, load_demos
 from cirl_trl.envs.commands import COMMAND_NAMES, NUM_COMMANDS
+from cirl_trl.envs.town_env import camera_view
 from cirl_trl.errors import DatasetError
 from cirl_trl.guards import FiniteGuard, gradient_norm
 from cirl_trl.imitation.augment import photometric_augment
@@ -157,7 +158,8 @@ def _validate(net: BranchedActorNet, frames: TensorDictBase, index: torch.Tensor
 def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mapping[str, Any],
                     transforms: Mapping[str, Transform], il: Mapping[str, Any],
                     progress: bool = True, logger_cfg: Mapping[str, Any] | None = None,
-                    device: str = "cpu") -> tuple[dict[str, Any], BranchedActorNet]:
+                    device: str = "cpu", camera: Mapping[str, Any] | None = None
+                    ) -> tuple[dict[str, Any], BranchedActorNet]:
     """Train the branched actor on the data set at ``data_path``; a summary of the run and
     the trained actor (its last state, as in ``checkpoints/last.pt``).
 
@@ -165,10 +167,19 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
     each batch; ``il`` holds the stage's settings (``conf/il/default.yaml``); ``logger_cfg``
     a logger node (``conf/logger``; None: csv under ``run_dir/logs``); ``device`` where the
     network trains (batches are read and augmented on the CPU, in a thread of their own,
-    then moved there).
+    then moved there); ``camera``: the env's camera config, whose images the data set must
+    hold, recorded in the checkpoints (None: neither checked nor recorded).
     """
     run_dir = Path(run_dir)
     frames, manifest = load_demos(data_path)
+    view = camera_view(camera) if camera is not None else None
+    if view is not None and list(manifest["image_shape"][:2]) != [view["height_px"],
+                                                                  view["width_px"]]:
+        raise DatasetError(
+            f"{data_path}: its images are {manifest['image_shape'][0]} x "
+            f"{manifest['image_shape'][1]}, the env's {view['kind']} camera gives "
+            f"{view['height_px']} x {view['width_px']}; collect the data with this camera or "
+            f"set env.base_env.config.camera as it was collected")
     preprocess = Compose(*[t for t in transforms.values() if t is not None])
     torch.manual_seed(il["seed"])
     last = run_dir / "checkpoints" / "last.pt"
@@ -247,7 +258,8 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
             val_loss = metrics.get("val/loss", loss.item())
             payload = {"model_config": net.config, "state_dict": net.state_dict(),
                        "preprocess": {k: describe_transform(t) for k, t in transforms.items()},
-                       "step": step, "val_loss": val_loss, "data": str(data_path)}
+                       "step": step, "val_loss": val_loss, "data": str(data_path),
+                       **({"camera": view} if view is not None else {})}
             improved = val_loss < best
             if improved:
                 best = val_loss

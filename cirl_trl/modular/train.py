@@ -28,6 +28,7 @@ from tqdm import tqdm
 from cirl_trl.checkpoints import read_checkpoint
 from cirl_trl.config import resolve_device
 from cirl_trl.envs.conditions import CONDITIONS
+from cirl_trl.envs.town_env import TownEnv, camera_view
 from cirl_trl.errors import CheckpointError
 from cirl_trl.guards import FiniteGuard, gradient_norm
 from cirl_trl.imitation.augment import photometric_augment
@@ -192,7 +193,9 @@ def train_perception(cfg: Mapping[str, Any] | DictConfig, run_dir: str | Path,
                         step, total, mean_iou, last)
     bar.close()
     net.eval()
-    trained_on = {"frames": frame_specs(cfg)["train"], "steps": step}
+    # its frames come from the env's default camera (perception_data)
+    trained_on = {"frames": frame_specs(cfg)["train"], "steps": step,
+                  "camera": camera_view(TownEnv.default_config()["camera"])}
     save_perception(run_dir / "checkpoints" / "perception.pt", net.cpu(), trained_on)
     results = {name: score(net, frames) for name, frames in data.items()}
     (run_dir / "iou.json").write_text(json.dumps(results, indent=2) + "\n")

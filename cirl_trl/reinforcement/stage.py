@@ -31,6 +31,7 @@ from tqdm import tqdm
 from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.config import check_group, resolve_device
 from cirl_trl.envs.torchrl_env import TownBatchEnv, is_town, plain_config
+from cirl_trl.envs.town_env import camera_view
 from cirl_trl.errors import ConfigError
 from cirl_trl.evaluation.episodes import EPISODE_MEANS, episode_steps, run_episodes
 from cirl_trl.evaluation.infractions import INFRACTION_KINDS
@@ -319,9 +320,11 @@ def save_policy(run_dir: Path, nets: DDPGNetworks, cfg: DictConfig, frames: int,
         return
     preprocess = {k: describe_transform(instantiate(cfg.env.transforms[k]))
                   for k in ("image", "crop") if cfg.env.transforms.get(k) is not None}
+    camera = OmegaConf.to_container(cfg.env.base_env.config.camera, resolve=True)
     save_checkpoint(run_dir / "checkpoints" / "actor.pt", {
         "model_config": nets.net.config, "state_dict": nets.net.state_dict(),
-        "preprocess": preprocess, "method": method, "frames": frames})
+        "preprocess": preprocess, "camera": camera_view(camera), "method": method,
+        "frames": frames})
 
 
 class BatchLearner(Protocol):
