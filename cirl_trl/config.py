@@ -549,6 +549,7 @@ class PresetSchema:
 
     name: str = key()
     note: str | None = key()
+    camera: str = key(one_of(CAMERA_KINDS))
     model: list[str] = key(OVERRIDES)
     collect_demos: list[str] = key(OVERRIDES)
     train_il: list[str] = key(OVERRIDES)

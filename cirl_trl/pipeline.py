@@ -119,15 +119,32 @@ def run_stages(stages: Sequence[Stage], run_dir: Path, recipes_dir: str | Path, 
     return records
 
 
+FORWARD_ENV = ("env.base_env.config.camera.kind=forward", "env.transforms.crop.height=88",
+               "env.transforms.crop.width=200")
+"""Every stage's env on the forward camera: its whole 88 x 200 frame is the crop."""
+FORWARD_ACTOR = ("model.image_shape=[3,88,200]",)
+"""The actor stages' network takes that crop."""
+
+
+def camera_overrides(camera: str) -> tuple[list[str], list[str]]:
+    """The overrides that put a preset's stages on ``camera``: every stage's env's, and the
+    actor stages' model's (none for the top-down camera, the recipes' default)."""
+    if camera == "forward":
+        return list(FORWARD_ENV), list(FORWARD_ACTOR)
+    return [], []
+
+
 def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stage]:
     """Demonstrations, imitation, CIRL, the two RL baselines, MP's perception, then the
-    scorings of the autopilot and the five methods, in the paper's Table 1 order."""
+    scorings of the autopilot and the five methods, in the paper's Table 1 order, all on
+    the preset's camera."""
     run_dir = shown_path(run_dir)
     demos = run_dir / "demos"
     il_checkpoint = run_dir / "train_il" / "checkpoints" / "best.pt"
-    model = list(preset["model"])
+    env, actor = camera_overrides(preset["camera"])
+    model = [*env, *actor, *preset["model"]]
     rl = [*model, *preset["train_rl"], f"rl.demo_replay.data_path={demos}"]
-    score = list(preset["evaluate"])
+    score = [*env, *preset["evaluate"]]
     policies = {"autopilot": "autopilot",
                 "mp": run_dir / "train_perception" / "checkpoints" / "perception.pt",
                 "il": il_checkpoint,
@@ -136,7 +153,7 @@ def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stag
                 "cirl": run_dir / "train_cirl" / "checkpoints" / "actor.pt"}
     stages = [
         Stage("collect_demos", "collect_demos", "collect_demos",
-              [f"data.path={demos}", *preset["collect_demos"]]),
+              [f"data.path={demos}", *env, *preset["collect_demos"]]),
         Stage("train_il", "train_il", "train_il",
               [f"data_path={demos}", *model, *preset["train_il"]]),
         Stage("train_cirl", "train_rl", "train_cirl", ["init=il", f"il_checkpoint={il_checkpoint}",
@@ -144,21 +161,21 @@ def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stag
         Stage("train_scratch", "train_rl", "train_scratch", ["init=scratch", *rl]),
         Stage("train_a2c", "train_a2c", "train_a2c", [*model, *preset["train_a2c"]]),
         Stage("train_perception", "train_perception", "train_perception",
-              list(preset["train_perception"])),
+              [*env, *preset["train_perception"]]),
         *(Stage(f"score_{m}", "evaluate", f"score/{m}", [f"policy={p}", *score])
           for m, p in policies.items()),
     ]
     if preset.get("extras"):
         stages.append(Stage("score_cirl_extras", "evaluate", "score/cirl_extras",
-                            [f"policy={policies['cirl']}", *preset["extras"]]))
-    return stages + seed_stages(preset, run_dir, rl, policies)
+                            [f"policy={policies['cirl']}", *env, *preset["extras"]]))
+    return stages + seed_stages(preset, run_dir, rl, policies, score)
 
 
 def seed_stages(preset: Mapping[str, Any], run_dir: Path, rl: Sequence[str],
-                policies: Mapping[str, str | Path]) -> list[Stage]:
+                policies: Mapping[str, str | Path], score: Sequence[str]) -> list[Stage]:
     """CIRL's RL stage again with each of ``preset["rl_seeds"]`` (from the same imitation
-    checkpoint), then the probe for IL, CIRL and each seed (with the preset's ``evaluate``
-    overrides, as every scoring); none where the list is empty."""
+    checkpoint), then the probe for IL, CIRL and each seed (with ``score``, every scoring's
+    overrides); none where the list is empty."""
     seeds = list(preset["rl_seeds"])
     if not seeds:
         return []
@@ -170,7 +187,7 @@ def seed_stages(preset: Mapping[str, Any], run_dir: Path, rl: Sequence[str],
               **{f"cirl_seed{k}": run_dir / f"train_cirl_seed{k}" / "checkpoints" / "actor.pt"
                  for k in seeds}}
     return trained + [Stage(f"probe_{name}", "evaluate", f"probe/{name}",
-                            [f"policy={policy}", "scope=probe", *preset["evaluate"]])
+                            [f"policy={policy}", "scope=probe", *score])
                       for name, policy in probed.items()]
 
 
@@ -268,6 +285,7 @@ __all__ = [
     "Stage",
     "StageError",
     "ablation_stages",
+    "camera_overrides",
     "git_commit",
     "merge_results",
     "pipeline_stages",

@@ -1,6 +1,7 @@
 # python recipes/train_perception.py: the modular pipeline's segmentation net (MP baseline).
 # Rerun with the same hydra.run.dir to resume; the labelled frames in frames/ are reused.
 defaults:
+  - env: town                # its camera (env.base_env.config.camera) is the one labelled
   - logger: csv              # csv | tensorboard | wandb | mlflow (torchrl's loggers)
   - override hydra/help: cirl
   - _self_

@@ -200,7 +200,8 @@ def test_the_report_shows_route_completion_and_driving_score_beside_success(tmp_
     results = {"il": {c: {"straight": _cell(0.95)} for c in ("training", "new_town")}}
     stage = {"stage": "score_il", "wall_s": 60.0, "finished": "now", "commit": "abc",
              "command": "python recipes/evaluate.py"}
-    report = write_report(tmp_path, {"name": "tiny"}, "pipeline", [stage], results)
+    report = write_report(tmp_path, {"name": "tiny", "camera": "top_down"}, "pipeline", [stage],
+                          results)
     text = report.read_text()
     success = text.index("| Straight | 95 | 95 |")
     completion = text.index("| Straight | 50 / 25 | 50 / 25 |")
@@ -214,7 +215,7 @@ def test_the_report_puts_the_rl_seeds_probe_beside_imitation(tmp_path):
 
     probes = {"il": probe(1.0, 0.5), "cirl": probe(1.0, 0.75), "cirl_seed1": probe(0.5, 1.0)}
     results = {"il": {"training": {"straight": _cell(1.0)}}}
-    text = write_report(tmp_path, {"name": "tiny"}, "pipeline", [], results,
+    text = write_report(tmp_path, {"name": "tiny", "camera": "top_down"}, "pipeline", [], results,
                         probes=probes).read_text()
     section = text.split("## CIRL's RL stage over seeds: the probe")[1]
     assert "| Policy | Straight | Nav. dynamic | all (48 episodes) |" in section

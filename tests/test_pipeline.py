@@ -16,6 +16,7 @@ from PIL import Image
 
 from cirl_trl.benchmark.report import ordering_findings
 from cirl_trl.benchmark.tables import ablation_tables
+from cirl_trl.errors import ConfigError
 from cirl_trl.evaluation.infractions import INFRACTION_KINDS
 from cirl_trl.pipeline import ABLATIONS, Stage, StageError, ablation_stages, run_stage
 
@@ -263,6 +264,31 @@ def test_every_stage_of_every_preset_composes_with_its_recipe(preset, tmp_path):
         assert seeds[0].overrides[-1] == "rl.seed=1" and "scope=probe" in seeds[-1].overrides
     else:
         assert seeds == []
+
+
+def test_a_preset_on_the_forward_camera_puts_every_stage_on_it(tmp_path):
+    import torchrl.trainers.algorithms.configs  # noqa: F401  torchrl's config nodes
+
+    from cirl_trl.config import check_config
+    from cirl_trl.pipeline import pipeline_stages
+
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        chosen = compose("pipeline", overrides=["preset=default", "preset.camera=forward"])
+        stages = pipeline_stages(OmegaConf.to_container(chosen.preset), tmp_path)
+        for stage in stages:
+            cfg = compose(stage.recipe, overrides=list(stage.overrides))
+            check_config(cfg, stage.recipe)  # the recipe's own check passes
+            assert cfg.env.base_env.config.camera.kind == "forward", stage.name
+            if stage.recipe in ("train_il", "train_rl", "train_a2c"):
+                assert cfg.model.image_shape == [3, 88, 200], stage.name
+        top_down = pipeline_stages(OmegaConf.to_container(
+            compose("pipeline", overrides=["preset=default"]).preset), tmp_path)
+    # on the default camera the stages are as they were: no camera overrides at all
+    assert not any("camera" in o for s in top_down for o in s.overrides)
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        bad = compose("pipeline", overrides=["preset.camera=fisheye"])
+    with pytest.raises(ConfigError, match=r"preset\.camera='fisheye': must be one of"):
+        check_config(bad, "pipeline")
 
 
 @pytest.mark.parametrize("launcher, plugin, target", [

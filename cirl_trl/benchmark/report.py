@@ -133,6 +133,7 @@ def write_report(run_dir: str | Path, preset: Mapping[str, Any], command: str,
         lines += [f"> **{preset['note']}**", ""]
     lines += [
         f"- command: `{command}`",
+        f"- camera: {preset['camera']}",
         f"- machine: {platform.machine()}, {os.cpu_count()} CPU cores, "
         f"{platform.system()} {platform.release()}, Python {platform.python_version()}",
         f"- wall time, all stages: {_duration(total_s)}", "",

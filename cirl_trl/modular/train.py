@@ -53,11 +53,19 @@ traffic and perturbations the training frames never had."""
 logger = logging.getLogger(__name__)
 
 
+def perception_camera(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """The camera whose frames the net learns: the env's (``env.base_env.config.camera``),
+    the town's default where ``cfg`` has no env."""
+    env = cfg.get("env") or {}
+    return dict(env.get("base_env", {}).get("config", {}).get("camera")
+                or TownEnv.default_config()["camera"])
+
+
 def frame_specs(cfg: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     """What to collect: ``train`` (the training town and weathers) and each condition's
-    held-out frames, as ``collect_frames`` arguments."""
+    held-out frames, as ``collect_frames`` arguments, through the camera of ``cfg``'s env."""
     common = {"every_k": cfg["every_k"], "tasks": list(cfg["tasks"]),
-              "perturbation": dict(cfg["perturbation"])}
+              "perturbation": dict(cfg["perturbation"]), "camera": perception_camera(cfg)}
     training = CONDITIONS["training"]
     specs = {"train": {"town": training.town, "weathers": list(training.weathers),
                        "frames": cfg["frames"], "seed": cfg["seed"], **common}}
@@ -193,9 +201,8 @@ def train_perception(cfg: Mapping[str, Any] | DictConfig, run_dir: str | Path,
                         step, total, mean_iou, last)
     bar.close()
     net.eval()
-    # its frames come from the env's default camera (perception_data)
     trained_on = {"frames": frame_specs(cfg)["train"], "steps": step,
-                  "camera": camera_view(TownEnv.default_config()["camera"])}
+                  "camera": camera_view(perception_camera(cfg))}
     save_perception(run_dir / "checkpoints" / "perception.pt", net.cpu(), trained_on)
     results = {name: score(net, frames) for name, frames in data.items()}
     (run_dir / "iou.json").write_text(json.dumps(results, indent=2) + "\n")

@@ -2,6 +2,8 @@
 # imitation steps, 0.1M RL frames for CIRL and for the scratch baseline), the full suite.
 name: default
 note: null
+camera: top_down            # top_down | forward: every stage on that camera (forward: its whole
+                            # 88 x 200 frame as the crop, the actors' image_shape [3, 88, 200])
 model: []
 collect_demos: []
 train_il: []

@@ -3,6 +3,8 @@
 # Sized for a GPU machine; on 2 CPU cores it takes days.
 name: paper
 note: null
+camera: top_down            # top_down | forward: every stage on that camera (forward: its whole
+                            # 88 x 200 frame as the crop, the actors' image_shape [3, 88, 200])
 model: [model=cil_paper, env.transforms.crop.out_height=88, env.transforms.crop.out_width=200]
 collect_demos: [data.frames=504000]
 train_il: [il.steps=60000, il.lr_decay_steps=10000]

@@ -5,6 +5,8 @@ name: quick
 note: "preset=quick: tiny budgets (8,000 demonstration frames, 1,500 imitation steps, 4,000
   DDPG and 2,048 A2C frames, 240 perception frames, 1 pose pair and 1 weather per cell, no
   videos); these numbers are a smoke test, not a result."
+camera: top_down            # top_down | forward: every stage on that camera (forward: its whole
+                            # 88 x 200 frame as the crop, the actors' image_shape [3, 88, 200])
 model: []                   # overrides for train_il and train_rl (the network and its input)
 collect_demos: [data.frames=8000]   # with 1,500 steps: IL completes Straight (EXPERIMENTS E15)
 train_il: [il.steps=1500, il.eval_every_steps=500, il.max_validation_frames=500]
