@@ -188,16 +188,29 @@ def test_every_recipe_is_checked_and_walked_with_wrong_values():
     assert all(len(cases) >= 2 for cases in WRONG_VALUES.values())
 
 
+@pytest.fixture(scope="module")
+def walked(tmp_path_factory) -> list[dict]:
+    """Every case of the walk run as its recipe's command line, all in one process
+    (``tests/_walk.py``: 30 recipe processes cost six minutes of imports)."""
+    tmp = tmp_path_factory.mktemp("walk")
+    cases = [(r, [*a, f"hydra.run.dir={tmp / str(k)}"]) for k, (r, a, _) in enumerate(WALK)]
+    (tmp / "cases.json").write_text(json.dumps(cases))
+    result = subprocess.run([sys.executable, "tests/_walk.py", str(tmp / "cases.json"),
+                             str(tmp / "results.json")], cwd=ROOT, capture_output=True,
+                            text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return json.loads((tmp / "results.json").read_text())
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("recipe, args, message", WALK,
+@pytest.mark.parametrize("case", range(len(WALK)),
                          ids=[f"{r}:{' '.join(a) or 'bare'}" for r, a, _ in WALK])
-def test_a_wrong_value_is_one_line_without_a_traceback(tmp_path, recipe, args, message):
-    result = subprocess.run([sys.executable, f"recipes/{recipe}.py", *args,
-                             f"hydra.run.dir={tmp_path}"], cwd=ROOT, capture_output=True,
-                            text=True, timeout=120)
-    lines = (result.stdout + result.stderr).strip().splitlines()
-    assert result.returncode != 0
-    assert "Traceback" not in result.stderr, result.stderr[-3000:]
+def test_a_wrong_value_is_one_line_without_a_traceback(walked, case):
+    recipe, _, message = WALK[case]
+    result = walked[case]
+    lines = (result["stdout"] + result["stderr"]).strip().splitlines()
+    assert result["status"] != 0
+    assert "Traceback" not in result["stderr"], result["stderr"][-3000:]
     assert len(lines) == 1 and lines[0].startswith(f"{recipe}: {message}"), lines
 
 
