@@ -142,8 +142,8 @@ def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stag
     demos = run_dir / "demos"
     il_checkpoint = run_dir / "train_il" / "checkpoints" / "best.pt"
     env, actor = camera_overrides(preset["camera"])
-    model = [*env, *actor, *preset["model"]]
-    rl = [*model, *preset["train_rl"], f"rl.demo_replay.data_path={demos}"]
+    learner = [*env, *actor, *preset["model"]]  # the stages that train an actor
+    rl = [*learner, *preset["train_rl"], f"rl.demo_replay.data_path={demos}"]
     score = [*env, *preset["evaluate"]]
     policies = {"autopilot": "autopilot",
                 "mp": run_dir / "train_perception" / "checkpoints" / "perception.pt",
@@ -155,11 +155,11 @@ def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stag
         Stage("collect_demos", "collect_demos", "collect_demos",
               [f"data.path={demos}", *env, *preset["collect_demos"]]),
         Stage("train_il", "train_il", "train_il",
-              [f"data_path={demos}", *model, *preset["train_il"]]),
+              [f"data_path={demos}", *learner, *preset["train_il"]]),
         Stage("train_cirl", "train_rl", "train_cirl", ["init=il", f"il_checkpoint={il_checkpoint}",
                                                         *rl]),
         Stage("train_scratch", "train_rl", "train_scratch", ["init=scratch", *rl]),
-        Stage("train_a2c", "train_a2c", "train_a2c", [*model, *preset["train_a2c"]]),
+        Stage("train_a2c", "train_a2c", "train_a2c", [*learner, *preset["train_a2c"]]),
         Stage("train_perception", "train_perception", "train_perception",
               [*env, *preset["train_perception"]]),
         *(Stage(f"score_{m}", "evaluate", f"score/{m}", [f"policy={p}", *score])

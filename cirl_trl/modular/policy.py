@@ -43,7 +43,7 @@ class ModularPolicy(TensorDictModuleBase):
         geometry = CameraGeometry(int(camera["height_px"]), int(camera["width_px"]),
                                   float(camera["m_per_px"]), float(camera["ego_row_fraction"]))
         self.birds_eye = (BirdsEyeView(ForwardCamera(**camera["forward"]), geometry)
-                          if camera.get("kind", "top_down") == "forward" else None)
+                          if camera["kind"] == "forward" else None)
         self.driver = RuleDriver(geometry, settings, dt_s)
         self.net = net
         self.in_keys = ["image" if net is not None else "labels", "speed", "command", "steer"]

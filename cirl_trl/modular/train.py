@@ -28,7 +28,7 @@ from tqdm import tqdm
 from cirl_trl.checkpoints import read_checkpoint
 from cirl_trl.config import resolve_device
 from cirl_trl.envs.conditions import CONDITIONS
-from cirl_trl.envs.town_env import TownEnv, camera_view
+from cirl_trl.envs.town_env import camera_view
 from cirl_trl.errors import CheckpointError
 from cirl_trl.guards import FiniteGuard, gradient_norm
 from cirl_trl.imitation.augment import photometric_augment
@@ -54,11 +54,8 @@ logger = logging.getLogger(__name__)
 
 
 def perception_camera(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """The camera whose frames the net learns: the env's (``env.base_env.config.camera``),
-    the town's default where ``cfg`` has no env."""
-    env = cfg.get("env") or {}
-    return dict(env.get("base_env", {}).get("config", {}).get("camera")
-                or TownEnv.default_config()["camera"])
+    """The camera whose frames the net learns: the env's (``env.base_env.config.camera``)."""
+    return dict(cfg["env"]["base_env"]["config"]["camera"])
 
 
 def frame_specs(cfg: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
