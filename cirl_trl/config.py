@@ -1,11 +1,14 @@
-"""Schemas of the project's config groups, checked when a recipe starts.
+"""The project's config schemas, checked when a recipe starts, and the ``recipe`` decorator.
 
-Each schema is a dataclass registered in Hydra's ConfigStore as ``schema/<name>``. Its
-fields are the keys this project owns (torchrl's own config nodes keep their own
-schemas), typed for OmegaConf, each with the values it allows. ``check_config`` checks a
-recipe's composed config against them before anything is built, so a mistyped override
-fails in a second with the key, the value and what is allowed; ``recipe`` turns such
-plain user mistakes (``errors.RECIPE_ERRORS``) into a one-line exit instead of a traceback.
+Each schema (``cirl_trl.schema``) declares its keys once: default, type, allowed values and
+a comment. They are stored in Hydra's ConfigStore as ``cirl/<name>`` plain nodes, which the
+YAML files under ``conf/`` pull in by their defaults lists (``- /cirl/il@_here_``); the YAML
+adds only torchrl's config nodes, the defaults lists and the other options of a group
+(``exploration/gymnasium.yaml``, ``preset/quick.yaml``) as changed values.
+``check_config`` checks a recipe's composed config against the schemas before anything is
+built, so a mistyped override fails in a second with the key, the value and what is
+allowed; ``recipe`` turns such plain user mistakes (``errors.RECIPE_ERRORS``) into a
+one-line exit instead of a traceback.
 
 The allowed values come from the modules that define them (the envs' names, the models'
 controls, the videos' frame limit), so this module sits just above those, and the stages
@@ -15,216 +18,104 @@ that check their own groups (the RL stages, perception) import it.
 from __future__ import annotations
 
 import functools
-import math
 import sys
-from collections.abc import Callable, Collection, Mapping
-from dataclasses import dataclass, field, fields, is_dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 from hydra.core.config_store import ConfigStore
-from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.errors import HydraException
-from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from cirl_trl.envs.camera import MAX_CAMERA_PX, MIN_CAMERA_PX
-from cirl_trl.envs.conditions import ALL_CONDITIONS
-from cirl_trl.envs.forward_camera import FORWARD_RANGES, forward_settings_error
+from cirl_trl.envs.conditions import ALL_CONDITIONS, CONDITIONS
+from cirl_trl.envs.forward_camera import forward_settings_error
 from cirl_trl.envs.pose_pairs import POSES_PER_TASK
 from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.torchrl_env import is_town
-from cirl_trl.envs.town_env import CAMERA_KINDS, TownEnv
+from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.envs.town_schema import (
+    CAMERA_KINDS,
+    POSE,
+    WEATHER_NAMES,
+    CameraSizeSchema,
+    TownSchema,
+)
 from cirl_trl.envs.towns import TOWN_NAMES
-from cirl_trl.envs.weathers import WEATHER_IDS
+from cirl_trl.envs.weathers import TRAIN_WEATHERS
 from cirl_trl.errors import RECIPE_ERRORS, ConfigError
 from cirl_trl.evaluation.videos import MAX_FRAME_EVERY
 from cirl_trl.expert.drive import DRIVERS
 from cirl_trl.models import CONTROLS, build_actor
 from cirl_trl.models.branched import ACTION_DIM
+from cirl_trl.schema import (
+    COUNT,
+    FINITE,
+    OVERRIDES,
+    POSITIVE,
+    PROBABILITY,
+    Allowed,
+    above,
+    at_least,
+    check_values,
+    defaults,
+    each,
+    each_of,
+    group,
+    key,
+    one_of,
+    optional,
+    per_dimension,
+    span,
+    up_to,
+    within,
+)
 
 
-@dataclass(frozen=True)
-class Allowed:
-    """What a key accepts: a test and the words that describe it."""
-
-    test: Callable[[Any], bool]
-    text: str
-
-
-def _number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def at_least(low: float) -> Allowed:
-    return Allowed(lambda v: _number(v) and v >= low, f">= {low}")
-
-
-def above(low: float) -> Allowed:
-    return Allowed(lambda v: _number(v) and v > low, f"> {low}")
-
-
-def within(low: float, high: float, high_open: bool = False) -> Allowed:
-    """``[low, high]``, or ``[low, high)`` with ``high_open``."""
-    return Allowed(lambda v: _number(v) and low <= v and (v < high if high_open else v <= high),
-                   f"in [{low}, {high}{')' if high_open else ']'}")
-
-
-def one_of(names: Collection[str]) -> Allowed:
-    return Allowed(lambda v: v in names, f"one of {', '.join(names)}")
-
-
-def each_of(names: Collection[str]) -> Allowed:
-    """A non-empty list of ``names``."""
-    return Allowed(lambda v: len(v) > 0 and all(n in names for n in v),
-                   f"a non-empty list of {', '.join(names)}")
-
-
-def each(allowed: Allowed) -> Allowed:
-    """A non-empty list whose every item is ``allowed``."""
-    return Allowed(lambda v: len(v) > 0 and all(allowed.test(x) for x in v),
-                   f"a non-empty list of numbers {allowed.text}")
-
-
-def span(allowed: Allowed) -> Allowed:
-    """A ``[min, max]`` pair of numbers ``allowed``, min <= max."""
-    return Allowed(lambda v: len(v) == 2 and all(allowed.test(x) for x in v) and v[0] <= v[1],
-                   f"a [min, max] pair of numbers {allowed.text} with min <= max")
-
-
-def optional(allowed: Allowed) -> Allowed:
-    return Allowed(lambda v: v is None or allowed.test(v), f"null or {allowed.text}")
-
-
-def per_dimension(allowed: Allowed) -> Allowed:
-    """One number ``allowed`` for every action dimension, or a list of them, one each."""
-    return Allowed(lambda v: allowed.test(v) or (isinstance(v, list) and each(allowed).test(v)),
-                   f"a number or a list of numbers (one per action dimension), each "
-                   f"{allowed.text}")
-
-
-def _parses(overrides: list) -> bool:
-    try:
-        OverridesParser.create().parse_overrides([str(o) for o in overrides])
-    except HydraException:
-        return False
-    return True
-
-
-OVERRIDES = Allowed(lambda v: isinstance(v, list) and _parses(v),
-                    "a list of Hydra overrides (key=value)")
-"""A stage's overrides, parsed as Hydra will parse them when the stage starts: a malformed
-one fails now, not hours into a pipeline (a key its recipe lacks fails at its stage)."""
-
-
-def key(allowed: Allowed | None = None) -> Any:
-    """A schema field with no default (the YAML gives it) and the values it allows."""
-    return field(default=MISSING, metadata={"allowed": allowed})
-
-
-def group(schema: type) -> Any:
-    return field(default_factory=schema)
-
-
-POSITIVE = at_least(1)
-FINITE = Allowed(_number, "finite")
-COUNT = at_least(0)
-PROBABILITY = within(0.0, 1.0, high_open=True)
-POSE = within(0, POSES_PER_TASK - 1)
-WEATHER_NAMES = tuple(WEATHER_IDS)
-
-
-# -- env ---------------------------------------------------------------------------------
-@dataclass
-class CameraSizeSchema:
-    height_px: int = key(at_least(8))
-    width_px: int = key(at_least(8))
-
-
-def _open(low: float, high: float) -> Allowed:
-    return Allowed(lambda v: _number(v) and low < v < high, f"in ({low:g}, {high:g})")
-
-
-CAMERA_PX = within(MIN_CAMERA_PX, MAX_CAMERA_PX)
-
-
-@dataclass
-class ForwardCameraSchema:
-    """``camera.forward``: the pinhole camera (``forward_camera.ForwardCamera``); that its
-    pitch shows the ground at its resolution and field of view is checked after these."""
-
-    height_px: int = key(CAMERA_PX)
-    width_px: int = key(CAMERA_PX)
-    mount_height_m: float = key(_open(*FORWARD_RANGES["mount_height_m"]))
-    pitch_down_deg: float = key(_open(*FORWARD_RANGES["pitch_down_deg"]))
-    fov_deg: float = key(_open(*FORWARD_RANGES["fov_deg"]))
-    max_range_m: float = key(_open(*FORWARD_RANGES["max_range_m"]))
-
-
-@dataclass
-class CameraSchema(CameraSizeSchema):
-    kind: str = key(one_of(CAMERA_KINDS))
-    m_per_px: float = key(within(0.05, 2.0))
-    ego_row_fraction: float = key(Allowed(lambda v: _number(v) and 0 < v < 1, "in (0, 1)"))
-    forward: ForwardCameraSchema = group(ForwardCameraSchema)
-
-
-@dataclass
-class TownSchema:
-    """``env.base_env.config``: the town env's settings."""
-
-    town: str = key(one_of(TOWN_NAMES))
-    weather: str = key(one_of(WEATHER_NAMES))
-    task: str = key(one_of(TASK_NAMES))
-    pose_index: int | None = key(optional(POSE))
-    terminate_on_collision: bool = key()
-    vehicles: int | None = key(optional(COUNT))
-    pedestrians: int | None = key(optional(COUNT))
-    labels: bool = key()
-    camera: CameraSchema = group(CameraSchema)
-
-
+# -- env (the town's own settings: envs.town_schema) -------------------------------------
 @dataclass
 class CropSchema:
     """``env.transforms.crop``: CropResize's rows, columns and output size."""
 
-    top: int = key(COUNT)
-    left: int = key(COUNT)
-    height: int = key(POSITIVE)
-    width: int = key(POSITIVE)
-    out_height: int | None = key(optional(POSITIVE))
-    out_width: int | None = key(optional(POSITIVE))
+    top: int = key(0, COUNT)
+    left: int = key(0, COUNT)
+    height: int = key(64, POSITIVE)
+    width: int = key(96, POSITIVE)
+    # resize after the crop (model=cil_paper: 88 x 200)
+    out_height: int | None = key(None, optional(POSITIVE))
+    out_width: int | None = key(None, optional(POSITIVE))
 
 
 # -- data --------------------------------------------------------------------------------
 @dataclass
 class DataSchema:
-    path: str = key()
-    frames: int | None = key(optional(POSITIVE))
-    hours: float | None = key(optional(above(0.0)))
+    path: str = key("data/demos")  # the data set directory, relative to where you run it
+    # size in frames at 10 fps (2.8 h; the paper: 14 h = 504,000)...
+    frames: int | None = key(100_000, optional(POSITIVE))
+    # ...or in hours of driving (then set frames: null)
+    hours: float | None = key(None, optional(above(0.0)))
 
 
 @dataclass
 class CollectionSchema:
-    workers: int = key(POSITIVE)
-    envs_per_worker: int = key(POSITIVE)
-    steps_per_batch: int = key(POSITIVE)
-    seed: int = key()
+    workers: int = key(2, POSITIVE)  # processes: one per core
+    envs_per_worker: int = key(4, POSITIVE)  # towns stepped together in each process
+    steps_per_batch: int = key(50, POSITIVE)  # policy steps per env between two writes
+    seed: int = key(0)
 
 
 @dataclass
 class PerturbationSchema:
-    fraction: float = key(PROBABILITY)
-    duration_s: list[float] = key(span(above(0.0)))
-    peak_steer: list[float] = key(span(within(0.0, 1.0)))
+    fraction: float = key(0.15, PROBABILITY)  # of the driving time
+    duration_s: list[float] = key([0.5, 2.0], span(above(0.0)))
+    peak_steer: list[float] = key([0.2, 0.6], span(within(0.0, 1.0)))
 
 
 @dataclass
 class StopsSchema:
-    every_s: float = key(COUNT)
-    hold_s: list[float] = key(span(above(0.0)))
-    min_speed_kmh: float = key(COUNT)
+    every_s: float = key(0.0, COUNT)  # mean driving time between two [s]; 0: none
+    hold_s: list[float] = key([0.5, 3.0], span(above(0.0)))  # standing time before the release
+    min_speed_kmh: float = key(10.0, COUNT)  # only stops from driving
 
 
 @dataclass
@@ -233,140 +124,180 @@ class CollectDemosSchema:
 
     data: DataSchema = group(DataSchema)
     collection: CollectionSchema = group(CollectionSchema)
-    town: str = key(one_of(TOWN_NAMES))
-    weathers: list[str] = key(each_of(WEATHER_NAMES))
-    tasks: list[str] = key(each_of(TASK_NAMES))
+    town: str = key("town1", one_of(TOWN_NAMES))  # demonstrations come from the training town only
+    # CoRL2017's training weathers
+    weathers: list[str] = key(list(TRAIN_WEATHERS), each_of(WEATHER_NAMES))
+    # random routes, without and with traffic
+    tasks: list[str] = key(["navigation", "navigation_dynamic"], each_of(TASK_NAMES))
+    # CIL-style noise injection on the steer
     perturbation: PerturbationSchema = group(PerturbationSchema)
+    # induced stops, so the data has starts from rest (EXPERIMENTS E13)
     stops: StopsSchema = group(StopsSchema)
 
 
 # -- imitation ---------------------------------------------------------------------------
 @dataclass
 class LossWeightsSchema:
-    steer: float = key(COUNT)
-    throttle: float = key(COUNT)
-    brake: float = key(COUNT)
-    speed: float = key(COUNT)
+    steer: float = key(0.5, COUNT)
+    throttle: float = key(0.45, COUNT)
+    brake: float = key(0.05, COUNT)
+    speed: float = key(0.05, COUNT)
 
 
 @dataclass
 class AugmentSchema:
-    enabled: bool = key()
-    probability: float = key(within(0.0, 1.0))
-    brightness: float = key(within(0.0, 1.0))
-    contrast: float = key(within(0.0, 1.0))
-    colour: float = key(within(0.0, 1.0))
-    noise_std: float = key(within(0.0, 1.0))
+    enabled: bool = key(True)
+    probability: float = key(0.8, within(0.0, 1.0))
+    brightness: float = key(0.3, within(0.0, 1.0))
+    contrast: float = key(0.3, within(0.0, 1.0))
+    colour: float = key(0.15, within(0.0, 1.0))
+    noise_std: float = key(0.02, within(0.0, 1.0))
 
 
 @dataclass
 class ILSchema:
     """``il``: the imitation stage."""
 
-    steps: int = key(POSITIVE)
-    batch_size: int = key(POSITIVE)
-    sampling: str = key(one_of(("uniform", "command")))
-    brake_share: float | None = key(optional(PROBABILITY))
-    lr: float = key(above(0.0))
-    weight_decay: float = key(COUNT)
-    lr_decay_steps: int = key(POSITIVE)
-    lr_decay_factor: float = key(Allowed(lambda v: _number(v) and 0 < v <= 1, "in (0, 1]"))
+    # optimiser steps (6,000 under-trained: issue 15, EXPERIMENTS E2)
+    steps: int = key(20_000, POSITIVE)
+    batch_size: int = key(120, POSITIVE)  # CIL: 120
+    # command: each command equally likely (EXPERIMENTS E2) | uniform
+    sampling: str = key("command", one_of(("uniform", "command")))
+    # within each command, this share of a batch is frames where the expert brakes (null: as
+    # they come, ~1 in 10; EXPERIMENTS E23)
+    brake_share: float | None = key(None, optional(PROBABILITY))
+    lr: float = key(0.0002, above(0.0))  # Adam, CIL: 0.0002
+    weight_decay: float = key(0.0, COUNT)
+    lr_decay_steps: int = key(8000, POSITIVE)  # CIL halves the learning rate every 50,000 steps
+    lr_decay_factor: float = key(0.5, up_to(1))
+    # CIL's weighted L2: steer 0.5, gas 0.45, brake 0.05 (+ speed)
     loss_weights: LossWeightsSchema = group(LossWeightsSchema)
-    exclude_perturbed: bool = key()
-    validation_fraction: float = key(PROBABILITY)
-    split_seed: int = key()
-    max_validation_frames: int = key(POSITIVE)
-    eval_every_steps: int = key(POSITIVE)
-    log_every_steps: int = key(POSITIVE)
-    seed: int = key()
-    nonfinite: str = key(one_of(("stop", "skip")))
+    exclude_perturbed: bool = key(True)  # leave the steps under noise injection out, as CIL
+    validation_fraction: float = key(0.1, PROBABILITY)  # of the episodes
+    # which episodes are held out; apart from seed, so seeds share one split
+    split_seed: int = key(0)
+    max_validation_frames: int = key(4000, POSITIVE)
+    eval_every_steps: int = key(500, POSITIVE)
+    log_every_steps: int = key(50, POSITIVE)
+    seed: int = key(0)
+    # a NaN/Inf loss or gradient: stop naming the step | skip the batch
+    nonfinite: str = key("stop", one_of(("stop", "skip")))
+    # photometric augmentation, for weathers never seen
     augment: AugmentSchema = group(AugmentSchema)
 
 
 # -- reinforcement -----------------------------------------------------------------------
 @dataclass
 class LossSchema:
-    gamma: float = key(PROBABILITY)
+    gamma: float = key(0.9, PROBABILITY)  # the paper's discount
 
 
 @dataclass
 class TargetUpdaterSchema:
-    tau: float = key(Allowed(lambda v: _number(v) and 0 < v <= 1, "in (0, 1]"))
+    # DDPG's soft target update
+    tau: float = key(0.001, up_to(1))
 
 
 @dataclass
 class OptimizerSchema:
-    lr: float = key(above(0.0))
+    # the paper: 1e-5. On TownBench 1e-5 drives the actor off the imitation policy within ~1-2k
+    # updates (success on the eval routes 58 % -> 0 %, README); 1e-6 keeps it (measured)
+    lr: float = key(1e-6, above(0.0))
 
 
 @dataclass
 class StorageSchema:
-    max_size: int = key(POSITIVE)
+    # transitions; frozen encoder: ~1.1 KB each (features, not images)
+    max_size: int = key(300_000, POSITIVE)
 
 
 @dataclass
 class ReplayBufferSchema:
-    batch_size: int = key(POSITIVE)
+    batch_size: int = key(256, POSITIVE)
     storage: StorageSchema = group(StorageSchema)
 
 
 @dataclass
 class DemoReplaySchema:
-    enabled: bool = key()
-    data_path: str = key()
-    priority_eps: float = key(above(0.0))
-    demo_bonus: float = key(COUNT)
+    enabled: bool = key(False)
+    data_path: str = key("data/demos")
+    priority_eps: float = key(0.001, above(0.0))  # every transition's priority floor
+    demo_bonus: float = key(1.0, COUNT)  # extra priority of a demonstration (DDPGfD's epsilon_D)
 
 
 @dataclass
 class RLEvalSchema:
-    every_frames: int = key(POSITIVE)
-    poses: list[int] = key(each(POSE))
-    tasks: list[str] = key(each_of(TASK_NAMES))
-    weather: str = key(one_of(WEATHER_NAMES))
-    episodes: int = key(POSITIVE)
-    video: bool = key()
-    video_frame_every: int = key(POSITIVE)
+    every_frames: int = key(25_000, POSITIVE)  # and at the end
+    # pose pairs of each task, in the training town
+    poses: list[int] = key([0, 1, 2, 3, 4, 5], each(POSE))
+    tasks: list[str] = key(["straight", "one_turn"], each_of(TASK_NAMES))
+    weather: str = key("ClearNoon", one_of(WEATHER_NAMES))
+    episodes: int = key(10, POSITIVE)  # gym envs: episodes per evaluation
+    # towns: one episode of the first route per evaluation, through torchrl's VideoRecorder to
+    # the logger (eval/video)
+    video: bool = key(False)
+    video_frame_every: int = key(2, POSITIVE)  # one frame in this many steps
 
 
 @dataclass
 class ExplorationSchema:
     """``rl.exploration``: the OU noise (``reinforcement.exploration.ou_exploration``)."""
 
-    mu: Any = key(per_dimension(FINITE))
-    sigma: Any = key(per_dimension(at_least(0)))
-    theta: float = key(Allowed(lambda v: _number(v) and 0 < v <= 1, "in (0, 1]"))
-    x0: Any = key(per_dimension(FINITE))
+    mu: Any = key([0.0, 0.15, 0.0], per_dimension(FINITE))
+    sigma: Any = key([0.02, 0.05, 0.0], per_dimension(at_least(0)))
+    # pull towards mu per step
+    theta: float = key(0.15, up_to(1))
+    x0: Any = key(0.0, per_dimension(FINITE))  # the process's value at each episode start
 
 
 @dataclass
 class RLSchema:
     """``rl``: the imitative DDPG stage (torchrl's nodes checked for the keys used here)."""
 
-    total_frames: int = key(POSITIVE)
-    frames_factor: float = key(Allowed(lambda v: _number(v) and 0 < v <= 100, "in (0, 100]"))
-    warmup_frames: int = key(COUNT)
-    critic_warmup_frames: int = key(COUNT)
-    anchor_weight: float = key(COUNT)
-    anchor_action_weights: list[float] = key(Allowed(
-        lambda v: len(v) == 3 and all(_number(x) and x >= 0 for x in v),
+    # env steps (the paper: 0.3M simulation steps, 12 h at 10 fps; here 0.3M scored no better
+    # than 0.1M, EXPERIMENTS E25)
+    total_frames: int = key(100_000, POSITIVE)
+    # the run drives total_frames x this (+ablation=more_steps: 5/3)
+    frames_factor: float = key(1.0, up_to(100))
+    warmup_frames: int = key(2000, COUNT)  # collected before the first update
+    # collected before the actor's first update: until then only the critic learns, so an
+    # untrained critic cannot drag the actor away from the imitation policy (not in the paper;
+    # 0: off)
+    critic_warmup_frames: int = key(20_000, COUNT)
+    # the actor's loss also pulls it towards the imitation actor it started from (TD3+BC-style,
+    # x mean |Q|; init=il only; not in the paper: 0; EXPERIMENTS E8, E10)
+    anchor_weight: float = key(4.0, COUNT)
+    # the anchor's pull on steer, throttle, brake (x anchor_weight)
+    anchor_action_weights: list[float] = key([1.0, 1.0, 1.0], Allowed(
+        lambda v: len(v) == 3 and all(COUNT.test(x) for x in v),
         "3 numbers >= 0 (steer, throttle, brake)"))
-    updates_per_frame: float = key(Allowed(lambda v: _number(v) and 0 < v <= 64, "in (0, 64]"))
-    encoder: str = key(one_of(("frozen", "finetune")))
-    control: str = key(one_of(CONTROLS))
-    critic_cells: list[int] = key(each(POSITIVE))
-    workers: int = key(POSITIVE)
-    envs_per_worker: int = key(POSITIVE)
-    steps_per_batch: int = key(POSITIVE)
-    seed: int = key()
-    nonfinite: str = key(one_of(("stop", "skip")))
-    checkpoint_replay: bool = key()
+    # gradient updates per collected env frame (x batch 256: 64 samples per frame; 100k frames
+    # -> 25k updates)
+    updates_per_frame: float = key(0.25, up_to(64))
+    # frozen: imitation encoder in the env pipeline | finetune: train all
+    encoder: str = key("frozen", one_of(("frozen", "finetune")))
+    # init=il: the collector and the evaluations drive the actor through CIL's agent rules, as
+    # scoring does (models/control.py) | raw; init=scratch drives raw (its speed head is never
+    # trained)
+    control: str = key("cil", one_of(CONTROLS))
+    critic_cells: list[int] = key([256, 256], each(POSITIVE))  # hidden widths of the critic head
+    workers: int = key(2, POSITIVE)  # env processes (one per core)
+    envs_per_worker: int = key(8, POSITIVE)  # towns stepped together in each process
+    steps_per_batch: int = key(5, POSITIVE)  # env steps per env between two rounds of updates
+    seed: int = key(0)
+    # a NaN/Inf loss or gradient: stop naming the update | skip it
+    nonfinite: str = key("stop", one_of(("stop", "skip")))
+    # the replay buffer is saved with every checkpoint, so a resumed run goes on with it (frozen
+    # encoder: ~1.1 KB a transition)
+    checkpoint_replay: bool = key(True)
     loss: LossSchema = group(LossSchema)
     target_net_updater: TargetUpdaterSchema = group(TargetUpdaterSchema)
     actor_optimizer: OptimizerSchema = group(OptimizerSchema)
-    critic_optimizer: OptimizerSchema = group(OptimizerSchema)
-    lr_decay: str = key(one_of(("linear", "none")))
+    critic_optimizer: OptimizerSchema = group(OptimizerSchema, lr=1.0e-3)
+    # linear: learning rates fall linearly to 0 over the run | none
+    lr_decay: str = key("linear", one_of(("linear", "none")))
     replay_buffer: ReplayBufferSchema = group(ReplayBufferSchema)
+    # the DDPGfD ablation: +ablation=demo_replay
     demo_replay: DemoReplaySchema = group(DemoReplaySchema)
     eval: RLEvalSchema = group(RLEvalSchema)
     exploration: ExplorationSchema = group(ExplorationSchema)
@@ -374,91 +305,126 @@ class RLSchema:
 
 @dataclass
 class ValueEstimatorSchema:
-    gamma: float = key(PROBABILITY)
-    lmbda: float = key(within(0.0, 1.0))
+    gamma: float = key(0.9, PROBABILITY)  # CIRL's discount (as the DDPG rows), not A3C's 0.99
+    lmbda: float = key(0.95, within(0.0, 1.0))  # GAE's lambda (1: the n-step return of the batch)
 
 
 @dataclass
 class A2CLossSchema:
-    entropy_coeff: float = key(COUNT)
-    critic_coeff: float = key(above(0.0))
+    entropy_coeff: float = key(0.01, COUNT)  # A3C's entropy bonus
+    # the value loss's weight in the shared encoder's gradient
+    critic_coeff: float = key(0.5, above(0.0))
 
 
 @dataclass
 class A2CSchema:
     """``a2c``: the A2C ("RL (A3C)") baseline (torchrl's nodes checked for the keys used)."""
 
-    total_frames: int = key(POSITIVE)
-    workers: int = key(POSITIVE)
-    envs_per_worker: int = key(POSITIVE)
-    steps_per_batch: int = key(POSITIVE)
-    seed: int = key()
-    init_std: list[float] = key(each(above(0.0)))
-    min_std: float = key(above(0.0))
-    value_cells: list[int] = key(each(POSITIVE))
-    max_grad_norm: float = key(above(0.0))
-    lr_decay: str = key(one_of(("linear", "none")))
-    nonfinite: str = key(one_of(("stop", "skip")))
+    # env steps: ~16 min on 2 cores (~155 frames/s of collection and updates, BENCHMARKS.md);
+    # the paper's A3C: 10M. Raise it and rerun in the run directory to extend a run
+    total_frames: int = key(120_000, POSITIVE)
+    workers: int = key(2, POSITIVE)  # env processes (one per core)
+    # towns stepped together in each process: 16 envs in all
+    envs_per_worker: int = key(8, POSITIVE)
+    # env steps per env between two updates (A3C: 20; 16 x 16 = 256 frames an update)
+    steps_per_batch: int = key(16, POSITIVE)
+    seed: int = key(0)
+    # initial std of the Gaussian policy (steer, throttle, brake); a learned state-independent
+    # log-std from there
+    init_std: list[float] = key([0.3, 0.2, 0.2], each(above(0.0)))
+    # floor of the policy's std, so the entropy bonus stays defined
+    min_std: float = key(0.02, above(0.0))
+    # hidden widths of each command's value head
+    value_cells: list[int] = key([256], each(POSITIVE))
+    # clip of the whole gradient's L2 norm before each Adam step
+    max_grad_norm: float = key(1.0, above(0.0))
+    # linear: the learning rate falls linearly to 0 over the run | none
+    lr_decay: str = key("linear", one_of(("linear", "none")))
+    # a NaN/Inf loss or gradient: stop naming the update | skip it
+    nonfinite: str = key("stop", one_of(("stop", "skip")))
     loss: A2CLossSchema = group(A2CLossSchema)
     value_estimator: ValueEstimatorSchema = group(ValueEstimatorSchema)
-    optimizer: OptimizerSchema = group(OptimizerSchema)
-    eval: RLEvalSchema = group(RLEvalSchema)
+    optimizer: OptimizerSchema = group(OptimizerSchema, lr=3.0e-4)
+    # before the first update, then every this many frames and at the end
+    eval: RLEvalSchema = group(RLEvalSchema, every_frames=30_000)
 
 
-# -- modular pipeline (MP) -------------------------------------------------------------
+# -- modular pipeline (MP) ---------------------------------------------------------------
 @dataclass
 class SegmentationModelSchema:
-    channels: list[int] = key(Allowed(lambda v: len(v) >= 2 and all(POSITIVE.test(c) for c in v),
-                                      "a list of at least two widths >= 1"))
+    # widths at 1, 1/2, 1/4, 1/8 of the camera's resolution
+    channels: list[int] = key([8, 16, 32, 64], Allowed(
+        lambda v: len(v) >= 2 and all(POSITIVE.test(c) for c in v),
+        "a list of at least two widths >= 1"))
 
 
 @dataclass
 class PerceptionSchema:
     """``conf/train_perception.yaml``."""
 
-    frames: int = key(POSITIVE)
-    every_k: int = key(POSITIVE)
-    tasks: list[str] = key(each_of(TASK_NAMES))
-    eval_frames: int = key(POSITIVE)
-    workers: int = key(POSITIVE)
-    envs_per_worker: int = key(POSITIVE)
-    perturbation: PerturbationSchema = group(PerturbationSchema)
+    frames: int = key(6000, POSITIVE)  # training frames: town1 under the four training weathers
+    # keep every k-th step of each car (10 steps per simulated second)
+    every_k: int = key(5, POSITIVE)
+    # random routes with the task's traffic (vehicles, pedestrians)
+    tasks: list[str] = key(["navigation_dynamic"], each_of(TASK_NAMES))
+    # held-out frames per CoRL2017 condition (training, new_town, ...)
+    eval_frames: int = key(400, POSITIVE)
+    workers: int = key(2, POSITIVE)  # collection processes: one per core
+    envs_per_worker: int = key(4, POSITIVE)  # towns stepped together in each process
+    # CIL-style steering noise, so the car is also seen off its line
+    perturbation: PerturbationSchema = group(PerturbationSchema, fraction=0.2)
     model: SegmentationModelSchema = group(SegmentationModelSchema)
-    steps: int = key(POSITIVE)
-    batch_size: int = key(POSITIVE)
-    lr: float = key(above(0.0))
-    warmup_steps: int = key(POSITIVE)
-    weight_decay: float = key(COUNT)
-    class_weight_power: float = key(within(0.0, 2.0))
+    steps: int = key(1500, POSITIVE)  # optimiser steps
+    batch_size: int = key(32, POSITIVE)
+    lr: float = key(0.003, above(0.0))  # Adam; linear warm-up, then cosine decay to 1 %
+    warmup_steps: int = key(100, POSITIVE)
+    weight_decay: float = key(0.0, COUNT)
+    # cross-entropy weight of a class: frequency ** -power (0: plain)
+    class_weight_power: float = key(0.5, within(0.0, 2.0))
+    # photometric augmentation, for weathers never seen
     augment: AugmentSchema = group(AugmentSchema)
-    eval_every_steps: int = key(POSITIVE)
-    log_every_steps: int = key(POSITIVE)
-    nonfinite: str = key(one_of(("stop", "skip")))
-    seed: int = key()
+    # eval/mean_iou (held-out training-condition frames), last.pt
+    eval_every_steps: int = key(250, POSITIVE)
+    log_every_steps: int = key(50, POSITIVE)  # train/loss, time/samples_per_s
+    # stop | skip: a non-finite loss or gradient
+    nonfinite: str = key("stop", one_of(("stop", "skip")))
+    seed: int = key(0)
 
 
 # -- benchmark ---------------------------------------------------------------------------
 @dataclass
 class VideosSchema:
-    per_condition: int = key(COUNT)
-    frame_every: int = key(within(1, MAX_FRAME_EVERY))  # a GIF frame lasts <= 655.35 s
+    per_condition: int = key(2, COUNT)  # episodes recorded per condition (0: none), to videos/
+    # one frame in this many steps (10 fps driving); a GIF frame lasts <= 655.35 s
+    frame_every: int = key(5, within(1, MAX_FRAME_EVERY))
 
 
 @dataclass
 class EvaluateSchema:
     """``conf/evaluate.yaml``."""
 
-    policy: str = key()
-    control: str = key(one_of(CONTROLS))
-    conditions: list[str] = key(each_of(ALL_CONDITIONS))
-    tasks: list[str] = key(each_of(TASK_NAMES))
-    poses: int = key(within(1, POSES_PER_TASK))
-    weathers: list[str] | None = key(optional(each_of(WEATHER_NAMES)))
-    weathers_per_condition: int | None = key(optional(POSITIVE))
-    nocrash: bool = key()
-    workers: int = key(POSITIVE)
-    envs_per_worker: int = key(POSITIVE)
-    seed: int = key()
+    # autopilot | mp_oracle (MP's rules on true labels) | a shipped policy
+    # (cirl_trl/benchmark/shipped/manifest.json: il, cirl) | a checkpoint: train_il's best.pt,
+    # an RL actor.pt, train_perception's perception.pt (mp)
+    policy: str = key("autopilot")
+    # an actor's controls: cil, through the rules of CIL's released agent (models/control.py;
+    # EXPERIMENTS E18) | raw: as the net outputs them; the RL baselines from scratch always raw
+    # (untrained speed heads)
+    control: str = key("cil", one_of(CONTROLS))
+    # or the paper's extras: new_path, new_town_path2, new_weather2, new_town_weather2 (its
+    # Table 3), weathers_town1, weathers_town2 (Table 4)
+    conditions: list[str] = key(list(CONDITIONS), each_of(ALL_CONDITIONS))
+    tasks: list[str] = key(list(TASK_NAMES), each_of(TASK_NAMES))
+    poses: int = key(25, within(1, POSES_PER_TASK))  # pose pairs per task (CoRL2017: 25)
+    # null: each condition's weathers; or a list that replaces them
+    weathers: list[str] | None = key(None, optional(each_of(WEATHER_NAMES)))
+    # null: all of them; N: the first N of each condition's set
+    weathers_per_condition: int | None = key(None, optional(POSITIVE))
+    nocrash: bool = key(False)  # true: any collision fails the episode (the NoCrash protocol)
+    # processes driving episodes, each with its own copy of the policy
+    workers: int = key(2, POSITIVE)
+    envs_per_worker: int = key(25, POSITIVE)  # towns one process drives together
+    seed: int = key(0)  # episode i is seeded seed + i
     videos: VideosSchema = group(VideosSchema)
 
 
@@ -466,74 +432,86 @@ class EvaluateSchema:
 class FuzzSchema:
     """``conf/fuzz_env.yaml``."""
 
-    steps: int = key(POSITIVE)
-    chunk_steps: int = key(POSITIVE)
-    max_episode_steps: int = key(POSITIVE)
-    workers: int = key(POSITIVE)
-    seed: int = key()
-    towns: list[str] = key(each_of(TOWN_NAMES))
-    tasks: list[str] = key(each_of(TASK_NAMES))
-    weathers: list[str] = key(each_of(WEATHER_NAMES))
+    steps: int = key(200_000, POSITIVE)  # env steps in all
+    chunk_steps: int = key(5000, POSITIVE)  # steps per job; job i is seeded seed + i
+    # an episode stops here, so that many settings are met
+    max_episode_steps: int = key(600, POSITIVE)
+    workers: int = key(2, POSITIVE)  # processes (one per core)
+    seed: int = key(0)
+    towns: list[str] = key(["town1", "town2"], each_of(TOWN_NAMES))
+    tasks: list[str] = key(list(TASK_NAMES), each_of(TASK_NAMES))
+    weathers: list[str] = key(list(WEATHER_NAMES), each_of(WEATHER_NAMES))
 
 
 @dataclass
 class DriveSchema:
     """``conf/drive.yaml`` (its ``env`` is checked as every town env is)."""
 
-    driver: str = key(one_of(DRIVERS))
-    seed: int = key()
-    max_steps: int = key(POSITIVE)
-    frame_every: int = key(within(1, MAX_FRAME_EVERY))
-    video: str = key()
+    # autopilot (privileged route follower) | random
+    driver: str = key("autopilot", one_of(DRIVERS))
+    seed: int = key(0)
+    max_steps: int = key(2000, POSITIVE)  # policy steps, at 10 per simulated second
+    frame_every: int = key(2, within(1, MAX_FRAME_EVERY))  # keep every n-th step in the video
+    video: str = key("episode.gif")  # written in the run directory
 
 
 @dataclass
 class BenchEnvSchema:
     """``conf/bench_env.yaml``."""
 
+    # the top-down camera's size for every figure but (c') and (h)
     camera: CameraSizeSchema = group(CameraSizeSchema)
-    stock_steps: int = key(POSITIVE)
-    town_steps: int = key(POSITIVE)
-    collector_frames: int = key(POSITIVE)
-    num_envs: int = key(POSITIVE)
-    camera_frames: int = key(POSITIVE)
-    scoring_envs: int = key(POSITIVE)
-    scoring_steps: int = key(POSITIVE)
-    seed: int = key()
-    output: str = key()
+    # (a) highway-env intersection-v0 is slow: fewer steps suffice
+    stock_steps: int = key(600, POSITIVE)
+    town_steps: int = key(5000, POSITIVE)  # (b) and (c)
+    collector_frames: int = key(8000, POSITIVE)  # (d)
+    num_envs: int = key(8, POSITIVE)  # towns per TownBatchEnv in (d)
+    # (g), (h): frames each camera renders alone (timed: the render only)
+    camera_frames: int = key(2000, POSITIVE)
+    # (e), (f): towns of one scoring batch (evaluate.yaml's envs_per_worker)
+    scoring_envs: int = key(25, POSITIVE)
+    scoring_steps: int = key(200, POSITIVE)  # steps of them all
+    seed: int = key(0)
+    output: str = key("bench_env.json")  # written in the run directory
 
 
 @dataclass
 class BenchRLSchema:
     """``conf/bench_rl.yaml``."""
 
-    train_rl: list[str] = key(OVERRIDES)
-    updates: int = key(POSITIVE)
-    rounds: int = key(POSITIVE)
-    buffer_frames: int = key(POSITIVE)
-    seed: int = key()
-    output: str = key()
+    # overrides of the RL stage (conf/train_rl.yaml) whose update is measured
+    train_rl: list[str] = key([], OVERRIDES)
+    updates: int = key(60, POSITIVE)  # timed updates of each, per round
+    # the two take turns, round by round, so a busy moment hits both alike; the ratio printed is
+    # the median of the rounds' ratios
+    rounds: int = key(12, POSITIVE)
+    # random transitions in each storage (the stage's layout)
+    buffer_frames: int = key(20_000, POSITIVE)
+    seed: int = key(0)
+    output: str = key("bench_rl.json")  # written in the run directory
 
 
 @dataclass
 class RenderSheetsSchema:
     """``conf/render_sheets.yaml`` (its ``weather_view`` is checked as a town's config)."""
 
-    out_dir: str = key()
-    seed: int = key()
-    warmup_steps: int = key(COUNT)
-    forward_steps: list[int] = key(each(COUNT))
+    out_dir: str = key("docs")
+    seed: int = key(0)
+    warmup_steps: int = key(20, COUNT)  # drive this many steps before taking the picture
+    # the forward camera sheet's moments (steps into the same drive)
+    forward_steps: list[int] = key([10, 30, 50], each(COUNT))
 
 
 @dataclass
 class PlotRLCurvesSchema:
     """``conf/plot_rl_curves.yaml``."""
 
-    runs: dict[str, str] | None = key(Allowed(
+    # {label: a recipes/train_rl.py run directory, ...}
+    runs: dict[str, str] | None = key(None, Allowed(
         lambda v: bool(v) and all(Path(p, "eval.json").is_file() for p in v.values()),
         "{label: run directory, ...} of finished RL runs (each with its eval.json)"))
-    out: str = key()
-    title: str = key()
+    out: str = key("docs/rl_curves.png")
+    title: str = key("TownBench training routes (success rate on fixed routes)")
 
 
 # -- pipeline ----------------------------------------------------------------------------
@@ -547,18 +525,24 @@ ABLATIONS = ("none", "steer_reward_off", "demo_replay", "more_steps", "reward_x1
 class PresetSchema:
     """``preset``: the pipeline's stage overrides (each stage checks its own config)."""
 
-    name: str = key()
-    note: str | None = key()
-    camera: str = key(one_of(CAMERA_KINDS))
-    model: list[str] = key(OVERRIDES)
-    collect_demos: list[str] = key(OVERRIDES)
-    train_il: list[str] = key(OVERRIDES)
-    train_rl: list[str] = key(OVERRIDES)
-    train_a2c: list[str] = key(OVERRIDES)
-    train_perception: list[str] = key(OVERRIDES)
-    evaluate: list[str] = key(OVERRIDES)
-    extras: list[str] | None = key(optional(OVERRIDES))
-    rl_seeds: list[int] = key(Allowed(
+    name: str = key("default")
+    note: str | None = key(None)  # printed at the top of the report
+    # top_down | forward: every stage on that camera (forward: its whole 88 x 200 frame as the
+    # crop, the actors' image_shape [3, 88, 200])
+    camera: str = key("top_down", one_of(CAMERA_KINDS))
+    model: list[str] = key([], OVERRIDES)  # for train_il and train_rl: the network and its input
+    collect_demos: list[str] = key([], OVERRIDES)
+    train_il: list[str] = key([], OVERRIDES)
+    train_rl: list[str] = key([], OVERRIDES)
+    # the A2C row's budget: the recipe's default (120k frames)
+    train_a2c: list[str] = key([], OVERRIDES)
+    train_perception: list[str] = key([], OVERRIDES)
+    evaluate: list[str] = key([], OVERRIDES)
+    # evaluate overrides for CIRL on the paper's extra settings (Tables 3 and 4), or null
+    extras: list[str] | None = key(None, optional(OVERRIDES))
+    # CIRL's RL stage again with these rl.seed values, from the same imitation checkpoint; IL,
+    # CIRL and each seed scored on the probe (report.md)
+    rl_seeds: list[int] = key([1, 2], Allowed(
         lambda v: isinstance(v, list) and len(set(v)) == len(v)
         and all(isinstance(k, int) and k >= 0 for k in v),
         "a list of distinct integer seeds >= 0 ([] for none)"))
@@ -568,12 +552,15 @@ class PresetSchema:
 class AblationsSchema:
     """``conf/ablations.yaml``."""
 
-    names: list[str] = key(each_of(ABLATIONS))
-    il_checkpoint: str | None = key(Allowed(
+    # conf/ablation/<name>.yaml: all but paper_settings
+    names: list[str] = key(list(ABLATIONS[:-1]), each_of(ABLATIONS))
+    # the imitation actor every run starts from (required)
+    il_checkpoint: str | None = key(None, Allowed(
         bool, "the imitation checkpoint every ablation starts from (il_checkpoint=PATH)"))
-    demos: str = key()
-    train_rl: list[str] = key(OVERRIDES)
-    evaluate: list[str] = key(OVERRIDES)
+    demos: str = key("data/demos")  # the demonstrations demo_replay loads
+    # overrides for every run, e.g. a budget: [rl.total_frames=50000]
+    train_rl: list[str] = key([], OVERRIDES)
+    evaluate: list[str] = key(["tasks=[one_turn]", "videos.per_condition=0"], OVERRIDES)
 
 
 SCHEMAS: dict[str, type] = {
@@ -584,53 +571,13 @@ SCHEMAS: dict[str, type] = {
     "plot_rl_curves": PlotRLCurvesSchema, "preset": PresetSchema, "ablations": AblationsSchema,
 }
 for _name, _schema in SCHEMAS.items():
-    ConfigStore.instance().store(group="schema", name=_name, node=_schema)
-
-
-def _pick(values: Mapping[str, Any], schema: type) -> dict[str, Any]:
-    """The keys of ``values`` that ``schema`` knows, nested schemas picked alike."""
-    picked = {}
-    for f in fields(schema):
-        if f.name not in values:
-            continue
-        value = values[f.name]
-        nested = f.default_factory if f.default_factory is not MISSING else None
-        if is_dataclass(nested) and isinstance(value, Mapping):
-            value = _pick(value, nested)
-        picked[f.name] = value
-    return picked
-
-
-def _check_ranges(node: DictConfig, schema: type, prefix: str) -> None:
-    for f in fields(schema):
-        value = node[f.name]
-        nested = f.default_factory if f.default_factory is not MISSING else None
-        if is_dataclass(nested):
-            _check_ranges(value, nested, f"{prefix}{f.name}.")
-            continue
-        allowed = f.metadata.get("allowed")
-        if isinstance(value, (ListConfig, DictConfig)):
-            value = OmegaConf.to_container(value)
-        if allowed is not None and not allowed.test(value):
-            raise ConfigError(f"{prefix}{f.name}={value!r}: must be {allowed.text}")
+    ConfigStore.instance().store(group="cirl", name=_name, node=defaults(_schema))
 
 
 def check_group(values: Mapping[str, Any] | DictConfig, name: str, prefix: str) -> None:
-    """Check ``values`` against the schema ``schema/<name>``; ``prefix`` names their place
-    in the recipe's config (``"rl."``). Raises ConfigError on the first bad key."""
-    if isinstance(values, DictConfig):
-        values = OmegaConf.to_container(values, resolve=True)
-    schema = SCHEMAS[name]
-    try:
-        typed = OmegaConf.merge(OmegaConf.structured(schema), _pick(values, schema))
-        missing = sorted(OmegaConf.missing_keys(typed))
-        if missing:
-            raise ConfigError(f"{prefix}{missing[0]} is missing")
-    except OmegaConfBaseException as err:
-        value = getattr(err, "value", None)
-        reason = str(err.msg).splitlines()[0] if getattr(err, "msg", None) else str(err)
-        raise ConfigError(f"{prefix}{err.full_key}={value!r}: {reason}") from None
-    _check_ranges(typed, schema, prefix)
+    """Check ``values`` against the schema ``cirl/<name>``; ``prefix`` names their place in
+    the recipe's config (``"rl."``). Raises ConfigError on the first bad key."""
+    check_values(values, SCHEMAS[name], prefix)
 
 
 def _check_model(cfg: DictConfig) -> None:

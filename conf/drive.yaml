@@ -1,14 +1,10 @@
 # python recipes/drive.py: drive one TownBench episode and write its video.
+# Its keys, their defaults and what they allow: DriveSchema in cirl_trl/config.py.
 defaults:
+  - /cirl/drive@_here_
   - env: town
   - override hydra/help: cirl
   - _self_
-
-driver: autopilot         # autopilot (privileged route follower) | random
-seed: 0
-max_steps: 2000           # policy steps, at 10 per simulated second
-frame_every: 2            # keep every n-th step in the video
-video: episode.gif        # written in the run directory
 
 env:
   base_env:

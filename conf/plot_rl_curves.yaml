@@ -1,11 +1,9 @@
 # python recipes/plot_rl_curves.py '+runs={label: run_dir, ...}': learning curves on one plot.
+# Its keys, their defaults and what they allow: PlotRLCurvesSchema in cirl_trl/config.py.
 defaults:
+  - /cirl/plot_rl_curves@_here_
   - override hydra/help: cirl
   - _self_
-
-runs: null                  # {label: a recipes/train_rl.py run directory, ...}
-out: docs/rl_curves.png
-title: TownBench training routes (success rate on fixed routes)
 
 hydra:
   run:

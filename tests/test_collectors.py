@@ -8,6 +8,7 @@ import time
 
 import pytest
 import torch
+from _conf import option
 from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModule
 
@@ -15,7 +16,7 @@ from cirl_trl.errors import ConfigError
 from cirl_trl.reinforcement.collectors import make_collector
 from cirl_trl.reinforcement.envs import make_worker_env, town_overrides
 
-ENV = OmegaConf.to_container(OmegaConf.load("conf/env/town.yaml"), resolve=True)
+ENV = OmegaConf.to_container(option("env/town"), resolve=True)
 RAY = {**OmegaConf.to_container(OmegaConf.load("conf/collector/ray.yaml")), "cluster_cpus": 2}
 
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from _conf import option
 from _routes import SHORT_STRAIGHT
 from _standing_actor import standing_checkpoint
 from hydra.utils import instantiate
@@ -19,7 +20,7 @@ from cirl_trl.models import CILControl, build_actor, with_control
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = OmegaConf.to_container(OmegaConf.load(ROOT / "conf/model/cil_small.yaml"))
-ENV = OmegaConf.to_container(OmegaConf.load(ROOT / "conf/env/town.yaml"), resolve=True)
+ENV = OmegaConf.to_container(option("env/town"), resolve=True)
 
 
 def _controlled(action: list[float], speed_kmh: float, speed_pred_kmh: float) -> list[float]:

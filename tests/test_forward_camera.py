@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _conf import option
 from omegaconf import OmegaConf
 
 from cirl_trl.config import _check_town
@@ -165,7 +166,7 @@ def test_an_unknown_camera_kind_lists_the_valid_ones():
     ("forward.height_px", 600, "camera.forward.height_px=600: must be in [16, 512]"),
 ])
 def test_the_config_check_names_a_bad_forward_setting(key, value, message):
-    cfg = OmegaConf.create({"env": OmegaConf.load("conf/env/town.yaml")})
+    cfg = OmegaConf.create({"env": option("env/town")})
     camera = cfg.env.base_env.config.camera
     camera.kind = "forward"
     OmegaConf.update(camera, key, value)

@@ -8,6 +8,7 @@ import logging
 import numpy as np
 import pytest
 import torch
+from _conf import option
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
@@ -21,10 +22,10 @@ from cirl_trl.imitation.train import _preprocess, batch_sampler
 from cirl_trl.models import build_actor
 from cirl_trl.models.checkpoint import load_actor
 
-IL = OmegaConf.to_container(OmegaConf.load("conf/il/default.yaml"))
+IL = OmegaConf.to_container(option("il/default"))
 SMALL = OmegaConf.to_container(OmegaConf.load("conf/model/cil_small.yaml"))
 PAPER = OmegaConf.to_container(OmegaConf.load("conf/model/cil_paper.yaml"))
-ENV = OmegaConf.load("conf/env/town.yaml")
+ENV = option("env/town")
 
 
 def _transforms() -> dict:

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
+from _conf import option
 from _kill import kill_when
 from _routes import SHORT_STRAIGHT
 from _standing_actor import standing_checkpoint
@@ -40,7 +41,7 @@ from cirl_trl.reinforcement.train import STATE_KIND
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = OmegaConf.to_container(OmegaConf.load("conf/model/cil_small.yaml"))
-ENV = OmegaConf.to_container(OmegaConf.load("conf/env/town.yaml"))
+ENV = OmegaConf.to_container(option("env/town"))
 
 
 def _cfg(*overrides: str):

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import torch
 import torchrl.trainers.algorithms.configs  # noqa: F401  registers torchrl's config nodes
+from _conf import option
 from _kill import kill_when
 from hydra import compose, initialize
 from hydra.utils import instantiate
@@ -38,9 +39,9 @@ from cirl_trl.models import build_actor, make_actor
 from cirl_trl.reinforcement import train_ddpg
 
 ROOT = Path(__file__).resolve().parents[1]
-IL = OmegaConf.to_container(OmegaConf.load(ROOT / "conf/il/default.yaml"))
+IL = OmegaConf.to_container(option("il/default"))
 SMALL = OmegaConf.to_container(OmegaConf.load(ROOT / "conf/model/cil_small.yaml"))
-ENV = OmegaConf.load(ROOT / "conf/env/town.yaml")
+ENV = option("env/town")
 PENDULUM = ("env=gymnasium", "env.id=Pendulum-v1", "model=mlp", "init=scratch", "rl.workers=1",
             "rl.steps_per_batch=50", "rl.updates_per_frame=1", "rl.replay_buffer.batch_size=64",
             "rl.critic_warmup_frames=0", "rl.warmup_frames=100", "rl.total_frames=400",

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from _conf import option
 from omegaconf import OmegaConf
 
 from cirl_trl.benchmark.policies import load_policy
@@ -57,7 +58,7 @@ def test_a_damaged_or_unknown_shipped_policy_is_refused_by_name(tmp_path):
         ship_checkpoint("a b", source, shipped)
 
 
-ENV = OmegaConf.to_container(OmegaConf.load(ROOT / "conf/env/town.yaml"), resolve=True)
+ENV = OmegaConf.to_container(option("env/town"), resolve=True)
 
 
 @pytest.mark.parametrize("name", ["il", "cirl"])

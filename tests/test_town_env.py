@@ -8,6 +8,7 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+from _conf import option
 from gymnasium.utils.env_checker import check_env
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
@@ -19,9 +20,6 @@ from cirl_trl.envs.torchrl_env import is_town
 from cirl_trl.envs.town_env import INFO_KEYS, TownEnv
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHERS
-
-ENV_CONF = "conf/env/town.yaml"
-
 
 # the forward camera on fewer cases: it draws the same towns and tasks
 CAMERA_CASES = [(town, task, "top_down") for town in TOWN_NAMES for task in TASK_NAMES] + [
@@ -37,7 +35,7 @@ def test_gymnasium_check_env(town, task, camera):
 
 @pytest.mark.parametrize(("town", "task", "camera"), CAMERA_CASES)
 def test_torchrl_check_env_specs_through_the_hydra_config(town, task, camera):
-    cfg = OmegaConf.load(ENV_CONF)
+    cfg = option("env/town")
     cfg.base_env.config.town, cfg.base_env.config.task = town, task
     cfg.base_env.config.camera.kind = camera
     crop = (64, 96) if camera == "top_down" else (88, 200)  # forward: the whole image
@@ -74,8 +72,8 @@ TOWN_TARGET = {"base_env": {"_target_": "cirl_trl.envs.torchrl_env.TownBatchEnv"
 
 
 @pytest.mark.parametrize("env_cfg, town", [
-    (ENV_CONF, True),                       # conf/env/town.yaml, as the config checks see it
-    ("conf/env/gymnasium.yaml", False),
+    ("env/town", True),                     # conf/env/town.yaml, as the config checks see it
+    ("env/gymnasium", False),
     (TOWN_TARGET, True),                    # the batch env named directly
     ({"base_env": {"_target_": "torchrl.envs.GymEnv", "env_name": "Pendulum-v1"}}, False),
     ({"base_env": {}}, False),              # no target: nothing says it is a town
@@ -83,7 +81,7 @@ TOWN_TARGET = {"base_env": {"_target_": "cirl_trl.envs.torchrl_env.TownBatchEnv"
 ])
 def test_is_town_tells_town_configs_from_the_others(env_cfg, town):
     if isinstance(env_cfg, str):
-        loaded = OmegaConf.load(env_cfg)
+        loaded = option(env_cfg)
         assert is_town(loaded) is town
         env_cfg = OmegaConf.to_container(loaded)  # plain, as the RL stage's workers see it
     assert is_town(env_cfg) is town

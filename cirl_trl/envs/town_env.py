@@ -43,9 +43,11 @@ from cirl_trl.envs.planner import Pose, Route, random_pose
 from cirl_trl.envs.pose_pairs import pose_pair
 from cirl_trl.envs.raster import SemanticClass, town_raster
 from cirl_trl.envs.tasks import DYNAMIC_TRAFFIC, get_task
+from cirl_trl.envs.town_schema import CAMERA_KINDS, TownSchema
 from cirl_trl.envs.towns import LANE_WIDTH_M, load_town
 from cirl_trl.envs.traffic import Traffic
 from cirl_trl.envs.weathers import Weather
+from cirl_trl.schema import defaults
 
 MAX_STEER_RAD = 1.0
 """Front wheel angle at full lock [rad]."""
@@ -121,9 +123,6 @@ def _merged(defaults: dict, config: Mapping, prefix: str) -> dict:
         else:
             merged[key] = copy.deepcopy(value)
     return merged
-
-
-CAMERA_KINDS = ("top_down", "forward")
 
 
 def make_camera(cam: dict) -> Camera | ForwardCamera:
@@ -203,36 +202,15 @@ class TownEnv(gym.Env):
 
     @classmethod
     def default_config(cls) -> dict:
-        """The default configuration, highway-env style (units in the comments)."""
+        """The default configuration, highway-env style: the settings of ``TownSchema`` (their
+        units and meaning there) and the ones the benchmark fixes."""
         return {
-            "town": "town1",
-            "weather": "ClearNoon",
-            "task": "navigation",
-            "pose_index": None,  # int in [0, 25): a benchmark pose pair; None: random route
+            **defaults(TownSchema),
             "pose_set": "corl2017",  # corl2017 | path2: the new-path Navigation routes
-            "camera": {
-                "kind": "top_down",  # top_down | forward (the pinhole camera below)
-                "height_px": 80,  # top_down's size and scale
-                "width_px": 96,
-                "m_per_px": 0.5,  # [m/px]: 30 m ahead, 10 m behind, 24 m across
-                "ego_row_fraction": 0.75,  # the car's row, from the top
-                "forward": {  # CARLA CoRL2017's camera, at the CIL crop's size
-                    "height_px": 88,
-                    "width_px": 200,
-                    "mount_height_m": 1.4,  # [m] above the road, 2 m ahead of the centre
-                    "pitch_down_deg": 15.0,  # [deg] below the horizon (CARLA's pitch -15)
-                    "fov_deg": 100.0,  # [deg] horizontal field of view
-                    "max_range_m": 80.0,  # [m] nothing farther is drawn
-                },
-            },
             "policy_frequency": POLICY_HZ,  # [Hz]
             "simulation_frequency": 10,  # [Hz]
-            "terminate_on_collision": True,  # the paper's training; CoRL2017 scoring: False
-            "vehicles": None,  # None: the task's traffic (Nav. dynamic: 20 in town1, 15 in town2)
-            "pedestrians": None,  # None: the task's traffic (Nav. dynamic: 50)
             "command_distance_m": 20.0,  # [m] before an intersection
             "success_distance_m": 2.0,  # [m] from the goal
-            "labels": False,  # True: also observe the camera's semantic labels (perception)
         }
 
     def configure(self, config: dict) -> None:

@@ -1,5 +1,4 @@
-# OU exploration for env=gymnasium: zero-mean, the same in every action dimension.
+# OU exploration for env=gymnasium: zero-mean, the same in every action dimension (theta and
+# x0 as the town's: ExplorationSchema in cirl_trl/config.py).
 mu: 0.0
 sigma: 0.2
-theta: 0.15
-x0: 0.0

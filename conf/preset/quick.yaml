@@ -1,13 +1,14 @@
 # A smoke run of the whole pipeline: within 10 minutes on 2 CPU cores. Its numbers say the
 # stages fit together, nothing about the method. No videos: four a method cost about 40 s
-# (preset=default records them).
+# (preset=default records them). The keys not set here are preset=default's (PresetSchema).
+defaults:
+  - /cirl/preset@_here_
+  - _self_
+
 name: quick
 note: "preset=quick: tiny budgets (8,000 demonstration frames, 1,500 imitation steps, 4,000
   DDPG and 2,048 A2C frames, 240 perception frames, 1 pose pair and 1 weather per cell, no
   videos); these numbers are a smoke test, not a result."
-camera: top_down            # top_down | forward: every stage on that camera (forward: its whole
-                            # 88 x 200 frame as the crop, the actors' image_shape [3, 88, 200])
-model: []                   # overrides for train_il and train_rl (the network and its input)
 collect_demos: [data.frames=8000]   # with 1,500 steps: IL completes Straight (EXPERIMENTS E15)
 train_il: [il.steps=1500, il.eval_every_steps=500, il.max_validation_frames=500]
 train_rl: [rl.total_frames=4000, rl.warmup_frames=1000, rl.critic_warmup_frames=2000,
@@ -18,5 +19,4 @@ train_a2c: [a2c.total_frames=2048, a2c.eval.every_frames=2048, "a2c.eval.poses=[
 train_perception: [frames=240, every_k=3, eval_frames=24, envs_per_worker=2, steps=60,
                    eval_every_steps=60, warmup_steps=10]
 evaluate: [poses=1, weathers_per_condition=1, videos.per_condition=0]
-extras: null                # evaluate overrides for CIRL on the paper's extra settings, or null
 rl_seeds: []               # more RL seeds of CIRL, each scored on the probe with IL and CIRL: none here
