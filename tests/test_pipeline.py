@@ -154,8 +154,11 @@ def _listed(key: str, *overrides: str) -> str:
     return f"{key}=[" + ",".join(f"'{o}'" for o in overrides) + "]"
 
 
-@pytest.mark.slow
-def test_the_pipeline_end_to_end_at_a_tiny_budget(tmp_path):
+@pytest.fixture(scope="module")
+def tiny_pipeline(tmp_path_factory) -> tuple[Path, list[str], subprocess.CompletedProcess]:
+    """The whole pipeline at a tiny budget, run once for the tests below: its directory,
+    its overrides and the finished process."""
+    tmp_path = tmp_path_factory.mktemp("pipeline")
     overrides = [
         "preset=quick",
         _listed("preset.collect_demos", "data.frames=400", "collection.envs_per_worker=2",
@@ -178,8 +181,14 @@ def test_the_pipeline_end_to_end_at_a_tiny_budget(tmp_path):
                 "videos.frame_every=20"),
         f"hydra.run.dir={tmp_path}"]
     # twelve stages, each its own process: generous for a loaded machine
-    result = subprocess.run([sys.executable, "recipes/pipeline.py", *overrides], cwd=ROOT,
-                            capture_output=True, text=True, timeout=2400)
+    return tmp_path, overrides, subprocess.run(
+        [sys.executable, "recipes/pipeline.py", *overrides], cwd=ROOT, capture_output=True,
+        text=True, timeout=2400)
+
+
+@pytest.mark.slow
+def test_the_pipeline_end_to_end_at_a_tiny_budget(tiny_pipeline):
+    tmp_path, overrides, result = tiny_pipeline
     assert result.returncode == 0, result.stderr[-3000:]
     results = json.loads((tmp_path / "results.json").read_text())
     assert list(results) == ["autopilot", "mp", "il", "rl_scratch", "rl_a3c", "cirl"]
@@ -200,20 +209,13 @@ def test_the_pipeline_end_to_end_at_a_tiny_budget(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_ablation_sweep_end_to_end_at_a_tiny_budget(tmp_path):
-    """Through the local parallel launcher: the two runs of the sweep at once."""
+def test_the_ablation_sweep_end_to_end_at_a_tiny_budget(tiny_pipeline, tmp_path):
+    """Through the local parallel launcher: the two runs of the sweep at once, from the tiny
+    pipeline's demonstrations and imitation actor."""
     pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
-    data, il = tmp_path / "demos", tmp_path / "il"
-    for recipe, overrides in (
-            ("collect_demos.py", [f"data.path={data}", "data.frames=300",
-                                  "collection.workers=1", "collection.envs_per_worker=2",
-                                  "tasks=[navigation]", "weathers=[ClearNoon,WetNoon]",
-                                  f"hydra.run.dir={tmp_path / 'c'}"]),
-            ("train_il.py", [f"data_path={data}", "il.steps=4", "il.batch_size=8",
-                             "il.eval_every_steps=2", f"hydra.run.dir={il}"])):
-        done = subprocess.run([sys.executable, f"recipes/{recipe}", *overrides], cwd=ROOT,
-                              capture_output=True, text=True, timeout=300)
-        assert done.returncode == 0, done.stderr[-2000:]
+    pipeline_dir, _, done = tiny_pipeline
+    assert done.returncode == 0, done.stderr[-3000:]
+    data, il = pipeline_dir / "demos", pipeline_dir / "train_il"
     result = subprocess.run([
         sys.executable, "recipes/ablations.py", f"il_checkpoint={il / 'checkpoints' / 'best.pt'}",
         f"demos={data}", "names=[none,reward_x10]",

@@ -1,4 +1,5 @@
-"""Every recipe runs for real, tiny, in a subprocess, and leaves its files on disk."""
+"""Every recipe runs for real, tiny, in a subprocess, and leaves its files on disk (the
+stages the pipeline chains, from collect_demos to evaluate, in tests/test_pipeline.py)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,6 @@ import sys
 from pathlib import Path
 
 import pytest
-from _routes import SHORT_STRAIGHT
 from PIL import Image
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,39 +65,6 @@ def test_render_sheets_writes_the_pngs(tmp_path):
     _run("render_sheets.py", f"out_dir={tmp_path}", f"hydra.run.dir={tmp_path / 'run'}")
     weathers = Image.open(tmp_path / "weathers.png")
     assert weathers.size[0] > weathers.size[1] and (tmp_path / "towns.png").exists()
-
-
-def test_demonstrations_imitation_and_scoring_chain(tmp_path):
-    data = tmp_path / "demos"
-    _run("collect_demos.py", f"data.path={data}", "data.frames=300", "collection.workers=1",
-         "collection.envs_per_worker=2", "collection.steps_per_batch=50", "tasks=[navigation]",
-         "weathers=[ClearNoon,WetNoon]",
-         f"hydra.run.dir={tmp_path / 'collect'}")
-    assert json.loads((data / "manifest.json").read_text())["frames"] == 300
-    _run("train_il.py", f"data_path={data}", "il.steps=6", "il.batch_size=8",
-         "il.eval_every_steps=3", f"hydra.run.dir={tmp_path / 'il'}")
-    checkpoint = tmp_path / "il" / "checkpoints" / "best.pt"
-    assert checkpoint.exists()
-    out = _run("evaluate.py", f"policy={checkpoint}", "conditions=[new_weather]",
-               "tasks=[straight]", "poses=1", "workers=1", "envs_per_worker=2",
-               f"hydra.run.dir={tmp_path / 'eval'}")
-    results = json.loads((tmp_path / "eval" / "results.json").read_text())
-    assert results["il"]["new_weather"]["straight"]["episodes"] == 2
-    assert "Success rate" in out
-    # the RL stage from that imitation actor, then its actor through the same scoring
-    _run("train_rl.py", "init=il", f"il_checkpoint={checkpoint}", "rl.total_frames=120",
-         "rl.warmup_frames=40", "rl.critic_warmup_frames=80", "rl.workers=1",
-         "rl.envs_per_worker=2", "rl.steps_per_batch=20", "rl.replay_buffer.batch_size=16",
-         "rl.eval.every_frames=120", f"rl.eval.poses=[{SHORT_STRAIGHT}]",
-         "rl.eval.tasks=[straight]",
-         f"hydra.run.dir={tmp_path / 'rl'}")
-    summary = json.loads((tmp_path / "rl" / "eval.json").read_text())
-    assert summary["method"] == "cirl" and summary["frames"] == 120
-    _run("evaluate.py", f"policy={tmp_path / 'rl' / 'checkpoints' / 'actor.pt'}",
-         "conditions=[training]", "tasks=[straight]", "poses=1", "workers=1",
-         "envs_per_worker=2", f"hydra.run.dir={tmp_path / 'eval_rl'}")
-    results = json.loads((tmp_path / "eval_rl" / "results.json").read_text())
-    assert results["cirl"]["training"]["straight"]["episodes"] == 4
 
 
 def test_train_rl_on_a_gymnasium_env_and_plot_its_curve(tmp_path):
