@@ -8,14 +8,15 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from gymnasium.utils.env_checker import check_env
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
-from torchrl.envs.utils import check_env_specs
+from torchrl.envs.utils import check_env_specs, step_mdp
 
 from cirl_trl.envs import ENV_ID, register_envs
 from cirl_trl.envs.tasks import TASK_NAMES
-from cirl_trl.envs.torchrl_env import is_town
+from cirl_trl.envs.torchrl_env import TownBatchEnv, is_town
 from cirl_trl.envs.town_env import INFO_KEYS, TownEnv
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHERS
@@ -155,3 +156,49 @@ def test_bad_action_is_refused():
         env.step(np.array([0.0, np.nan, 0.0]))
     with pytest.raises(ValueError, match="3 finite numbers"):
         env.step(np.array([0.0, 1.0]))
+
+
+def test_towns_stepped_as_a_batch_move_as_each_town_alone():
+    """A ``TownBatchEnv`` moves the traffic of all its towns in one batched step
+    (``TrafficBatch``); Nav. dynamic towns of both models, steered into their traffic,
+    drive, collide and end exactly as each town stepped alone, and an ended town stands
+    still while the others go on."""
+    variations = [{"town": town, "weather": weather, "pose_index": pose}
+                  for town, weather, pose in (("town1", "ClearNoon", 2), ("town2", "ClearNoon", 1),
+                                              ("town1", "HardRainNoon", 5),
+                                              ("town2", "WetNoon", 4), ("town1", "ClearNoon", 7),
+                                              ("town2", "ClearNoon", 9))]
+    config = {"task": "navigation_dynamic", "labels": True}
+    batch = TownBatchEnv(config, num_envs=len(variations), variations=variations)
+    batch.set_seed(11)
+    alone = [TownEnv({**config, **v}) for v in variations]
+    last = [town.reset(seed=11 + k) for k, town in enumerate(alone)]  # (obs, info) each
+    td = batch.reset()
+    ended = np.zeros(len(alone), dtype=bool)
+    collisions = 0
+    for step in range(150):
+        actions = np.array([[0.5 if (step + k) % 16 < 8 else -0.5, 0.7, 0.0]
+                            for k in range(len(alone))], dtype=np.float32)
+        td.set("action", torch.from_numpy(actions))
+        out = batch.step(td)
+        seen = out["next"]
+        for k, town in enumerate(alone):
+            if not ended[k]:
+                obs, _, terminated, truncated, info = town.step(actions[k])
+                last[k], ended[k] = (obs, info), terminated or truncated
+            obs, info = last[k]
+            mine = batch.towns[k]
+            assert np.array_equal(mine.traffic.vehicle_boxes(), town.traffic.vehicle_boxes())
+            assert np.array_equal(mine.traffic.pedestrian_dots(), town.traffic.pedestrian_dots())
+            assert np.array_equal(mine.traffic.vehicle_speeds_ms(),
+                                  town.traffic.vehicle_speeds_ms())
+            assert np.array_equal(mine.ego.position, town.ego.position)
+            assert bool(seen["done"][k]) == ended[k]
+            for key in ("image", "labels"):
+                assert np.array_equal(seen[key][k].numpy(), obs[key]), key
+            for key in ("collision_vehicle", "collision_pedestrian", "collision_static",
+                        "distance_to_goal_m"):
+                assert seen[key][k].item() == info[key], key
+        collisions += int(seen["collision_vehicle"].sum() + seen["collision_pedestrian"].sum())
+        td = step_mdp(out)
+    assert collisions > 0 and ended.any() and not ended.all()

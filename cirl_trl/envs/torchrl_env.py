@@ -27,9 +27,11 @@ from cirl_trl.envs.town_env import (
     MAX_SPEED_KMH,
     TownEnv,
     measure_towns,
+    move_towns,
     observe_towns,
 )
 from cirl_trl.envs.towns import TOWN_NAMES
+from cirl_trl.envs.traffic import TrafficBatch
 
 BOOL_INFO_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static", "success")
 
@@ -62,6 +64,7 @@ class TownBatchEnv(EnvBase):
         self.towns = [TownEnv({**base, **variations[k % len(variations)]})
                       for k in range(num_envs)]
         self.config = self.towns[0].config
+        TrafficBatch([town.traffic for town in self.towns])  # their traffic moves as one
         shapes = {town.camera.shape for town in self.towns}
         if len(shapes) > 1:
             raise ValueError(f"variations must not change the camera size, got {sorted(shapes)}")
@@ -146,9 +149,8 @@ class TownBatchEnv(EnvBase):
         # different lengths costs only the steps that are driven
         driven = [k for k in range(len(self.towns)) if not any(self._ended[k])]
         towns = [self.towns[k] for k in driven]
-        # a step in three parts (TownEnv.advance), the middle one over the towns at once
-        for k, town in zip(driven, towns, strict=True):
-            town.move(actions[k])
+        # a step in three parts (TownEnv.advance), each over the towns at once
+        move_towns(towns, [actions[k] for k in driven])
         for k, town, m in zip(driven, towns, measure_towns(towns), strict=True):
             rewards[k, 0], *ended = town.settle(m)
             self._ended[k] = tuple(ended)

@@ -44,7 +44,7 @@ from cirl_trl.envs.pose_pairs import pose_pair
 from cirl_trl.envs.raster import SemanticClass, town_raster
 from cirl_trl.envs.tasks import DYNAMIC_TRAFFIC, get_task
 from cirl_trl.envs.towns import LANE_WIDTH_M, load_town
-from cirl_trl.envs.traffic import Traffic
+from cirl_trl.envs.traffic import Traffic, TrafficBatch, ego_state
 from cirl_trl.envs.weathers import Weather
 
 MAX_STEER_RAD = 1.0
@@ -294,6 +294,10 @@ class TownEnv(gym.Env):
     def move(self, action: np.ndarray) -> None:
         """The car acts on ``action`` (steer, throttle, brake) for a policy step, and the
         traffic around it moves."""
+        move_towns([self], [action])
+
+    def _act(self, action: np.ndarray) -> None:
+        """The car takes ``action`` for the policy step that ``move_towns`` drives."""
         if self.ego is None:
             raise RuntimeError("call reset() before step()")
         action = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -308,12 +312,6 @@ class TownEnv(gym.Env):
         accel = throttle_accel_ms2(throttle, ego.speed) - brake * MAX_BRAKE_MS2 - (
             resistance_ms2(ego.speed))
         ego.act({"steering": steer * MAX_STEER_RAD, "acceleration": accel})
-        for _ in range(self.substeps):
-            ego.step(self.dt)
-            self.traffic.step(self.dt, ego.position, ego.heading, ego.speed)
-        self.frame += 1
-        self.time_s = self.frame / self.config["policy_frequency"]  # no drift from summing
-        self._agents = self.traffic.vehicle_boxes(), self.traffic.pedestrian_dots()
 
     def settle(self, m: Measurements) -> tuple[float, bool, bool]:
         """The end of a step from what the car overlaps where it moved (``m``): the reward,
@@ -417,6 +415,34 @@ class TownEnv(gym.Env):
         from cirl_trl.envs.overview import render_frame
 
         return render_frame(self)
+
+
+def move_towns(towns: Sequence[TownEnv], actions: Sequence[np.ndarray]) -> None:
+    """``TownEnv.move`` of each of ``towns`` with its action: the traffic of towns in one
+    ``TrafficBatch`` (a ``TownBatchEnv``'s) moves in one batched step per simulation step,
+    as it would town by town."""
+    for town, action in zip(towns, actions, strict=True):
+        town._act(action)
+    for substep in range(max(town.substeps for town in towns)):
+        groups: dict[tuple[TrafficBatch, float], list[TownEnv]] = {}
+        for town in towns:
+            if substep < town.substeps:
+                town.ego.step(town.dt)
+                groups.setdefault((town.traffic.batch, town.dt), []).append(town)
+        for (batch, dt), members in groups.items():
+            batch.step(dt, [town.traffic.batch_row for town in members],
+                       [ego_state(town.ego.position, town.ego.heading, town.ego.speed)
+                        for town in members])
+    agents: dict[TrafficBatch, tuple[np.ndarray, np.ndarray]] = {}
+    for town in towns:
+        town.frame += 1
+        town.time_s = town.frame / town.config["policy_frequency"]  # no drift from summing
+        traffic = town.traffic
+        if traffic.batch not in agents:
+            agents[traffic.batch] = traffic.batch.agents()
+        boxes, dots = agents[traffic.batch]
+        town._agents = (boxes[traffic.batch_row, :traffic.n_vehicles],
+                        dots[traffic.batch_row, :traffic.n_pedestrians])
 
 
 def measure_towns(towns: Sequence[TownEnv]) -> list[Measurements]:

@@ -118,6 +118,9 @@ TURN_BACK_AFTER_S = 6.0
 """A pedestrian that could not move on for this long turns round [s]."""
 ARC_PIECES = 6
 """Straight pieces of a sidewalk arc around the outside of a corner node."""
+CROSS_LANE_T_M = np.array([SIDEWALK_OFFSET_M - LANE_WIDTH_M / 2,
+                           SIDEWALK_OFFSET_M + LANE_WIDTH_M / 2])
+"""Where along a crosswalk edge the two lane centre lines are [m]."""
 
 Ego = tuple[complex, complex, float]
 """The ego as the step sees it: centre x + iy [m], exp(-i heading), speed [m/s]."""
@@ -173,6 +176,11 @@ class Traffic:
                                     ).astype(int)
         self._build_lane_tables()
         self._build_sidewalks()
+        self.batch: TrafficBatch
+        """The batch whose arrays hold this traffic's state (its own until another
+        adopts it); ``batch_row`` is its row there."""
+        self.batch_row = 0
+        TrafficBatch([self])
 
     # -- static tables ----------------------------------------------------------------
     def _build_lane_tables(self) -> None:
@@ -290,8 +298,6 @@ class Traffic:
         self._edge_cross_lanes = np.array(cross_lanes)
         self._edge_cross_s = np.array(cross_s)
         self._edge_is_cross = self._edge_cross_lanes[:, 0] != self._no_lane
-        # where along a crosswalk edge the two lane centre lines are
-        self._cross_lane_t = np.array([w - LANE_WIDTH_M / 2, w + LANE_WIDTH_M / 2])
         # successors: the edges leaving the end vertex, except walking straight back
         leaving: dict[int, list[int]] = {}
         ends = []
@@ -373,14 +379,15 @@ class Traffic:
         if len(free) < n:
             raise ValueError(f"{self.town.name} has {len(free)} free places for {n} vehicles")
         pick = rng.choice(free, size=n, replace=False)
-        self._lane = self._slot_lane[pick].astype(int)
-        self._s = self._slot_s[pick] + rng.uniform(-1.0, 1.0, n)
+        # in place: the arrays are views into the batch's (TrafficBatch)
+        self._lane[:] = self._slot_lane[pick]
+        self._s[:] = self._slot_s[pick] + rng.uniform(-1.0, 1.0, n)
         self._v0 = rng.uniform(*DESIRED_SPEED_KMH, n) / 3.6
-        self._v = rng.uniform(0.0, 1.0, n) * self._v0
+        self._v[:] = rng.uniform(0.0, 1.0, n) * self._v0
         k = (rng.random(n) * self._succ_count[self._lane]).astype(int)
-        self._next = self._succ[self._lane, k]
+        self._next[:] = self._succ[self._lane, k]
         k = (rng.random(n) * self._succ_count[self._next]).astype(int)
-        self._next2 = self._succ[self._next, k]
+        self._next2[:] = self._succ[self._next, k]
         # junction slots: the connector a car holds (on it, just out of it, or granted)
         self._held = np.full(n, self._no_lane)
         self._granted = np.zeros(n, dtype=bool)
@@ -388,19 +395,8 @@ class Traffic:
         self._request_time = np.full(n, np.inf)
         self._waiting: list[int] = []
         self._next_timer = np.inf
-        # per-car copies of lane properties, refreshed on a change of lane
-        self._len, self._len_next = np.empty(n), np.empty(n)
-        self._vmax2, self._approach2 = np.empty(n), np.empty(n)
-        self._row0, self._row_last = np.empty(n, dtype=int), np.empty(n, dtype=int)
-        self._path_offsets_t = np.empty((self._no_lane, n))
-        self._path_rows = np.empty((n, self._longest_path), dtype=int)
-        self._stop_s, self._event_s = np.empty(n), np.empty(n)
-        for i in range(n):
+        for i in range(n):  # per-car copies of lane properties
             self._refresh_car(i)
-        # IDM rows: what is ahead on the lanes, the ego, the stop line
-        self._gaps = np.full((3, n), np.inf)
-        self._obstacle_speeds = np.zeros((3, n))
-        self._ego_seen = False
         for lane in np.unique(self._lane):
             self._ask_if_first(int(lane))
         self._grant_slots()
@@ -425,30 +421,25 @@ class Traffic:
                 break
         else:
             raise ValueError(f"{self.town.name} has no free sidewalk for {m} pedestrians")
-        self._edge = np.concatenate(edges)[:m]
-        self._t = np.concatenate(ts)[:m]
+        self._edge[:] = np.concatenate(edges)[:m]
+        self._t[:] = np.concatenate(ts)[:m]
         self._walk_speed = rng.uniform(*WALK_SPEED_MS, m)
         self._walk_offset = rng.uniform(-WALK_OFFSET_M, WALK_OFFSET_M, m)
-        self._speed_now = self._walk_speed.copy()  # 0 while waiting at a kerb
+        self._speed_now[:] = self._walk_speed  # 0 while waiting at a kerb
         self._wait_since = np.full(m, np.inf)
         self._kerb_waiting: list[int] = []
         self._next_recheck = np.inf
         self._box_blocked: set[int] = set()
-        self._is_crossing = np.zeros(m, dtype=bool)
-        # per-pedestrian copies of edge properties, refreshed on a change of edge
-        self._base = np.empty(m, dtype=complex)
-        self._dir = np.empty(m, dtype=complex)
-        self._plen, self._event_t = np.empty(m), np.empty(m)
-        for i in range(m):
+        self._is_crossing[:] = False
+        self._plen = np.empty(m)
+        for i in range(m):  # per-pedestrian copies of edge properties
             self._refresh_pedestrian(i)
-        self._refresh_crossing()
-        self._pz = self._base + self._t * self._dir
-        self._update_crossing_obstacles()
+        self._update_pedestrian_positions()
 
     # -- stepping ---------------------------------------------------------------------
     def step(self, dt: float, ego_position: np.ndarray, ego_heading: float,
              ego_speed_ms: float) -> None:
-        """Advance everything by ``dt`` [s] around the ego.
+        """Advance everything by ``dt`` [s] around the ego (through its batch, alone).
 
         Args:
             dt: time step [s].
@@ -456,97 +447,15 @@ class Traffic:
             ego_heading: its heading [rad].
             ego_speed_ms: its speed [m/s].
         """
-        if self.rng is None:
-            raise RuntimeError("Traffic.step() before reset()")
-        self.time_s += dt
-        ego = (complex(ego_position[0], ego_position[1]),
-               complex(math.cos(ego_heading), -math.sin(ego_heading)), float(ego_speed_ms))
-        if self.n_vehicles:
-            self._step_vehicles(dt, ego)
-        if self.n_pedestrians:
-            self._step_pedestrians(dt, ego)
-
-    # -- cars -------------------------------------------------------------------------
-    def _step_vehicles(self, dt: float, ego: Ego) -> None:
-        """IDM along the lanes, then the events of the cars that passed an event point."""
-        s, v = self._s, self._v
-        gaps, speeds = self._gaps, self._obstacle_speeds
-        # what is ahead along each car's path on the lane graph: the other cars and the
-        # pedestrians on crosswalks; d[j, i] is how far obstacle j is ahead of car i
-        lanes, at, obstacle_v = self._lane, s, v
-        if self._cross_obstacle_lane.size:
-            lanes = np.concatenate((lanes, self._cross_obstacle_lane))
-            at = np.concatenate((s, self._cross_obstacle_s))
-            obstacle_v = np.concatenate((v, np.zeros(self._cross_obstacle_lane.size)))
-        d = self._path_offsets_t[lanes] + (at[:, None] - s)
-        d[d <= 0.0] = np.inf  # behind, or itself
-        gaps[0] = d.min(axis=0) - self.VEHICLE_LENGTH_M
-        speeds[0] = obstacle_v[d.argmin(axis=0)]
-        self._ego_gaps(ego)
-        # the stop line unless the junction ahead gave a slot
-        np.subtract(self._stop_s, s, out=gaps[2])
-        # IDM against every obstacle, the most constraining one wins
-        s_star = (v - speeds) * IDM_BRAKE_TERM_S2_M
-        s_star += HEADWAY_S
-        s_star *= v
-        np.maximum(s_star, 0.0, out=s_star)
-        s_star += MIN_GAP_M
-        s_star /= np.maximum(gaps, 0.1)
-        interaction = (s_star * s_star).max(axis=0)
-        # the desired speed, lowered before a curved connector so as to reach it at its
-        # turning speed braking at DECEL_MS2
-        v_des2 = np.minimum(self._vmax2, self._approach2 - (2.0 * DECEL_MS2) * s)
-        free = v * v / v_des2
-        acc = ACCEL_MS2 - ACCEL_MS2 * (free * free + interaction)  # <= ACCEL_MS2
-        v_new = v + np.maximum(acc, -MAX_DECEL_MS2) * dt
-        # never closer than SAFETY_GAP_M to anything detected, even if braking falls
-        # short (semi-implicit Euler: the step is taken at the new speed)
-        room = gaps.min(axis=0) - SAFETY_GAP_M
-        np.minimum(v_new, room * (1.0 / dt), out=v_new)
-        np.maximum(v_new, 0.0, out=v_new)
-        self._v = v_new
-        s += v_new * dt
-        if (s >= self._event_s).any() or self.time_s >= self._next_timer:
-            self._vehicle_events()
-        self._update_vehicle_poses()
-
-    def _ego_gaps(self, ego: Ego) -> None:
-        """IDM's ego row: the gap [m] from each car's front to the ego along the car's
-        path and the ego's speed along the car's heading [m/s] (inf and 0 off the path)."""
-        ez, erot, ev = ego
-        gaps, speeds = self._gaps[1], self._obstacle_speeds[1]
-        if self._ego_seen:
-            gaps[:] = np.inf
-            speeds[:] = 0.0
-            self._ego_seen = False
-        half = self.VEHICLE_LENGTH_M / 2
-        reach = half + EGO_LOOKAHEAD_STEP_M * EGO_LOOKAHEAD_SAMPLES + 3.0
-        near = np.flatnonzero(np.abs(self._z - ez) < reach)
-        if not near.size:
-            return
-        # the path points from each near car's front bumper on
-        k0 = (self._s[near] * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int)
-        rows = self._path_rows[near[:, None], k0[:, None] + self._lookahead_k]
-        local = (self._sample_z[rows] - ez) * erot
-        hit = ((np.abs(local.real) < half + EGO_CLEARANCE_M)
-               & (np.abs(local.imag) < self.VEHICLE_WIDTH_M / 2 + EGO_CLEARANCE_M))
-        blocked = hit.any(axis=1)
-        if blocked.any():
-            self._ego_seen = True
-            on = near[blocked]
-            # the ego may reach back to the point before the first one it blocks
-            first = hit[blocked].argmax(axis=1)
-            gaps[on] = np.maximum(first - 1, 0) * EGO_LOOKAHEAD_STEP_M
-            # cos of the heading difference: Re(u_car * exp(-i ego heading))
-            speeds[on] = ev * (self._u[on] * erot).real
+        self.batch.step(dt, [self.batch_row], [ego_state(ego_position, ego_heading,
+                                                          ego_speed_ms)])
 
     def _update_vehicle_poses(self) -> None:
         """Centres and heading unit vectors of the cars from their lane positions."""
-        row = np.minimum(self._row0 + (self._s * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int),
-                         self._row_last)
-        self._row = row
-        self._z = self._sample_z[row]
-        self._u = self._sample_u[row]
+        self.batch.update_vehicle_poses()
+
+    def _update_pedestrian_positions(self) -> None:
+        self.batch.update_pedestrian_positions()
 
     # -- car events (rare) --------------------------------------------------------------
     def _vehicle_events(self) -> None:
@@ -678,71 +587,21 @@ class Traffic:
         self._next_timer = min(timers, default=np.inf)
 
     # -- pedestrians --------------------------------------------------------------------
-    def _step_pedestrians(self, dt: float, ego: Ego) -> None:
-        """Walk on, except into a car box or onto a busy crossing; then the events."""
-        t = self._t
-        t_new = t + self._speed_now * dt
-        hit = self._box_hits(t_new, ego)
-        self._t = t_new
-        if hit or self._box_blocked:
-            for i in self._box_blocked - hit:
-                self._wait_since[i] = np.inf
-            idx = np.fromiter(hit, dtype=int, count=len(hit))
-            t_new[idx] = t[idx]
-            self._box_blocked = hit
-            self._stall(idx)
-        if self.time_s >= self._next_recheck:
-            self._recheck_kerbs(ego)
-        ev = np.flatnonzero(t_new > self._event_t)
-        if ev.size:
-            self._pedestrian_events(ev, ego)
-        self._pz = self._base + self._t * self._dir
-        self._update_crossing_obstacles()
-
-    def _box_hits(self, t_new: np.ndarray, ego: Ego) -> set[int]:
-        """Pedestrians whose next step would take them into a car box's margin or deeper
-        into it: the ego's anywhere, the other cars' on crosswalks (the only place
-        pedestrians meet them). One that a car pulled up close to may still step along or
-        away from it, else the two would wait for each other for ever."""
-        ez, erot, _ = ego
-        reach = self.VEHICLE_LENGTH_M / 2 + self.PEDESTRIAN_RADIUS_M + PEDESTRIAN_BOX_MARGIN_M
-        hits: set[int] = set()
-        near = np.flatnonzero(np.abs(self._pz - ez) < reach + 1.0)
-        if near.size:
-            new = self._base[near] + t_new[near] * self._dir[near]
-            hits.update(near[self._steps_in(self._pz[near], new, ez, erot)].tolist())
-        c = self._crossing
-        if c.size and self.n_vehicles:
-            close = np.abs(self._pz[c, None] - self._z) < reach + 1.0
-            if close.any():
-                p, q = np.nonzero(close)
-                i = c[p]
-                new = self._base[i] + t_new[i] * self._dir[i]
-                inside = self._steps_in(self._pz[i], new, self._z[q], self._u[q].conj())
-                hits.update(i[inside].tolist())
-        return hits
-
-    def _steps_in(self, old: np.ndarray, new: np.ndarray, centre: np.ndarray | complex,
-                  rotation: np.ndarray | complex) -> np.ndarray:
-        """Whether steps from ``old`` to ``new`` (x + iy [m]) end in the margin of car boxes
-        at ``centre`` (``rotation`` turns into their frames) nearer the box than they began."""
-        half_l, half_w = self.VEHICLE_LENGTH_M / 2, self.VEHICLE_WIDTH_M / 2
-
-        def outside_m(z: np.ndarray) -> np.ndarray:  # along the box's axes, < 0 inside
-            local = (z - centre) * rotation
-            return np.maximum(np.abs(local.real) - half_l, np.abs(local.imag) - half_w)
-
-        gap = outside_m(new)
-        # 1e-9 m: a step along the box's side is no nearer, whatever the rounding
-        return (gap < self.PEDESTRIAN_RADIUS_M + PEDESTRIAN_BOX_MARGIN_M) & (
-            gap < outside_m(old) - 1e-9)
+    def _block(self, hit: set[int], t_before: np.ndarray) -> None:
+        """Pedestrians ``hit`` would step into a car box's margin (``TrafficBatch``): they
+        stay where they were (``t_before``); the ones blocked before and not now go on."""
+        for i in self._box_blocked - hit:
+            self._wait_since[i] = np.inf
+        idx = np.fromiter(hit, dtype=int, count=len(hit))
+        self._t[idx] = t_before[idx]
+        self._box_blocked = hit
+        self._stall(idx)
 
     def _stall(self, idx: np.ndarray) -> None:
         """Pedestrians ``idx`` could not move on: note since when, turn round if too long."""
         now = self.time_s
         since = np.minimum(self._wait_since[idx], now)
         self._wait_since[idx] = since
-        turned = False
         for i in idx[now - since >= TURN_BACK_AFTER_S]:
             self._edge[i] ^= 1  # edges 2k and 2k + 1 are reverses of each other
             self._t[i] = self._edge_len[self._edge[i]] - self._t[i]
@@ -756,9 +615,6 @@ class Traffic:
             # having turned on a crosswalk, it walks off it without stopping
             self._refresh_pedestrian(i, decided=True)
             self._box_blocked.discard(int(i))
-            turned = True
-        if turned:
-            self._refresh_crossing()
 
     def _pedestrian_events(self, ev: np.ndarray, ego: Ego) -> None:
         """Pedestrians ``ev`` reach a kerb or a segment end this step."""
@@ -776,7 +632,6 @@ class Traffic:
             self._wait_at_kerb(kerb[busy])
             for i in kerb[~busy]:
                 self._refresh_pedestrian(i, decided=True)
-        self._refresh_crossing()
 
     def _wait_at_kerb(self, idx: np.ndarray) -> None:
         """Pedestrians ``idx`` stand at their kerb until the next recheck."""
@@ -802,7 +657,6 @@ class Traffic:
             self._speed_now[i] = self._walk_speed[i]
             self._wait_since[i] = np.inf
             self._refresh_pedestrian(i, decided=True)
-        self._refresh_crossing()
         self._wait_at_kerb(idx[busy])
 
     def _crossing_busy(self, idx: np.ndarray, ego: Ego) -> np.ndarray:
@@ -827,45 +681,20 @@ class Traffic:
         self._is_crossing[i] = cross and decided
         self._event_t[i] = KERB_T_M if cross and not decided else self._plen[i]
 
-    def _refresh_crossing(self) -> None:
-        """The pedestrians allowed onto a crosswalk and the lanes it crosses."""
-        c = np.flatnonzero(self._is_crossing)
-        self._crossing = c
-        self._crossing_lanes = self._edge_cross_lanes[self._edge[c]].ravel()
-        # placed so that a car stops as if behind a car there, with room for the
-        # pedestrian's radius and its step aside
-        shift = self.VEHICLE_LENGTH_M / 2 - self.PEDESTRIAN_RADIUS_M - WALK_OFFSET_M
-        self._crossing_s = self._edge_cross_s[self._edge[c]] + shift
-
-    def _update_crossing_obstacles(self) -> None:
-        """Lanes and s [m] where crossing pedestrians block cars, for the next car step."""
-        c = self._crossing
-        if not c.size:
-            self._cross_obstacle_lane = self._cross_obstacle_s = np.empty(0)
-            return
-        occupied = np.abs(self._t[c, None] - self._cross_lane_t) < PEDESTRIAN_CORRIDOR_M
-        # a lane not occupied gets a point far behind every car, which cars ignore
-        self._cross_obstacle_lane = self._crossing_lanes
-        self._cross_obstacle_s = np.where(occupied, self._crossing_s, -1e9).ravel()
-
     # -- outputs ----------------------------------------------------------------------
     def vehicle_boxes(self) -> np.ndarray:
         """(n, 5) x [m], y [m], heading [rad], length [m], width [m] of every car."""
         n = self.n_vehicles
         if not n:
             return np.zeros((0, 5))
-        return np.column_stack([self._z.real, self._z.imag,
-                                self.town.sample_headings[self._row],
-                                np.full(n, self.VEHICLE_LENGTH_M),
-                                np.full(n, self.VEHICLE_WIDTH_M)])
+        return _vehicle_boxes(self._z, self.town.sample_headings[self._row])
 
     def pedestrian_dots(self) -> np.ndarray:
         """(m, 3) x [m], y [m], radius [m] of every pedestrian."""
         m = self.n_pedestrians
         if not m:
             return np.zeros((0, 3))
-        return np.column_stack([self._pz.real, self._pz.imag,
-                                np.full(m, self.PEDESTRIAN_RADIUS_M)])
+        return _pedestrian_dots(self._pz)
 
     def vehicle_speeds_ms(self) -> np.ndarray:
         """(n,) speed [m/s] of every car."""
@@ -880,3 +709,334 @@ class Traffic:
     def vehicle_lanes(self) -> np.ndarray:
         """(n,) lane number (``Town`` numbering) of every car, a copy."""
         return self._lane.copy() if self.n_vehicles else np.zeros(0, dtype=int)
+
+
+def ego_state(position: np.ndarray, heading: float, speed_ms: float) -> Ego:
+    """The ego as a traffic step sees it (``Ego``)."""
+    return (complex(position[0], position[1]), complex(math.cos(heading), -math.sin(heading)),
+            float(speed_ms))
+
+
+def _vehicle_boxes(z: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """(..., 5) boxes of cars at ``z`` (x + iy [m]) with ``heading`` [rad]."""
+    return np.stack([z.real, z.imag, heading, np.full(z.shape, Traffic.VEHICLE_LENGTH_M),
+                     np.full(z.shape, Traffic.VEHICLE_WIDTH_M)], axis=-1)
+
+
+def _pedestrian_dots(z: np.ndarray) -> np.ndarray:
+    """(..., 3) dots of pedestrians at ``z`` (x + iy [m])."""
+    return np.stack([z.real, z.imag, np.full(z.shape, Traffic.PEDESTRIAN_RADIUS_M)], axis=-1)
+
+
+def _steps_in(old: np.ndarray, new: np.ndarray, centre: np.ndarray,
+              rotation: np.ndarray) -> np.ndarray:
+    """Whether steps from ``old`` to ``new`` (x + iy [m]) end in the margin of car boxes
+    at ``centre`` (``rotation`` turns into their frames) nearer the box than they began."""
+    half_l, half_w = Traffic.VEHICLE_LENGTH_M / 2, Traffic.VEHICLE_WIDTH_M / 2
+
+    def outside_m(z: np.ndarray) -> np.ndarray:  # along the box's axes, < 0 inside
+        local = (z - centre) * rotation
+        return np.maximum(np.abs(local.real) - half_l, np.abs(local.imag) - half_w)
+
+    gap = outside_m(new)
+    # 1e-9 m: a step along the box's side is no nearer, whatever the rounding
+    return (gap < Traffic.PEDESTRIAN_RADIUS_M + PEDESTRIAN_BOX_MARGIN_M) & (
+        gap < outside_m(old) - 1e-9)
+
+
+_NOWHERE = 1e9 + 1e9j
+"""Where the padding cars and pedestrians of a batch stand, far from everything [m]."""
+_NO_EGO = -_NOWHERE
+"""The ego of a town not stepped this time, far from everything, the padding too [m]."""
+
+# per-car and per-pedestrian state that the batch steps, with its padding value
+_VEHICLE_FIELDS: dict[str, tuple[type, float | complex]] = {
+    "_lane": (int, 0), "_next": (int, 0), "_next2": (int, 0), "_s": (float, 0.0),
+    "_v": (float, 0.0), "_len": (float, 0.0), "_len_next": (float, 0.0),
+    "_vmax2": (float, 1.0), "_approach2": (float, 1.0), "_row0": (int, 0),
+    "_row_last": (int, 0), "_stop_s": (float, np.inf), "_event_s": (float, np.inf),
+    "_row": (int, 0), "_z": (complex, _NOWHERE), "_u": (complex, 1.0),
+}
+_PEDESTRIAN_FIELDS: dict[str, tuple[type, float | complex]] = {
+    "_edge": (int, 0), "_t": (float, 0.0), "_speed_now": (float, 0.0),
+    "_event_t": (float, np.inf), "_base": (complex, _NOWHERE), "_dir": (complex, 1.0),
+    "_pz": (complex, _NOWHERE), "_is_crossing": (bool, False),
+}
+
+
+class TrafficBatch:
+    """The traffic of several towns stepped as one: the vectorised part of a step runs
+    once over every town's cars and pedestrians, the per-agent events town by town.
+
+    Each member's state arrays become views into rows of this batch's (row ``k`` is
+    ``traffics[k]``, padded to the most cars and pedestrians of a member; the padding
+    stands far away and never moves), so the per-town code reads and writes them in
+    place. Every ``Traffic`` starts in a batch of its own; a new batch adopts it (its
+    state copied over). Lanes, sample rows and sidewalk edges of the members' town models
+    are numbered globally here: a member's local numbers plus its model's base.
+    """
+
+    def __init__(self, traffics: list[Traffic]) -> None:
+        self.traffics = list(traffics)
+        n_towns = len(self.traffics)
+        models: dict[str, Traffic] = {}
+        for traffic in self.traffics:
+            models.setdefault(traffic.town.name, traffic)
+        lane_base, row_base, edge_base = {}, {}, {}
+        lanes = rows = edges = 0
+        for name, traffic in models.items():
+            lane_base[name], row_base[name], edge_base[name] = lanes, rows, edges
+            lanes += traffic._no_lane
+            rows += len(traffic._sample_z)
+            edges += len(traffic._edge_len)
+        self._no_lane, self._nowhere_row = lanes, rows  # the padding's lane and sample row
+        tables = list(models.values())
+        self._sample_z = np.concatenate([t._sample_z for t in tables] + [[_NOWHERE]])
+        self._sample_u = np.concatenate([t._sample_u for t in tables] + [[1.0]])
+        self._sample_headings = np.concatenate(
+            [t.town.sample_headings for t in tables] + [[0.0]])
+        self._edge_cross_lanes = np.concatenate(
+            [t._edge_cross_lanes + lane_base[t.town.name] for t in tables])
+        self._edge_cross_s = np.concatenate([t._edge_cross_s for t in tables])
+        self._lookahead_k = tables[0]._lookahead_k
+        width = self.n_cars = max(t.n_vehicles for t in self.traffics)
+        self.n_walkers = max(t.n_pedestrians for t in self.traffics)
+        shape = (n_towns, width)
+        self._lane_base = np.full(shape, self._no_lane)
+        self._row_base = np.full(shape, self._nowhere_row)
+        self._edge_base = np.zeros((n_towns, self.n_walkers), dtype=int)
+        self._real_car = np.zeros(shape, dtype=bool)
+        self._real_walker = np.zeros((n_towns, self.n_walkers), dtype=bool)
+        for k, traffic in enumerate(self.traffics):
+            n, name = traffic.n_vehicles, traffic.town.name
+            self._lane_base[k, :n], self._row_base[k, :n] = lane_base[name], row_base[name]
+            self._edge_base[k, :traffic.n_pedestrians] = edge_base[name]
+            self._real_car[k, :n] = True
+            self._real_walker[k, :traffic.n_pedestrians] = True
+        fields = [(name, (n_towns, width), dtype, pad, lambda t: np.s_[:t.n_vehicles])
+                  for name, (dtype, pad) in _VEHICLE_FIELDS.items()]
+        fields += [(name, (n_towns, self.n_walkers), dtype, pad,
+                    lambda t: np.s_[:t.n_pedestrians])
+                   for name, (dtype, pad) in _PEDESTRIAN_FIELDS.items()]
+        # _path_offsets_t[b, i] over the global lanes (inf off the car's own model) and
+        # _path_rows[i, k], each model's as wide as its longest path
+        fields.append(("_path_offsets_t", (n_towns, lanes + 1, width), float, np.inf,
+                       lambda t: np.s_[lane_base[t.town.name]:lane_base[t.town.name]
+                                       + t._no_lane, :t.n_vehicles]))
+        fields.append(("_path_rows", (n_towns, width, max(t._longest_path for t in tables)),
+                       int, 0, lambda t: np.s_[:t.n_vehicles, :t._longest_path]))
+        for name, storage_shape, dtype, pad, own in fields:
+            storage = np.full(storage_shape, pad, dtype=dtype)
+            setattr(self, name, storage)
+            for k, traffic in enumerate(self.traffics):
+                view = storage[k][own(traffic)]
+                if hasattr(traffic, "batch"):  # adopted: its state so far comes along
+                    view[...] = getattr(traffic, name)
+                setattr(traffic, name, view)
+        for k, traffic in enumerate(self.traffics):
+            traffic.batch, traffic.batch_row = self, k
+
+    # -- stepping ---------------------------------------------------------------------
+    def step(self, dt: float, rows: list[int], egos: list[Ego]) -> None:
+        """Advance the members ``rows`` by ``dt`` [s], each around its ego (``egos``);
+        the other members stand still."""
+        ez = np.full(len(self.traffics), _NO_EGO)
+        erot = np.ones(len(self.traffics), dtype=complex)
+        ev = np.zeros(len(self.traffics))
+        for k, ego in zip(rows, egos, strict=True):
+            traffic = self.traffics[k]
+            if traffic.batch is not self:
+                raise RuntimeError("a Traffic stepped through a batch that no longer holds it")
+            if traffic.rng is None:
+                raise RuntimeError("Traffic.step() before reset()")
+            traffic.time_s += dt
+            ez[k], erot[k], ev[k] = ego
+        member = np.zeros(len(self.traffics), dtype=bool)
+        member[rows] = True
+        ego_of = dict(zip(rows, egos, strict=True))
+        if self.n_cars:
+            self._step_vehicles(dt, member, (ez, erot, ev), ego_of)
+        if self.n_walkers:
+            self._step_pedestrians(dt, member, (ez, erot), ego_of)
+
+    # -- cars -------------------------------------------------------------------------
+    def _step_vehicles(self, dt: float, member: np.ndarray,
+                       egos: tuple[np.ndarray, np.ndarray, np.ndarray],
+                       ego_of: dict[int, Ego]) -> None:
+        """IDM along the lanes, then the events of the cars that passed an event point."""
+        s, v = self._s, self._v
+        n_towns = len(self.traffics)
+        # what is ahead along each car's path on the lane graph: the other cars of its
+        # town and the pedestrians on crosswalks; d[k, j, i] is how far obstacle j is
+        # ahead of car i in town k
+        lanes, at, obstacle_v = self._lane + self._lane_base, s, v
+        crossing = self._crossing_obstacles()
+        if crossing is not None:
+            lanes = np.concatenate((lanes, crossing[0]), axis=1)
+            at = np.concatenate((s, crossing[1]), axis=1)
+            obstacle_v = np.concatenate((v, np.zeros(crossing[1].shape)), axis=1)
+        d = self._path_offsets_t[np.arange(n_towns)[:, None], lanes] + (
+            at[:, :, None] - s[:, None, :])
+        d[d <= 0.0] = np.inf  # behind, or itself
+        gaps = np.empty((3, *s.shape))
+        gaps[0] = d.min(axis=1) - Traffic.VEHICLE_LENGTH_M
+        speeds = np.zeros((3, *s.shape))
+        speeds[0] = np.take_along_axis(obstacle_v, d.argmin(axis=1), axis=1)
+        self._ego_gaps(egos, gaps[1], speeds[1])
+        # the stop line unless the junction ahead gave a slot
+        np.subtract(self._stop_s, s, out=gaps[2])
+        # IDM against every obstacle, the most constraining one wins
+        s_star = (v - speeds) * IDM_BRAKE_TERM_S2_M
+        s_star += HEADWAY_S
+        s_star *= v
+        np.maximum(s_star, 0.0, out=s_star)
+        s_star += MIN_GAP_M
+        s_star /= np.maximum(gaps, 0.1)
+        interaction = (s_star * s_star).max(axis=0)
+        # the desired speed, lowered before a curved connector so as to reach it at its
+        # turning speed braking at DECEL_MS2
+        v_des2 = np.minimum(self._vmax2, self._approach2 - (2.0 * DECEL_MS2) * s)
+        free = v * v / v_des2
+        acc = ACCEL_MS2 - ACCEL_MS2 * (free * free + interaction)  # <= ACCEL_MS2
+        v_new = v + np.maximum(acc, -MAX_DECEL_MS2) * dt
+        # never closer than SAFETY_GAP_M to anything detected, even if braking falls
+        # short (semi-implicit Euler: the step is taken at the new speed)
+        room = gaps.min(axis=0) - SAFETY_GAP_M
+        np.minimum(v_new, room * (1.0 / dt), out=v_new)
+        np.maximum(v_new, 0.0, out=v_new)
+        moving = self._real_car & member[:, None]  # not the padding, nor towns left out
+        ds = np.where(moving, v_new * dt, 0.0)
+        v[...] = np.where(moving, v_new, v)
+        s += ds
+        passed = (s >= self._event_s).any(axis=1)
+        for k in np.flatnonzero(member):
+            traffic = self.traffics[k]
+            if traffic.n_vehicles and (passed[k] or traffic.time_s >= traffic._next_timer):
+                traffic._vehicle_events()
+        self.update_vehicle_poses()
+
+    def _crossing_obstacles(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Global lanes and s [m] (town, obstacle) where crossing pedestrians block cars,
+        padded with points that no car sees; None if no pedestrian crosses."""
+        town, walker = np.nonzero(self._is_crossing)
+        if not town.size:
+            return None
+        edge = self._edge[town, walker] + self._edge_base[town, walker]
+        occupied = np.abs(self._t[town, walker, None] - CROSS_LANE_T_M) < PEDESTRIAN_CORRIDOR_M
+        # placed so that a car stops as if behind a car there, with room for the
+        # pedestrian's radius and its step aside; a lane not occupied gets a point far
+        # behind every car, which cars ignore
+        shift = Traffic.VEHICLE_LENGTH_M / 2 - Traffic.PEDESTRIAN_RADIUS_M - WALK_OFFSET_M
+        at = np.where(occupied, self._edge_cross_s[edge] + shift, -1e9)
+        counts = np.bincount(town, minlength=len(self.traffics))
+        rank = np.arange(town.size) - (np.cumsum(counts) - counts)[town]
+        cols = 2 * rank[:, None] + np.arange(2)
+        lanes = np.full((len(self.traffics), 2 * counts.max()), self._no_lane)
+        s = np.full(lanes.shape, -1e9)
+        lanes[town[:, None], cols] = self._edge_cross_lanes[edge]
+        s[town[:, None], cols] = at
+        return lanes, s
+
+    def _ego_gaps(self, egos: tuple[np.ndarray, np.ndarray, np.ndarray], gaps: np.ndarray,
+                  speeds: np.ndarray) -> None:
+        """IDM's ego row: the gap [m] from each car's front to its town's ego along the
+        car's path and the ego's speed along the car's heading [m/s] (inf and 0 off the
+        path), written into ``gaps`` and ``speeds``."""
+        ez, erot, ev = egos
+        gaps[...] = np.inf
+        half = Traffic.VEHICLE_LENGTH_M / 2
+        reach = half + EGO_LOOKAHEAD_STEP_M * EGO_LOOKAHEAD_SAMPLES + 3.0
+        town, car = np.nonzero(np.abs(self._z - ez[:, None]) < reach)
+        if not town.size:
+            return
+        # the path points from each near car's front bumper on
+        k0 = (self._s[town, car] * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int)
+        rows = self._path_rows[town[:, None], car[:, None], k0[:, None] + self._lookahead_k]
+        rows += self._row_base[town, car][:, None]
+        local = (self._sample_z[rows] - ez[town, None]) * erot[town, None]
+        hit = ((np.abs(local.real) < half + EGO_CLEARANCE_M)
+               & (np.abs(local.imag) < Traffic.VEHICLE_WIDTH_M / 2 + EGO_CLEARANCE_M))
+        blocked = hit.any(axis=1)
+        if blocked.any():
+            on = town[blocked], car[blocked]
+            # the ego may reach back to the point before the first one it blocks
+            first = hit[blocked].argmax(axis=1)
+            gaps[on] = np.maximum(first - 1, 0) * EGO_LOOKAHEAD_STEP_M
+            # cos of the heading difference: Re(u_car * exp(-i ego heading))
+            speeds[on] = ev[on[0]] * (self._u[on] * erot[on[0]]).real
+
+    def update_vehicle_poses(self) -> None:
+        """Centres and heading unit vectors of the cars from their lane positions."""
+        self._row[...] = np.minimum(
+            self._row0 + (self._s * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int), self._row_last)
+        row = self._row + self._row_base
+        self._z[...] = self._sample_z[row]
+        self._u[...] = self._sample_u[row]
+
+    # -- pedestrians --------------------------------------------------------------------
+    def _step_pedestrians(self, dt: float, member: np.ndarray,
+                          egos: tuple[np.ndarray, np.ndarray], ego_of: dict[int, Ego]) -> None:
+        """Walk on, except into a car box or onto a busy crossing; then the events."""
+        t_before = self._t.copy()
+        walking = self._real_walker & member[:, None]
+        t_new = np.where(walking, self._t + self._speed_now * dt, self._t)
+        hits = self._box_hits(t_new, member, egos)
+        self._t[...] = t_new
+        members = [(k, self.traffics[k]) for k in np.flatnonzero(member)]
+        for k, traffic in members:
+            hit = hits.get(k, set())
+            if hit or traffic._box_blocked:
+                traffic._block(hit, t_before[k])
+            if traffic.time_s >= traffic._next_recheck:
+                traffic._recheck_kerbs(ego_of[k])
+        arrived = (self._t > self._event_t).any(axis=1)
+        for k, traffic in members:
+            if arrived[k]:
+                traffic._pedestrian_events(np.flatnonzero(traffic._t > traffic._event_t),
+                                           ego_of[k])
+        self.update_pedestrian_positions()
+
+    def _box_hits(self, t_new: np.ndarray, member: np.ndarray,
+                  egos: tuple[np.ndarray, np.ndarray]) -> dict[int, set[int]]:
+        """For each member town, the pedestrians whose next step would take them into a
+        car box's margin or deeper into it: the ego's anywhere, the other cars' on
+        crosswalks (the only place pedestrians meet them). One that a car pulled up close
+        to may still step along or away from it, else the two would wait for each other
+        for ever."""
+        ez, erot = egos
+        reach = (Traffic.VEHICLE_LENGTH_M / 2 + Traffic.PEDESTRIAN_RADIUS_M
+                 + PEDESTRIAN_BOX_MARGIN_M)
+        pz, base, direction = self._pz, self._base, self._dir
+        found: list[tuple[np.ndarray, np.ndarray]] = []
+        town, walker = np.nonzero(np.abs(pz - ez[:, None]) < reach + 1.0)
+        if town.size:
+            new = base[town, walker] + t_new[town, walker] * direction[town, walker]
+            inside = _steps_in(pz[town, walker], new, ez[town], erot[town])
+            found.append((town[inside], walker[inside]))
+        town, walker = np.nonzero(self._is_crossing & member[:, None])
+        if town.size and self.n_cars:
+            close = np.abs(pz[town, walker, None] - self._z[town]) < reach + 1.0
+            if close.any():
+                p, car = np.nonzero(close)
+                town, walker = town[p], walker[p]
+                new = base[town, walker] + t_new[town, walker] * direction[town, walker]
+                inside = _steps_in(pz[town, walker], new, self._z[town, car],
+                                   self._u[town, car].conj())
+                found.append((town[inside], walker[inside]))
+        hits: dict[int, set[int]] = {}
+        for town, walker in found:
+            for k, i in zip(town.tolist(), walker.tolist(), strict=True):
+                hits.setdefault(k, set()).add(i)
+        return hits
+
+    def update_pedestrian_positions(self) -> None:
+        """The pedestrians' positions from their edges."""
+        self._pz[...] = self._base + self._t * self._dir
+
+    # -- outputs ----------------------------------------------------------------------
+    def agents(self) -> tuple[np.ndarray, np.ndarray]:
+        """(towns, cars, 5) ``Traffic.vehicle_boxes`` and (towns, pedestrians, 3)
+        ``Traffic.pedestrian_dots`` of every member, padded: row ``k`` of member ``k``
+        ends at its counts."""
+        return (_vehicle_boxes(self._z, self._sample_headings[self._row + self._row_base]),
+                _pedestrian_dots(self._pz))
