@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
+from cirl_trl.envs.raster import CLASS_COLOURS
 from cirl_trl.envs.weathers import (
     NUM_RAIN_FRAMES,
     TEST_WEATHERS,
@@ -193,3 +194,15 @@ def test_image_of_the_wrong_shape_or_dtype_is_rejected(name: str) -> None:
         weather.apply(town_image(96, 200), 0)
     with pytest.raises(ValueError, match="uint8"):
         weather.apply(town_image(*SHAPE).astype(np.float32), 0)
+
+
+@pytest.mark.parametrize("name", ALL_NAMES)
+def test_colouring_labels_weathers_their_class_colours(name: str) -> None:
+    """``colour_labels`` (the top-down camera's one-gather path) gives exactly what
+    ``apply_batch`` gives the image in the classes' colours, in every frame."""
+    weather = Weather.from_name(name, SHAPE)
+    labels = np.random.default_rng(0).integers(0, len(CLASS_COLOURS), (NUM_RAIN_FRAMES + 3,
+                                                                       *SHAPE), dtype=np.uint8)
+    frames = np.arange(len(labels)) * 5
+    assert np.array_equal(weather.colour_labels(labels, frames),
+                          weather.apply_batch(CLASS_COLOURS[labels], frames))

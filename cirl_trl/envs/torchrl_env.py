@@ -150,7 +150,7 @@ class TownBatchEnv(EnvBase):
         driven = [k for k in range(len(self.towns)) if not any(self._ended[k])]
         towns = [self.towns[k] for k in driven]
         # a step in three parts (TownEnv.advance), each over the towns at once
-        move_towns(towns, [actions[k] for k in driven])
+        move_towns(towns, actions[driven])
         for k, town, m in zip(driven, towns, measure_towns(towns), strict=True):
             rewards[k, 0], *ended = town.settle(m)
             self._ended[k] = tuple(ended)

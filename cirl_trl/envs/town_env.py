@@ -297,14 +297,8 @@ class TownEnv(gym.Env):
         move_towns([self], [action])
 
     def _act(self, action: np.ndarray) -> None:
-        """The car takes ``action`` for the policy step that ``move_towns`` drives."""
-        if self.ego is None:
-            raise RuntimeError("call reset() before step()")
-        action = np.asarray(action, dtype=np.float64).reshape(-1)
-        if action.shape != (3,) or not np.all(np.isfinite(action)):
-            raise ValueError(f"action must be 3 finite numbers (steer, throttle, brake), got "
-                             f"{action!r}")
-        action = np.clip(action, self.action_space.low, self.action_space.high)
+        """The car takes ``action`` (checked and clipped by ``move_towns``) for the policy
+        step that ``move_towns`` drives."""
         steer, throttle, brake = action
         self._action = action
         ego = self.ego
@@ -417,11 +411,24 @@ class TownEnv(gym.Env):
         return render_frame(self)
 
 
-def move_towns(towns: Sequence[TownEnv], actions: Sequence[np.ndarray]) -> None:
-    """``TownEnv.move`` of each of ``towns`` with its action: the traffic of towns in one
+def move_towns(towns: Sequence[TownEnv], actions: Sequence[np.ndarray] | np.ndarray) -> None:
+    """``TownEnv.move`` of each of ``towns`` with its action (one row of ``actions``, each
+    checked and clipped to the action space together): the traffic of towns in one
     ``TrafficBatch`` (a ``TownBatchEnv``'s) moves in one batched step per simulation step,
     as it would town by town."""
-    for town, action in zip(towns, actions, strict=True):
+    if not towns:
+        return
+    for town in towns:
+        if town.ego is None:
+            raise RuntimeError("call reset() before step()")
+    given = actions
+    actions = np.asarray(actions, dtype=np.float64).reshape(len(towns), -1)
+    if actions.shape[1] != 3 or not np.all(np.isfinite(actions)):
+        shown = given[0] if len(towns) == 1 else given
+        raise ValueError(f"action must be 3 finite numbers (steer, throttle, brake), got "
+                         f"{shown!r}")
+    space = towns[0].action_space  # every town's: the same bounds
+    for town, action in zip(towns, np.clip(actions, space.low, space.high), strict=True):
         town._act(action)
     for substep in range(max(town.substeps for town in towns)):
         groups: dict[tuple[TrafficBatch, float], list[TownEnv]] = {}
@@ -534,11 +541,17 @@ def observe_towns(towns: Sequence[TownEnv]) -> list[dict]:
     images, labels = [None] * len(towns), [None] * len(towns)
     for members in groups.values():
         first = towns[members[0]]
-        weathered = first.weather.apply_batch(_render(towns, members, False),
-                                              np.array([towns[k].frame for k in members]))
-        views = _render(towns, members, True) if first.config["labels"] else [None] * len(members)
-        for k, image, view in zip(members, weathered, views, strict=True):
-            images[k], labels[k] = image, view
+        frames = np.array([towns[k].frame for k in members])
+        if isinstance(first.camera, Camera):
+            # its colours are those of its labels: one render serves both
+            views = _render(towns, members, True)
+            weathered = first.weather.colour_labels(views, frames)
+        else:
+            weathered = first.weather.apply_batch(_render(towns, members, False), frames)
+            views = _render(towns, members, True) if first.config["labels"] else None
+        for i, k in enumerate(members):
+            images[k] = weathered[i]
+            labels[k] = views[i] if first.config["labels"] else None
     observations = []
     for k, town in enumerate(towns):
         obs = {"image": images[k], "speed": np.array([town.ego.speed * 3.6], dtype=np.float32),

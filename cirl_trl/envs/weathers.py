@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cirl_trl.envs.raster import CLASS_COLOURS
+
 RGB = tuple[float, float, float]
 
 WEATHERS: dict[int, str] = {
@@ -281,20 +283,29 @@ class Weather:
         self.image_shape = (height, width, 3)
         self._tables = _build_tables(params)
         channels = np.arange(3) * _CHANNEL_STRIDE
+        # variants[f]: each pixel's (streak level, noise level) table in rain frame f
+        variants = [np.zeros((height, width), dtype=int)]
         if params.is_rainy:
             rng = np.random.default_rng(weather_id)
             noise_levels = len(_noise_values(params))
-            frames = []
+            variants = []
             for _ in range(NUM_RAIN_FRAMES):
                 variant = np.zeros((height, width), dtype=int)
                 if params.rain_density > 0.0:
                     variant += _streak_levels(params, height, width, rng) * noise_levels
                 if params.noise_std > 0.0:
                     variant += _noise_levels(params, height, width, rng)
-                frames.append(variant[:, :, None] * _VARIANT_STRIDE + channels)
-        else:
-            frames = [np.broadcast_to(channels, self.image_shape)]
-        self._offsets = np.stack(frames).reshape(len(frames), -1).astype(np.uint16)
+                variants.append(variant)
+        variants = np.stack(variants).reshape(len(variants), -1)
+        self._offsets = (variants[:, :, None] * _VARIANT_STRIDE + channels).reshape(
+            len(variants), -1).astype(np.uint16)
+        # the weathered colour of every class in every variant, for ``colour_labels``:
+        # one gather of 3-byte rows instead of an image's colours and then the tables
+        n_variants, n_classes = len(self._tables) // _VARIANT_STRIDE, len(CLASS_COLOURS)
+        self._class_colours = self._tables[
+            np.arange(n_variants)[:, None, None] * _VARIANT_STRIDE + channels
+            + CLASS_COLOURS[None]].reshape(-1, 3)
+        self._class_rows = variants * n_classes
 
     @classmethod
     def from_name(cls, name: str, image_shape: tuple[int, int]) -> Weather:
@@ -328,6 +339,16 @@ class Weather:
         frames = np.asarray(frame_indices) % len(self._offsets)
         index = images.reshape(len(images), -1) + self._offsets[frames]
         return self._tables.take(index).reshape(images.shape)
+
+    def colour_labels(self, labels: np.ndarray, frame_indices: np.ndarray) -> np.ndarray:
+        """``apply_batch`` to the images that show class labels (k, H, W) in their
+        ``CLASS_COLOURS`` (as the top-down camera does): the same uint8 (k, H, W, 3)."""
+        if labels.shape[1:] != self.image_shape[:2]:
+            raise ValueError(f"weather {self.name} expects labels of shape "
+                             f"{self.image_shape[:2]}, got {labels.shape[1:]}")
+        frames = np.asarray(frame_indices) % len(self._class_rows)
+        index = self._class_rows[frames] + labels.reshape(len(labels), -1)
+        return self._class_colours.take(index, axis=0).reshape(*labels.shape, 3)
 
     def __repr__(self) -> str:
         return f"Weather({self.name!r}, id={self.id}, image_shape={self.image_shape[:2]})"
