@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import timeit
 
 import numpy as np
@@ -225,6 +226,22 @@ def test_same_seed_same_states_other_seed_other_states() -> None:
         np.testing.assert_array_equal(x, y)
     assert not np.allclose(a[0], c[0])
     assert not np.allclose(a[1], c[1])
+
+
+def test_a_copied_traffic_steps_on_as_the_original() -> None:
+    """A Traffic's state lives in its batch's arrays (``TrafficBatch``); a deep copy (as a
+    pickle makes) gets arrays of its own and steps on exactly as the original."""
+    traffic = Traffic(load_town("town1"), 20, 50)
+    ego = np.array(load_town("town1").pose_on_lane(0, 10.0)[0], dtype=float)
+    traffic.reset(np.random.default_rng(3), ego[None])
+    for _ in range(50):
+        traffic.step(DT, ego, 0.0, 0.0)
+    copied = copy.deepcopy(traffic)
+    for _ in range(200):
+        traffic.step(DT, ego, 0.0, 0.0)
+        copied.step(DT, ego, 0.0, 0.0)
+        np.testing.assert_array_equal(copied.vehicle_boxes(), traffic.vehicle_boxes())
+        np.testing.assert_array_equal(copied.pedestrian_dots(), traffic.pedestrian_dots())
 
 
 def test_step_cost() -> None:

@@ -33,7 +33,13 @@ def to_world(position: np.ndarray, heading: float, ahead_m: np.ndarray,
              right_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World x and y [m] of car-frame points (metres ahead of and right of ``position``)."""
     c, s = np.cos(heading), np.sin(heading)
-    return position[0] + ahead_m * c - right_m * s, position[1] + ahead_m * s + right_m * c
+    # in place on the new arrays: a batch's views are megabytes of temporaries otherwise
+    x, y = ahead_m * c, ahead_m * s
+    x += position[0]
+    x -= right_m * s
+    y += position[1]
+    y += right_m * c
+    return x, y
 
 
 def packed_to_rgb(packed: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:

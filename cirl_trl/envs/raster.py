@@ -92,9 +92,13 @@ class TownRaster:
         No bounds check: the town is ringed by buildings wider than a car, so a point a
         little off the raster lands (through the clip or the row wrap) on building pixels.
         """
-        col = ((x - self.origin[0]) * PX_PER_M).astype(np.intp)
-        row = ((y - self.origin[1]) * PX_PER_M).astype(np.intp)
-        return row * self.classes.shape[1] + col
+        x, y = x - self.origin[0], y - self.origin[1]  # new arrays, then in place
+        x *= PX_PER_M
+        y *= PX_PER_M
+        row = y.astype(np.intp)
+        row *= self.classes.shape[1]
+        row += x.astype(np.intp)
+        return row
 
 
 def _dilate(mask: np.ndarray, radius_px: int) -> np.ndarray:

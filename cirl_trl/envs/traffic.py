@@ -182,6 +182,15 @@ class Traffic:
         self.batch_row = 0
         TrafficBatch([self])
 
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["batch"]  # a copy's arrays are no views into the batch's any more
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        TrafficBatch([self])  # a batch of its own again, as a new Traffic
+
     # -- static tables ----------------------------------------------------------------
     def _build_lane_tables(self) -> None:
         """Lane graph tables for the cars: successors, path offsets, speeds, conflicts."""
@@ -830,7 +839,7 @@ class TrafficBatch:
             setattr(self, name, storage)
             for k, traffic in enumerate(self.traffics):
                 view = storage[k][own(traffic)]
-                if hasattr(traffic, "batch"):  # adopted: its state so far comes along
+                if hasattr(traffic, name):  # adopted: its state so far comes along
                     view[...] = getattr(traffic, name)
                 setattr(traffic, name, view)
         for k, traffic in enumerate(self.traffics):
