@@ -689,6 +689,7 @@ class Traffic:
         cross = self._edge_is_cross[e]
         self._is_crossing[i] = cross and decided
         self._event_t[i] = KERB_T_M if cross and not decided else self._plen[i]
+        self.batch._crossers = None  # who crosses where: looked up again at the next step
 
     # -- outputs ----------------------------------------------------------------------
     def vehicle_boxes(self) -> np.ndarray:
@@ -755,6 +756,7 @@ def _steps_in(old: np.ndarray, new: np.ndarray, centre: np.ndarray,
 
 _NOWHERE = 1e9 + 1e9j
 """Where the padding cars and pedestrians of a batch stand, far from everything [m]."""
+_LANE_PAIR = np.arange(2)
 _NO_EGO = -_NOWHERE
 """The ego of a town not stepped this time, far from everything, the padding too [m]."""
 
@@ -763,7 +765,8 @@ _VEHICLE_FIELDS: dict[str, tuple[type, float | complex]] = {
     "_lane": (int, 0), "_next": (int, 0), "_next2": (int, 0), "_s": (float, 0.0),
     "_v": (float, 0.0), "_len": (float, 0.0), "_len_next": (float, 0.0),
     "_vmax2": (float, 1.0), "_approach2": (float, 1.0), "_row0": (int, 0),
-    "_row_last": (int, 0), "_stop_s": (float, np.inf), "_event_s": (float, np.inf),
+    # a stop line where it stands holds the padding still
+    "_row_last": (int, 0), "_stop_s": (float, 0.0), "_event_s": (float, np.inf),
     "_row": (int, 0), "_z": (complex, _NOWHERE), "_u": (complex, 1.0),
 }
 _PEDESTRIAN_FIELDS: dict[str, tuple[type, float | complex]] = {
@@ -811,17 +814,16 @@ class TrafficBatch:
         width = self.n_cars = max(t.n_vehicles for t in self.traffics)
         self.n_walkers = max(t.n_pedestrians for t in self.traffics)
         shape = (n_towns, width)
-        self._lane_base = np.full(shape, self._no_lane)
+        # a car's or crosswalk's lane as a row of _path_offsets_t seen as (towns x lanes, cars)
+        self._lane_rows = np.arange(n_towns)[:, None] * (lanes + 1)
+        self._lane_base = np.full(shape, self._no_lane) + self._lane_rows
         self._row_base = np.full(shape, self._nowhere_row)
         self._edge_base = np.zeros((n_towns, self.n_walkers), dtype=int)
-        self._real_car = np.zeros(shape, dtype=bool)
-        self._real_walker = np.zeros((n_towns, self.n_walkers), dtype=bool)
         for k, traffic in enumerate(self.traffics):
             n, name = traffic.n_vehicles, traffic.town.name
-            self._lane_base[k, :n], self._row_base[k, :n] = lane_base[name], row_base[name]
+            self._lane_base[k, :n] = lane_base[name] + self._lane_rows[k]
+            self._row_base[k, :n] = row_base[name]
             self._edge_base[k, :traffic.n_pedestrians] = edge_base[name]
-            self._real_car[k, :n] = True
-            self._real_walker[k, :traffic.n_pedestrians] = True
         fields = [(name, (n_towns, width), dtype, pad, lambda t: np.s_[:t.n_vehicles])
                   for name, (dtype, pad) in _VEHICLE_FIELDS.items()]
         fields += [(name, (n_towns, self.n_walkers), dtype, pad,
@@ -844,37 +846,47 @@ class TrafficBatch:
                 setattr(traffic, name, view)
         for k, traffic in enumerate(self.traffics):
             traffic.batch, traffic.batch_row = self, k
+        self._town_col = np.arange(n_towns)[:, None]
+        # flat views (towns x cars, towns x pedestrians): one-array gathers are the fast ones
+        self._path_offsets_flat = self._path_offsets_t.reshape(n_towns * (lanes + 1), width)
+        self._path_rows_flat = self._path_rows.reshape(n_towns * width,
+                                                       self._path_rows.shape[2])
+        self._car_town = np.repeat(np.arange(n_towns), width)
+        self._flat = {name: getattr(self, name).reshape(-1) for name in (
+            "_s", "_u", "_row_base", "_t", "_pz", "_base", "_dir", "_edge", "_edge_base")}
+        self._crossers: tuple[np.ndarray, ...] | None = None
 
     # -- stepping ---------------------------------------------------------------------
     def step(self, dt: float, rows: list[int], egos: list[Ego]) -> None:
         """Advance the members ``rows`` by ``dt`` [s], each around its ego (``egos``);
         the other members stand still."""
-        ez = np.full(len(self.traffics), _NO_EGO)
-        erot = np.ones(len(self.traffics), dtype=complex)
-        ev = np.zeros(len(self.traffics))
-        for k, ego in zip(rows, egos, strict=True):
+        ego_of = dict(zip(rows, egos, strict=True))
+        for k in ego_of:
             traffic = self.traffics[k]
             if traffic.batch is not self:
                 raise RuntimeError("a Traffic stepped through a batch that no longer holds it")
             if traffic.rng is None:
                 raise RuntimeError("Traffic.step() before reset()")
             traffic.time_s += dt
-            ez[k], erot[k], ev[k] = ego
-        member = np.zeros(len(self.traffics), dtype=bool)
-        member[rows] = True
-        ego_of = dict(zip(rows, egos, strict=True))
+        # every town's ego (centre, rotation, speed), one far away where a town stands
+        state = np.array([ego_of.get(k, (_NO_EGO, 1.0, 0.0))
+                          for k in range(len(self.traffics))], dtype=complex)
+        ez, erot, ev = state[:, 0], state[:, 1], state[:, 2].real
+        member = None  # every town steps; else which do
+        if len(ego_of) < len(self.traffics):
+            member = np.zeros(len(self.traffics), dtype=bool)
+            member[rows] = True
         if self.n_cars:
             self._step_vehicles(dt, member, (ez, erot, ev), ego_of)
         if self.n_walkers:
             self._step_pedestrians(dt, member, (ez, erot), ego_of)
 
     # -- cars -------------------------------------------------------------------------
-    def _step_vehicles(self, dt: float, member: np.ndarray,
+    def _step_vehicles(self, dt: float, member: np.ndarray | None,
                        egos: tuple[np.ndarray, np.ndarray, np.ndarray],
                        ego_of: dict[int, Ego]) -> None:
         """IDM along the lanes, then the events of the cars that passed an event point."""
         s, v = self._s, self._v
-        n_towns = len(self.traffics)
         # what is ahead along each car's path on the lane graph: the other cars of its
         # town and the pedestrians on crosswalks; d[k, j, i] is how far obstacle j is
         # ahead of car i in town k
@@ -884,13 +896,12 @@ class TrafficBatch:
             lanes = np.concatenate((lanes, crossing[0]), axis=1)
             at = np.concatenate((s, crossing[1]), axis=1)
             obstacle_v = np.concatenate((v, np.zeros(crossing[1].shape)), axis=1)
-        d = self._path_offsets_t[np.arange(n_towns)[:, None], lanes] + (
-            at[:, :, None] - s[:, None, :])
+        d = self._path_offsets_flat[lanes] + (at[:, :, None] - s[:, None, :])
         d[d <= 0.0] = np.inf  # behind, or itself
         gaps = np.empty((3, *s.shape))
         gaps[0] = d.min(axis=1) - Traffic.VEHICLE_LENGTH_M
         speeds = np.zeros((3, *s.shape))
-        speeds[0] = np.take_along_axis(obstacle_v, d.argmin(axis=1), axis=1)
+        speeds[0] = obstacle_v[self._town_col, d.argmin(axis=1)]
         self._ego_gaps(egos, gaps[1], speeds[1])
         # the stop line unless the junction ahead gave a slot
         np.subtract(self._stop_s, s, out=gaps[2])
@@ -913,38 +924,53 @@ class TrafficBatch:
         room = gaps.min(axis=0) - SAFETY_GAP_M
         np.minimum(v_new, room * (1.0 / dt), out=v_new)
         np.maximum(v_new, 0.0, out=v_new)
-        moving = self._real_car & member[:, None]  # not the padding, nor towns left out
-        ds = np.where(moving, v_new * dt, 0.0)
-        v[...] = np.where(moving, v_new, v)
+        ds = v_new * dt
+        if member is not None:  # the towns left out stand still
+            ds[~member] = 0.0
+            v_new[~member] = v[~member]
         s += ds
+        v[...] = v_new
         passed = (s >= self._event_s).any(axis=1)
-        for k in np.flatnonzero(member):
+        for k in ego_of:
             traffic = self.traffics[k]
             if traffic.n_vehicles and (passed[k] or traffic.time_s >= traffic._next_timer):
                 traffic._vehicle_events()
         self.update_vehicle_poses()
 
     def _crossing_obstacles(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """Global lanes and s [m] (town, obstacle) where crossing pedestrians block cars,
-        padded with points that no car sees; None if no pedestrian crosses."""
-        town, walker = np.nonzero(self._is_crossing)
-        if not town.size:
+        """Lanes (rows of ``_path_offsets_flat``) and s [m] (town, obstacle) where
+        crossing pedestrians block cars, padded with points that no car sees; None if no
+        pedestrian crosses."""
+        walker, _, cols, lanes, cross_s = self._crossing_table()
+        if not walker.size:
             return None
-        edge = self._edge[town, walker] + self._edge_base[town, walker]
-        occupied = np.abs(self._t[town, walker, None] - CROSS_LANE_T_M) < PEDESTRIAN_CORRIDOR_M
-        # placed so that a car stops as if behind a car there, with room for the
-        # pedestrian's radius and its step aside; a lane not occupied gets a point far
-        # behind every car, which cars ignore
-        shift = Traffic.VEHICLE_LENGTH_M / 2 - Traffic.PEDESTRIAN_RADIUS_M - WALK_OFFSET_M
-        at = np.where(occupied, self._edge_cross_s[edge] + shift, -1e9)
-        counts = np.bincount(town, minlength=len(self.traffics))
-        rank = np.arange(town.size) - (np.cumsum(counts) - counts)[town]
-        cols = 2 * rank[:, None] + np.arange(2)
-        lanes = np.full((len(self.traffics), 2 * counts.max()), self._no_lane)
+        occupied = np.abs(self._flat["_t"][walker, None] - CROSS_LANE_T_M) < (
+            PEDESTRIAN_CORRIDOR_M)
+        # a lane not occupied gets a point far behind every car, which cars ignore
         s = np.full(lanes.shape, -1e9)
-        lanes[town[:, None], cols] = self._edge_cross_lanes[edge]
-        s[town[:, None], cols] = at
+        s.reshape(-1)[cols] = np.where(occupied, cross_s, -1e9)
         return lanes, s
+
+    def _crossing_table(self) -> tuple[np.ndarray, ...]:
+        """The pedestrians allowed onto a crosswalk (flat indices, their towns), where
+        their two lanes go among their town's obstacles (flat indices into ``lanes``),
+        ``lanes`` (town, obstacle) and each one's s on its two lanes [m]; kept until a
+        pedestrian's edge changes (``Traffic._refresh_pedestrian``)."""
+        if self._crossers is None:
+            walker = np.flatnonzero(self._is_crossing)
+            town = walker // max(self.n_walkers, 1)
+            edge = self._flat["_edge"][walker] + self._flat["_edge_base"][walker]
+            # each town's crossing pedestrians one after the other (walker is sorted)
+            rank = np.arange(town.size) - np.searchsorted(town, town)
+            width = 2 * rank.max() + 2 if town.size else 0
+            cols = (town * width + 2 * rank)[:, None] + _LANE_PAIR
+            lanes = np.full((len(self.traffics), width), self._no_lane) + self._lane_rows
+            lanes.reshape(-1)[cols] = self._edge_cross_lanes[edge] + self._lane_rows[town]
+            # placed so that a car stops as if behind a car there, with room for the
+            # pedestrian's radius and its step aside
+            shift = Traffic.VEHICLE_LENGTH_M / 2 - Traffic.PEDESTRIAN_RADIUS_M - WALK_OFFSET_M
+            self._crossers = walker, town, cols, lanes, self._edge_cross_s[edge] + shift
+        return self._crossers
 
     def _ego_gaps(self, egos: tuple[np.ndarray, np.ndarray, np.ndarray], gaps: np.ndarray,
                   speeds: np.ndarray) -> None:
@@ -955,43 +981,45 @@ class TrafficBatch:
         gaps[...] = np.inf
         half = Traffic.VEHICLE_LENGTH_M / 2
         reach = half + EGO_LOOKAHEAD_STEP_M * EGO_LOOKAHEAD_SAMPLES + 3.0
-        town, car = np.nonzero(np.abs(self._z - ez[:, None]) < reach)
-        if not town.size:
+        near = np.flatnonzero(np.abs(self._z - ez[:, None]) < reach)  # towns x cars
+        if not near.size:
             return
+        town = self._car_town[near]
         # the path points from each near car's front bumper on
-        k0 = (self._s[town, car] * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int)
-        rows = self._path_rows[town[:, None], car[:, None], k0[:, None] + self._lookahead_k]
-        rows += self._row_base[town, car][:, None]
+        k0 = (self._flat["_s"][near] * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int)
+        rows = self._path_rows_flat[near[:, None], k0[:, None] + self._lookahead_k]
+        rows += self._flat["_row_base"][near, None]
         local = (self._sample_z[rows] - ez[town, None]) * erot[town, None]
         hit = ((np.abs(local.real) < half + EGO_CLEARANCE_M)
                & (np.abs(local.imag) < Traffic.VEHICLE_WIDTH_M / 2 + EGO_CLEARANCE_M))
         blocked = hit.any(axis=1)
         if blocked.any():
-            on = town[blocked], car[blocked]
+            on, town = near[blocked], town[blocked]
             # the ego may reach back to the point before the first one it blocks
             first = hit[blocked].argmax(axis=1)
-            gaps[on] = np.maximum(first - 1, 0) * EGO_LOOKAHEAD_STEP_M
+            gaps.reshape(-1)[on] = np.maximum(first - 1, 0) * EGO_LOOKAHEAD_STEP_M
             # cos of the heading difference: Re(u_car * exp(-i ego heading))
-            speeds[on] = ev[on[0]] * (self._u[on] * erot[on[0]]).real
+            speeds.reshape(-1)[on] = ev[town] * (self._flat["_u"][on] * erot[town]).real
 
     def update_vehicle_poses(self) -> None:
         """Centres and heading unit vectors of the cars from their lane positions."""
-        self._row[...] = np.minimum(
-            self._row0 + (self._s * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int), self._row_last)
+        np.minimum(self._row0 + (self._s * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int),
+                   self._row_last, out=self._row)
         row = self._row + self._row_base
-        self._z[...] = self._sample_z[row]
-        self._u[...] = self._sample_u[row]
+        np.take(self._sample_z, row, out=self._z)
+        np.take(self._sample_u, row, out=self._u)
 
     # -- pedestrians --------------------------------------------------------------------
-    def _step_pedestrians(self, dt: float, member: np.ndarray,
+    def _step_pedestrians(self, dt: float, member: np.ndarray | None,
                           egos: tuple[np.ndarray, np.ndarray], ego_of: dict[int, Ego]) -> None:
         """Walk on, except into a car box or onto a busy crossing; then the events."""
         t_before = self._t.copy()
-        walking = self._real_walker & member[:, None]
-        t_new = np.where(walking, self._t + self._speed_now * dt, self._t)
+        t_new = self._t + self._speed_now * dt  # the padding's speed is 0
+        if member is not None:  # the towns left out stand still
+            t_new[~member] = t_before[~member]
         hits = self._box_hits(t_new, member, egos)
         self._t[...] = t_new
-        members = [(k, self.traffics[k]) for k in np.flatnonzero(member)]
+        members = [(k, self.traffics[k]) for k in ego_of]
         for k, traffic in members:
             hit = hits.get(k, set())
             if hit or traffic._box_blocked:
@@ -1005,7 +1033,7 @@ class TrafficBatch:
                                            ego_of[k])
         self.update_pedestrian_positions()
 
-    def _box_hits(self, t_new: np.ndarray, member: np.ndarray,
+    def _box_hits(self, t_new: np.ndarray, member: np.ndarray | None,
                   egos: tuple[np.ndarray, np.ndarray]) -> dict[int, set[int]]:
         """For each member town, the pedestrians whose next step would take them into a
         car box's margin or deeper into it: the ego's anywhere, the other cars' on
@@ -1015,32 +1043,37 @@ class TrafficBatch:
         ez, erot = egos
         reach = (Traffic.VEHICLE_LENGTH_M / 2 + Traffic.PEDESTRIAN_RADIUS_M
                  + PEDESTRIAN_BOX_MARGIN_M)
-        pz, base, direction = self._pz, self._base, self._dir
-        found: list[tuple[np.ndarray, np.ndarray]] = []
-        town, walker = np.nonzero(np.abs(pz - ez[:, None]) < reach + 1.0)
-        if town.size:
-            new = base[town, walker] + t_new[town, walker] * direction[town, walker]
-            inside = _steps_in(pz[town, walker], new, ez[town], erot[town])
-            found.append((town[inside], walker[inside]))
-        town, walker = np.nonzero(self._is_crossing & member[:, None])
-        if town.size and self.n_cars:
-            close = np.abs(pz[town, walker, None] - self._z[town]) < reach + 1.0
+        # flat (towns x pedestrians) views
+        pz, base, direction = self._flat["_pz"], self._flat["_base"], self._flat["_dir"]
+        t_new = t_new.reshape(-1)
+        found: list[np.ndarray] = []
+        near = np.flatnonzero(np.abs(self._pz - ez[:, None]) < reach + 1.0)
+        if near.size:
+            town = near // self.n_walkers
+            new = base[near] + t_new[near] * direction[near]
+            found.append(near[_steps_in(pz[near], new, ez[town], erot[town])])
+        walker, town = self._crossing_table()[:2]
+        if member is not None:
+            walker, town = walker[member[town]], town[member[town]]
+        if walker.size and self.n_cars:
+            close = np.abs(pz[walker, None] - self._z[town]) < reach + 1.0
             if close.any():
                 p, car = np.nonzero(close)
-                town, walker = town[p], walker[p]
-                new = base[town, walker] + t_new[town, walker] * direction[town, walker]
-                inside = _steps_in(pz[town, walker], new, self._z[town, car],
+                walker, town = walker[p], town[p]
+                new = base[walker] + t_new[walker] * direction[walker]
+                inside = _steps_in(pz[walker], new, self._z[town, car],
                                    self._u[town, car].conj())
-                found.append((town[inside], walker[inside]))
+                found.append(walker[inside])
         hits: dict[int, set[int]] = {}
-        for town, walker in found:
-            for k, i in zip(town.tolist(), walker.tolist(), strict=True):
-                hits.setdefault(k, set()).add(i)
+        for flat in found:
+            for k, i in zip(*divmod(flat, self.n_walkers), strict=True):
+                hits.setdefault(int(k), set()).add(int(i))
         return hits
 
     def update_pedestrian_positions(self) -> None:
         """The pedestrians' positions from their edges."""
-        self._pz[...] = self._base + self._t * self._dir
+        np.multiply(self._t, self._dir, out=self._pz)
+        self._pz += self._base
 
     # -- outputs ----------------------------------------------------------------------
     def agents(self) -> tuple[np.ndarray, np.ndarray]:
