@@ -440,6 +440,7 @@ class Traffic:
         self._next_recheck = np.inf
         self._box_blocked: set[int] = set()
         self._is_crossing[:] = False
+        self.batch._crossers = None
         self._plen = np.empty(m)
         for i in range(m):  # per-pedestrian copies of edge properties
             self._refresh_pedestrian(i)
@@ -687,9 +688,10 @@ class Traffic:
         self._base[i] = self._edge_start[e] + self._walk_offset[i] * 1j * self._edge_dir[e]
         self._plen[i] = self._edge_len[e]
         cross = self._edge_is_cross[e]
+        if self._is_crossing[i] or (cross and decided):
+            self.batch._crossers = None  # who crosses where: looked up again at next step
         self._is_crossing[i] = cross and decided
         self._event_t[i] = KERB_T_M if cross and not decided else self._plen[i]
-        self.batch._crossers = None  # who crosses where: looked up again at the next step
 
     # -- outputs ----------------------------------------------------------------------
     def vehicle_boxes(self) -> np.ndarray:
@@ -855,6 +857,10 @@ class TrafficBatch:
         self._flat = {name: getattr(self, name).reshape(-1) for name in (
             "_s", "_u", "_row_base", "_t", "_pz", "_base", "_dir", "_edge", "_edge_base")}
         self._crossers: tuple[np.ndarray, ...] | None = None
+        # IDM rows: what is ahead on the lanes, the ego, the stop line
+        self._gaps = np.full((3, n_towns, width), np.inf)
+        self._obstacle_speeds = np.zeros((3, n_towns, width))
+        self._ego_seen = False
 
     # -- stepping ---------------------------------------------------------------------
     def step(self, dt: float, rows: list[int], egos: list[Ego]) -> None:
@@ -898,11 +904,10 @@ class TrafficBatch:
             obstacle_v = np.concatenate((v, np.zeros(crossing[1].shape)), axis=1)
         d = self._path_offsets_flat[lanes] + (at[:, :, None] - s[:, None, :])
         d[d <= 0.0] = np.inf  # behind, or itself
-        gaps = np.empty((3, *s.shape))
-        gaps[0] = d.min(axis=1) - Traffic.VEHICLE_LENGTH_M
-        speeds = np.zeros((3, *s.shape))
+        gaps, speeds = self._gaps, self._obstacle_speeds
+        np.subtract(d.min(axis=1), Traffic.VEHICLE_LENGTH_M, out=gaps[0])
         speeds[0] = obstacle_v[self._town_col, d.argmin(axis=1)]
-        self._ego_gaps(egos, gaps[1], speeds[1])
+        self._ego_gaps(egos)
         # the stop line unless the junction ahead gave a slot
         np.subtract(self._stop_s, s, out=gaps[2])
         # IDM against every obstacle, the most constraining one wins
@@ -972,13 +977,16 @@ class TrafficBatch:
             self._crossers = walker, town, cols, lanes, self._edge_cross_s[edge] + shift
         return self._crossers
 
-    def _ego_gaps(self, egos: tuple[np.ndarray, np.ndarray, np.ndarray], gaps: np.ndarray,
-                  speeds: np.ndarray) -> None:
+    def _ego_gaps(self, egos: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
         """IDM's ego row: the gap [m] from each car's front to its town's ego along the
         car's path and the ego's speed along the car's heading [m/s] (inf and 0 off the
-        path), written into ``gaps`` and ``speeds``."""
+        path)."""
         ez, erot, ev = egos
-        gaps[...] = np.inf
+        gaps, speeds = self._gaps[1], self._obstacle_speeds[1]
+        if self._ego_seen:
+            gaps[...] = np.inf
+            speeds[...] = 0.0
+            self._ego_seen = False
         half = Traffic.VEHICLE_LENGTH_M / 2
         reach = half + EGO_LOOKAHEAD_STEP_M * EGO_LOOKAHEAD_SAMPLES + 3.0
         near = np.flatnonzero(np.abs(self._z - ez[:, None]) < reach)  # towns x cars
@@ -994,6 +1002,7 @@ class TrafficBatch:
                & (np.abs(local.imag) < Traffic.VEHICLE_WIDTH_M / 2 + EGO_CLEARANCE_M))
         blocked = hit.any(axis=1)
         if blocked.any():
+            self._ego_seen = True
             on, town = near[blocked], town[blocked]
             # the ego may reach back to the point before the first one it blocks
             first = hit[blocked].argmax(axis=1)
@@ -1006,8 +1015,9 @@ class TrafficBatch:
         np.minimum(self._row0 + (self._s * (1.0 / SAMPLE_STEP_M) + 0.5).astype(int),
                    self._row_last, out=self._row)
         row = self._row + self._row_base
-        np.take(self._sample_z, row, out=self._z)
-        np.take(self._sample_u, row, out=self._u)
+        # mode="clip" (the rows are in range) writes straight into out, unbuffered
+        np.take(self._sample_z, row, out=self._z, mode="clip")
+        np.take(self._sample_u, row, out=self._u, mode="clip")
 
     # -- pedestrians --------------------------------------------------------------------
     def _step_pedestrians(self, dt: float, member: np.ndarray | None,
