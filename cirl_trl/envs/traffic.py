@@ -4,7 +4,9 @@ Everything lives in flat numpy arrays and a step is a few dozen vectorised opera
 Python loops only run for rare, per-agent events (a car reaching the end of its lane or
 the point where it asks for a junction, a pedestrian reaching a kerb or the end of a
 sidewalk segment). Positions are complex numbers ``x + iy`` internally, so turning a
-point into a car's frame is one multiplication.
+point into a car's frame is one multiplication. The arrays of several towns' traffic are
+rows of one ``TrafficBatch``'s, stepped as one (a scoring batch's 25 towns cost a few
+dozen operations, not 25 times as many); a lone ``Traffic`` is a batch of one.
 
 Cars
     Each car has a lane, a position ``s`` along it [m] and a speed [m/s], and has already
