@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import timeit
 
 import numpy as np
@@ -227,6 +228,22 @@ def test_same_seed_same_states_other_seed_other_states() -> None:
     assert not np.allclose(a[1], c[1])
 
 
+def test_a_copied_traffic_steps_on_as_the_original() -> None:
+    """A Traffic's state lives in its batch's arrays (``TrafficBatch``); a deep copy (as a
+    pickle makes) gets arrays of its own and steps on exactly as the original."""
+    traffic = Traffic(load_town("town1"), 20, 50)
+    ego = np.array(load_town("town1").pose_on_lane(0, 10.0)[0], dtype=float)
+    traffic.reset(np.random.default_rng(3), ego[None])
+    for _ in range(50):
+        traffic.step(DT, ego, 0.0, 0.0)
+    copied = copy.deepcopy(traffic)
+    for _ in range(200):
+        traffic.step(DT, ego, 0.0, 0.0)
+        copied.step(DT, ego, 0.0, 0.0)
+        np.testing.assert_array_equal(copied.vehicle_boxes(), traffic.vehicle_boxes())
+        np.testing.assert_array_equal(copied.pedestrian_dots(), traffic.pedestrian_dots())
+
+
 def test_step_cost() -> None:
     """Prints the cost of a step for CoRL2017's town1 traffic (no assertion on time)."""
     traffic = Traffic(load_town("town1"), 20, 50)
@@ -258,8 +275,7 @@ def _pedestrian_on_a_crosswalk(offset_m: float) -> tuple[Traffic, complex, compl
     traffic._edge[0], traffic._t[0] = edge, traffic._edge_len[edge] / 2
     traffic._walk_offset[0] = offset_m
     traffic._refresh_pedestrian(0, decided=True)
-    traffic._refresh_crossing()
-    traffic._pz = traffic._base + traffic._t * traffic._dir
+    traffic._update_pedestrian_positions()
     return traffic, complex(traffic._pz[0]), complex(traffic._dir[0])
 
 

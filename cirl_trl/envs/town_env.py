@@ -45,7 +45,7 @@ from cirl_trl.envs.raster import SemanticClass, town_raster
 from cirl_trl.envs.tasks import DYNAMIC_TRAFFIC, get_task
 from cirl_trl.envs.town_schema import CAMERA_KINDS, TownSchema
 from cirl_trl.envs.towns import LANE_WIDTH_M, load_town
-from cirl_trl.envs.traffic import Traffic
+from cirl_trl.envs.traffic import Traffic, TrafficBatch, ego_state
 from cirl_trl.envs.weathers import Weather
 from cirl_trl.schema import defaults
 
@@ -272,13 +272,11 @@ class TownEnv(gym.Env):
     def move(self, action: np.ndarray) -> None:
         """The car acts on ``action`` (steer, throttle, brake) for a policy step, and the
         traffic around it moves."""
-        if self.ego is None:
-            raise RuntimeError("call reset() before step()")
-        action = np.asarray(action, dtype=np.float64).reshape(-1)
-        if action.shape != (3,) or not np.all(np.isfinite(action)):
-            raise ValueError(f"action must be 3 finite numbers (steer, throttle, brake), got "
-                             f"{action!r}")
-        action = np.clip(action, self.action_space.low, self.action_space.high)
+        move_towns([self], [action])
+
+    def _act(self, action: np.ndarray) -> None:
+        """The car takes ``action`` (checked and clipped by ``move_towns``) for the policy
+        step that ``move_towns`` drives."""
         steer, throttle, brake = action
         self._action = action
         ego = self.ego
@@ -286,12 +284,6 @@ class TownEnv(gym.Env):
         accel = throttle_accel_ms2(throttle, ego.speed) - brake * MAX_BRAKE_MS2 - (
             resistance_ms2(ego.speed))
         ego.act({"steering": steer * MAX_STEER_RAD, "acceleration": accel})
-        for _ in range(self.substeps):
-            ego.step(self.dt)
-            self.traffic.step(self.dt, ego.position, ego.heading, ego.speed)
-        self.frame += 1
-        self.time_s = self.frame / self.config["policy_frequency"]  # no drift from summing
-        self._agents = self.traffic.vehicle_boxes(), self.traffic.pedestrian_dots()
 
     def settle(self, m: Measurements) -> tuple[float, bool, bool]:
         """The end of a step from what the car overlaps where it moved (``m``): the reward,
@@ -397,6 +389,47 @@ class TownEnv(gym.Env):
         return render_frame(self)
 
 
+def move_towns(towns: Sequence[TownEnv], actions: Sequence[np.ndarray] | np.ndarray) -> None:
+    """``TownEnv.move`` of each of ``towns`` with its action (one row of ``actions``, each
+    checked and clipped to the action space together): the traffic of towns in one
+    ``TrafficBatch`` (a ``TownBatchEnv``'s) moves in one batched step per simulation step,
+    as it would town by town."""
+    if not towns:
+        return
+    for town in towns:
+        if town.ego is None:
+            raise RuntimeError("call reset() before step()")
+    given = actions
+    actions = np.asarray(actions, dtype=np.float64).reshape(len(towns), -1)
+    if actions.shape[1] != 3 or not np.all(np.isfinite(actions)):
+        shown = given[0] if len(towns) == 1 else given
+        raise ValueError(f"action must be 3 finite numbers (steer, throttle, brake), got "
+                         f"{shown!r}")
+    space = towns[0].action_space  # every town's: the same bounds
+    for town, action in zip(towns, np.clip(actions, space.low, space.high), strict=True):
+        town._act(action)
+    for substep in range(max(town.substeps for town in towns)):
+        groups: dict[tuple[TrafficBatch, float], list[TownEnv]] = {}
+        for town in towns:
+            if substep < town.substeps:
+                town.ego.step(town.dt)
+                groups.setdefault((town.traffic.batch, town.dt), []).append(town)
+        for (batch, dt), members in groups.items():
+            batch.step(dt, [town.traffic.batch_row for town in members],
+                       [ego_state(town.ego.position, town.ego.heading, town.ego.speed)
+                        for town in members])
+    agents: dict[TrafficBatch, tuple[np.ndarray, np.ndarray]] = {}
+    for town in towns:
+        town.frame += 1
+        town.time_s = town.frame / town.config["policy_frequency"]  # no drift from summing
+        traffic = town.traffic
+        if traffic.batch not in agents:
+            agents[traffic.batch] = traffic.batch.agents()
+        boxes, dots = agents[traffic.batch]
+        town._agents = (boxes[traffic.batch_row, :traffic.n_vehicles],
+                        dots[traffic.batch_row, :traffic.n_pedestrians])
+
+
 def measure_towns(towns: Sequence[TownEnv]) -> list[Measurements]:
     """What the car of each of ``towns`` overlaps where it moved this step (``move``): the
     footprint's lane overlaps under it and what it hits, every test over all the towns at
@@ -486,11 +519,17 @@ def observe_towns(towns: Sequence[TownEnv]) -> list[dict]:
     images, labels = [None] * len(towns), [None] * len(towns)
     for members in groups.values():
         first = towns[members[0]]
-        weathered = first.weather.apply_batch(_render(towns, members, False),
-                                              np.array([towns[k].frame for k in members]))
-        views = _render(towns, members, True) if first.config["labels"] else [None] * len(members)
-        for k, image, view in zip(members, weathered, views, strict=True):
-            images[k], labels[k] = image, view
+        frames = np.array([towns[k].frame for k in members])
+        if isinstance(first.camera, Camera):
+            # its colours are those of its labels: one render serves both
+            views = _render(towns, members, True)
+            weathered = first.weather.colour_labels(views, frames)
+        else:
+            weathered = first.weather.apply_batch(_render(towns, members, False), frames)
+            views = _render(towns, members, True) if first.config["labels"] else None
+        for i, k in enumerate(members):
+            images[k] = weathered[i]
+            labels[k] = views[i] if first.config["labels"] else None
     observations = []
     for k, town in enumerate(towns):
         obs = {"image": images[k], "speed": np.array([town.ego.speed * 3.6], dtype=np.float32),
