@@ -24,7 +24,7 @@ from cirl_trl.evaluation import autopilot_policy, run_episodes
 from cirl_trl.evaluation.infractions import INFRACTION_KINDS
 from cirl_trl.evaluation.videos import (
     MAX_FRAME_EVERY,
-    record_episode,
+    record_batch,
     record_episodes,
     video_episodes,
 )
@@ -239,7 +239,7 @@ def test_results_scored_before_route_completion_render_with_those_cells_blank():
 def test_an_episode_video_shows_the_camera_and_the_overview(tmp_path):
     [(condition, episode)] = video_episodes(["new_town"], ["straight"], 1)
     assert condition == "new_town" and episode["town"] == "town2"
-    out = record_episode(autopilot_policy(), {}, episode, tmp_path / "ep.gif", expert=True,
+    [out] = record_batch(autopilot_policy(), {}, [(episode, tmp_path / "ep.gif")], expert=True,
                          frame_every=10)
     gif = Image.open(out["video"])
     assert out["success"] and gif.n_frames == out["steps"] // 10 + 2
@@ -255,13 +255,14 @@ def test_a_gif_frame_longer_than_the_format_allows_is_refused_before_writing(tmp
     [(_, episode)] = video_episodes(["training"], ["straight"], 1)
     with pytest.raises(ValueError, match=rf"frame_every={MAX_FRAME_EVERY + 1} must be in "
                                          rf"\[1, {MAX_FRAME_EVERY}\]"):
-        record_episode(autopilot_policy(), {}, episode, tmp_path / "never.gif", expert=True,
-                       frame_every=MAX_FRAME_EVERY + 1)
+        record_batch(autopilot_policy(), {}, [(episode, tmp_path / "never.gif")], expert=True,
+                     frame_every=MAX_FRAME_EVERY + 1)
     assert not (tmp_path / "never.gif").exists()
 
 
 def test_videos_recorded_over_two_workers_match_one_process(tmp_path):
-    chosen = video_episodes(["training", "new_town"], ["straight", "one_turn"], 1)
+    """Two batches of one town against one batch of two: the same frames."""
+    chosen = video_episodes(["training", "new_town"], ["navigation_dynamic"], 1)
     jobs = [(episode, tmp_path / f"{i}.gif") for i, (_, episode) in enumerate(chosen)]
     apart = record_episodes(autopilot_policy(), {}, jobs, expert=True, frame_every=20, workers=2)
     gifs = [Path(job[1]).read_bytes() for job in jobs]

@@ -15,7 +15,7 @@ import logging
 import math
 import multiprocessing
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
 from pathlib import Path
@@ -85,7 +85,7 @@ def _drive_batch(episodes: Sequence[Mapping[str, Any]], seed: int) -> list[dict[
                            _WORKER["expert"])
     env.set_seed(seed)
     try:
-        return _drive(env, _WORKER["policy"])
+        return drive_episodes(env, _WORKER["policy"])
     finally:
         env.close()
 
@@ -230,7 +230,12 @@ def episode_steps(reset: TensorDictBase) -> int:
     return math.ceil(reset.get("time_left_s").max().item() * POLICY_HZ) + 1
 
 
-def _drive(env: EnvBase, policy: TensorDictModuleBase) -> list[dict[str, Any]]:
+def drive_episodes(env: EnvBase, policy: TensorDictModuleBase,
+                   on_step: Callable[[int, torch.Tensor], None] | None = None
+                   ) -> list[dict[str, Any]]:
+    """Drive every town of ``env`` (just built and seeded) to the end of its episode; the
+    result of each (``_outcome``). ``on_step(step, moved)``, after the reset (step 0) and
+    each step: which towns it moved (the others' episodes have ended)."""
     td = env.reset()
     shape = td.batch_size
     max_steps = episode_steps(td)
@@ -238,6 +243,8 @@ def _drive(env: EnvBase, policy: TensorDictModuleBase) -> list[dict[str, Any]]:
     finished = torch.zeros(shape, dtype=torch.bool)
     steps = torch.zeros(shape, dtype=torch.int64)
     success = torch.zeros(shape, dtype=torch.bool)
+    if on_step is not None:
+        on_step(0, ~finished)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(max_steps):
             running = ~finished
@@ -245,6 +252,8 @@ def _drive(env: EnvBase, policy: TensorDictModuleBase) -> list[dict[str, Any]]:
             nxt = td.get("next")
             frames.append(nxt.select(*MEASURED))
             steps += running
+            if on_step is not None:
+                on_step(len(frames) - 1, running)
             done = nxt.get("done").reshape(shape)
             success |= nxt.get("success") & running & done
             finished |= done

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -11,12 +12,11 @@ from typing import Any
 import torch
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import Transform
-from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from cirl_trl.envs.conditions import ALL_CONDITIONS
 from cirl_trl.envs.overview import GIF_MAX_FRAME_S, render_frame, write_gif
 from cirl_trl.envs.town_env import POLICY_HZ
-from cirl_trl.evaluation.episodes import episode_steps, make_episode_env
+from cirl_trl.evaluation.episodes import drive_episodes, make_episode_env
 
 MAX_FRAME_EVERY = int(GIF_MAX_FRAME_S * POLICY_HZ)
 """The most steps one video frame can stand for: a GIF frame lasts at most 655.35 s."""
@@ -38,37 +38,37 @@ def video_episodes(conditions: Sequence[str], tasks: Sequence[str], per_conditio
     return chosen
 
 
-def record_episode(policy: TensorDictModuleBase, config: Mapping[str, Any],
-                   episode: Mapping[str, Any], path: str | Path,
-                   transforms: Sequence[Transform] = (), expert: bool = False, seed: int = 0,
-                   frame_every: int = 2) -> dict[str, Any]:
-    """Drive ``episode`` once in this process and write it as a GIF at ``path``.
-
-    Returns the episode's ``success``, ``steps`` and the video's path.
-    """
+def record_batch(policy: TensorDictModuleBase, config: Mapping[str, Any],
+                 jobs: Sequence[tuple[Mapping[str, Any], str | Path]],
+                 transforms: Sequence[Transform] = (), expert: bool = False, seed: int = 0,
+                 frame_every: int = 2) -> list[dict[str, Any]]:
+    """Drive the episodes of ``jobs`` (``(episode, path)`` each) together in this process,
+    one town each, the ``k``-th seeded ``seed + k`` as the suite seeds a batch, and write
+    each as a GIF at its path. Returns each one's ``success``, ``steps`` and video path."""
     if not 1 <= frame_every <= MAX_FRAME_EVERY:
         raise ValueError(f"frame_every={frame_every} must be in [1, {MAX_FRAME_EVERY}] (a GIF "
                          f"frame lasts at most {GIF_MAX_FRAME_S} s)")
-    env = make_episode_env(config, [episode], transforms, expert)
-    town = (env.base_env if hasattr(env, "base_env") else env).towns[0]
+    env = make_episode_env(config, [episode for episode, _ in jobs], transforms, expert)
+    towns = (env.base_env if hasattr(env, "base_env") else env).towns
     env.set_seed(seed)
-    td = env.reset()
-    frames = [render_frame(town)]
-    max_steps = episode_steps(td)
-    success, steps = False, 0
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        for steps in range(1, max_steps + 1):
-            td = env.step(policy(td))
-            if steps % frame_every == 0:
-                frames.append(render_frame(town))
-            if td.get(("next", "done")).all():
-                success = bool(td.get(("next", "success")).all())
-                break
-            td = step_mdp(td)
-    env.close()
-    frames.append(render_frame(town))
-    write_gif(frames, path, fps=POLICY_HZ / frame_every)  # played at driving speed
-    return {"success": success, "steps": steps, "video": str(path)}
+    frames: list[list[Any]] = [[] for _ in towns]
+
+    def record(step: int, moved: torch.Tensor) -> None:
+        if step % frame_every == 0:
+            for k in moved.nonzero().flatten().tolist():
+                frames[k].append(render_frame(towns[k]))
+
+    try:
+        outcomes = drive_episodes(env, policy, on_step=record)
+    finally:
+        env.close()
+    recorded = []
+    for (_, path), town, shown, outcome in zip(jobs, towns, frames, outcomes, strict=True):
+        shown.append(render_frame(town))  # its last moment: an ended town stands still
+        write_gif(shown, path, fps=POLICY_HZ / frame_every)  # played at driving speed
+        recorded.append({"success": outcome["success"], "steps": outcome["steps"],
+                         "video": str(path)})
+    return recorded
 
 
 def _one_thread() -> None:
@@ -79,17 +79,24 @@ def record_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
                     jobs: Sequence[tuple[Mapping[str, Any], str | Path]],
                     transforms: Sequence[Transform] = (), expert: bool = False, seed: int = 0,
                     frame_every: int = 2, workers: int = 2) -> list[dict[str, Any]]:
-    """``record_episode`` for each ``(episode, path)`` of ``jobs``, over ``workers``
-    processes (one episode each at a time: a video drives a single town); results in order."""
+    """``record_batch`` of ``jobs`` split over ``workers`` processes, episode ``i`` seeded
+    ``seed + i`` whatever the split (so the videos do not depend on ``workers``); results
+    in order."""
     if workers < 1:
         raise ValueError(f"workers={workers} must be >= 1")
-    args = [(policy, config, episode, path, transforms, expert, seed, frame_every)
-            for episode, path in jobs]
-    if workers == 1 or len(jobs) <= 1:
-        return [record_episode(*a) for a in args]
-    with ProcessPoolExecutor(min(workers, len(jobs)), multiprocessing.get_context("spawn"),
+    size = max(1, math.ceil(len(jobs) / workers))
+    batches = [(list(jobs[start:start + size]), seed + start)
+               for start in range(0, len(jobs), size)]
+    if len(batches) <= 1:
+        return [r for batch, first in batches
+                for r in record_batch(policy, config, batch, transforms, expert, first,
+                                      frame_every)]
+    with ProcessPoolExecutor(len(batches), multiprocessing.get_context("spawn"),
                              _one_thread) as pool:
-        return list(pool.map(record_episode, *zip(*args, strict=True)))
+        done = pool.map(record_batch, *zip(*[
+            (policy, config, batch, transforms, expert, first, frame_every)
+            for batch, first in batches], strict=True))
+        return [r for recorded in done for r in recorded]
 
 
-__all__ = ["record_episode", "record_episodes", "video_episodes"]
+__all__ = ["record_batch", "record_episodes", "video_episodes"]
