@@ -161,8 +161,8 @@ def tiny_pipeline(tmp_path_factory) -> tuple[Path, list[str], subprocess.Complet
     tmp_path = tmp_path_factory.mktemp("pipeline")
     overrides = [
         "preset=quick",
-        _listed("preset.collect_demos", "data.frames=400", "collection.envs_per_worker=2",
-                "tasks=[navigation]"),
+        _listed("preset.collect_demos", "data.frames=400", "collection.workers=1",
+                "collection.envs_per_worker=4", "tasks=[navigation]"),
         _listed("preset.train_il", "il.steps=6", "il.batch_size=8", "il.eval_every_steps=3"),
         _listed("preset.train_rl", "rl.total_frames=120", "rl.warmup_frames=40",
                 "rl.critic_warmup_frames=80", "rl.workers=1", "rl.envs_per_worker=2",
