@@ -45,11 +45,13 @@ def make_collector(collector_cfg: Mapping[str, Any], make_env: Callable[[int], E
     """
     backend = collector_cfg.get("backend", "local")
     if backend == "local":
-        collector = Collector(env(), policy, policy_device=device, env_device="cpu",
-                              storing_device="cpu", frames_per_batch=frames_per_batch,
-                              total_frames=total_frames)
-        collector.set_seed(seed)
-        return collector
+        # seeded before the collector's first reset, so the first episodes are seeded too
+        # (seeded after it, they were not, and no two runs of one seed drove alike)
+        built = env()
+        built.set_seed(seed)
+        return Collector(built, policy, policy_device=device, env_device="cpu",
+                         storing_device="cpu", frames_per_batch=frames_per_batch,
+                         total_frames=total_frames)
     if backend != "ray":
         raise ConfigError(f"collector.backend={backend!r}: must be one of {', '.join(BACKENDS)}")
     try:
