@@ -57,6 +57,16 @@ def _logged(run_dir: Path, name: str) -> list[tuple[int, float]]:
                                             path.read_text().splitlines())]
 
 
+def test_two_runs_of_one_seed_drive_alike(tmp_path):
+    """The collector's towns are seeded before its first reset: the first batch too."""
+    rewards = []
+    for run in ("a", "b"):
+        cfg = _cfg(*TINY_TOWN, "a2c.total_frames=128", "a2c.eval.every_frames=128")
+        train_a2c(cfg, tmp_path / run, progress=False)
+        rewards.append(_logged(tmp_path / run, "reward"))
+    assert len(rewards[0]) == 2 and rewards[0] == rewards[1]
+
+
 @pytest.mark.slow
 def test_a2c_learns_to_drive_for_the_speed_reward(tmp_path):
     """With CIRL's speed term as the only reward, A2C must drive faster than the same run
