@@ -23,6 +23,7 @@ from typing import Any
 from cirl_trl.benchmark.report import write_report
 from cirl_trl.benchmark.tables import Results, ablation_tables, results_markdown
 from cirl_trl.config import ABLATIONS
+from cirl_trl.envs.town_schema import ForwardCameraSchema
 from cirl_trl.files import atomic_write_text
 from cirl_trl.reinforcement.curves import plot_learning_curves
 
@@ -119,10 +120,12 @@ def run_stages(stages: Sequence[Stage], run_dir: Path, recipes_dir: str | Path, 
     return records
 
 
-FORWARD_ENV = ("env.base_env.config.camera.kind=forward", "env.transforms.crop.height=88",
-               "env.transforms.crop.width=200")
-"""Every stage's env on the forward camera: its whole 88 x 200 frame is the crop."""
-FORWARD_ACTOR = ("model.image_shape=[3,88,200]",)
+_FORWARD = ForwardCameraSchema()
+FORWARD_ENV = ("env.base_env.config.camera.kind=forward",
+               f"env.transforms.crop.height={_FORWARD.height_px}",
+               f"env.transforms.crop.width={_FORWARD.width_px}")
+"""Every stage's env on the forward camera: its whole frame (88 x 200) is the crop."""
+FORWARD_ACTOR = (f"model.image_shape=[3,{_FORWARD.height_px},{_FORWARD.width_px}]",)
 """The actor stages' network takes that crop."""
 
 

@@ -67,7 +67,7 @@ def _car_meets_the_ego_at_a_junction() -> tuple[TownEnv, Autopilot]:
     traffic._refresh_car(0)
     traffic._ask_if_first(lane)
     traffic._grant_slots()
-    traffic._update_vehicle_poses()
+    traffic.batch.update_vehicle_poses()
     assert traffic._held[0] == connector, "the car must hold the slot of its turn"
     return env, autopilot
 

@@ -275,7 +275,7 @@ def _pedestrian_on_a_crosswalk(offset_m: float) -> tuple[Traffic, complex, compl
     traffic._edge[0], traffic._t[0] = edge, traffic._edge_len[edge] / 2
     traffic._walk_offset[0] = offset_m
     traffic._refresh_pedestrian(0, decided=True)
-    traffic._update_pedestrian_positions()
+    traffic.batch.update_pedestrian_positions()
     return traffic, complex(traffic._pz[0]), complex(traffic._dir[0])
 
 

@@ -413,7 +413,7 @@ class Traffic:
         self._grant_slots()
         for i in range(n):  # the cars that asked need no request point any more
             self._refresh_car_slot(i)
-        self._update_vehicle_poses()
+        self.batch.update_vehicle_poses()
 
     def _spawn_pedestrians(self, rng: np.random.Generator, clear: np.ndarray,
                            radius: float) -> None:
@@ -442,11 +442,11 @@ class Traffic:
         self._next_recheck = np.inf
         self._box_blocked: set[int] = set()
         self._is_crossing[:] = False
-        self.batch._crossers = None
+        self.batch.forget_crossings()
         self._plen = np.empty(m)
         for i in range(m):  # per-pedestrian copies of edge properties
             self._refresh_pedestrian(i)
-        self._update_pedestrian_positions()
+        self.batch.update_pedestrian_positions()
 
     # -- stepping ---------------------------------------------------------------------
     def step(self, dt: float, ego_position: np.ndarray, ego_heading: float,
@@ -461,13 +461,6 @@ class Traffic:
         """
         self.batch.step(dt, [self.batch_row], [ego_state(ego_position, ego_heading,
                                                           ego_speed_ms)])
-
-    def _update_vehicle_poses(self) -> None:
-        """Centres and heading unit vectors of the cars from their lane positions."""
-        self.batch.update_vehicle_poses()
-
-    def _update_pedestrian_positions(self) -> None:
-        self.batch.update_pedestrian_positions()
 
     # -- car events (rare) --------------------------------------------------------------
     def _vehicle_events(self) -> None:
@@ -691,7 +684,7 @@ class Traffic:
         self._plen[i] = self._edge_len[e]
         cross = self._edge_is_cross[e]
         if self._is_crossing[i] or (cross and decided):
-            self.batch._crossers = None  # who crosses where: looked up again at next step
+            self.batch.forget_crossings()
         self._is_crossing[i] = cross and decided
         self._event_t[i] = KERB_T_M if cross and not decided else self._plen[i]
 
@@ -957,6 +950,11 @@ class TrafficBatch:
         s = np.full(lanes.shape, -1e9)
         s.reshape(-1)[cols] = np.where(occupied, cross_s, -1e9)
         return lanes, s
+
+    def forget_crossings(self) -> None:
+        """A pedestrian stepped onto or off a crosswalk: who crosses where is looked up
+        again at the next step (``_crossing_table``)."""
+        self._crossers = None
 
     def _crossing_table(self) -> tuple[np.ndarray, ...]:
         """The pedestrians allowed onto a crosswalk (flat indices, their towns), where

@@ -84,13 +84,13 @@ def record_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
     in order."""
     if workers < 1:
         raise ValueError(f"workers={workers} must be >= 1")
-    size = max(1, math.ceil(len(jobs) / workers))
+    if not jobs:
+        return []
+    size = math.ceil(len(jobs) / workers)
     batches = [(list(jobs[start:start + size]), seed + start)
                for start in range(0, len(jobs), size)]
-    if len(batches) <= 1:
-        return [r for batch, first in batches
-                for r in record_batch(policy, config, batch, transforms, expert, first,
-                                      frame_every)]
+    if len(batches) == 1:
+        return record_batch(policy, config, jobs, transforms, expert, seed, frame_every)
     with ProcessPoolExecutor(len(batches), multiprocessing.get_context("spawn"),
                              _one_thread) as pool:
         done = pool.map(record_batch, *zip(*[
