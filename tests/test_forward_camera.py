@@ -9,12 +9,11 @@ from omegaconf import OmegaConf
 
 from cirl_trl.config import _check_town
 from cirl_trl.envs.forward_camera import (
-    _FACADE_COLOURS,
-    _KIND_COLOURS,
     BUILDING_HEIGHT_M,
     CAMERA_AHEAD_M,
-    FLOOR_M,
     ForwardCamera,
+    facade_colours,
+    kind_colours,
 )
 from cirl_trl.envs.raster import CLASS_COLOURS, PX_PER_M, SemanticClass
 from cirl_trl.envs.town_env import TownEnv
@@ -93,19 +92,23 @@ def test_a_building_beside_the_road_shows_facade_pixels_standing_on_the_ground()
     env = _straight()
     image, labels = _render(env, semantic=False), _render(env)
     packed = np.concatenate([image, np.zeros_like(image[..., :1])], -1).view(np.uint32)[..., 0]
-    facade = np.isin(packed, _FACADE_COLOURS)
+    facade_rgb = facade_colours(env.raster.look)
+    facade = np.isin(packed, facade_rgb)
     horizon = _horizon_row(env)
     for side in (slice(0, 20), slice(180, 200)):  # both sides of a town street
         wall = facade[:, side]
         assert wall[:horizon].mean() > 0.5  # above the horizon: the facade, not the sky
         assert wall[horizon:].any()  # and down to the ground in front of it
         assert (labels[:, side][wall] == SemanticClass.BUILDING).all()
-    assert (np.isin(packed, _FACADE_COLOURS[2:])).any()  # windows
+    assert (np.isin(packed, facade_rgb[2:])).any()  # windows
 
 
-def test_labels_and_image_agree_pixel_for_pixel_while_driving_in_traffic():
-    env = TownEnv({"task": "navigation_dynamic", "pose_index": 2, "camera": FORWARD,
-                   "terminate_on_collision": False})
+@pytest.mark.parametrize("town", ["town1", "town2"])
+def test_labels_and_image_agree_pixel_for_pixel_while_driving_in_traffic(town: str):
+    """Each ground class shows its own colours in the town's look (its texture variants'
+    too), agents theirs, props a pole's, trunk's or the town's crown colour."""
+    env = TownEnv({"town": town, "task": "navigation_dynamic", "pose_index": 2,
+                   "camera": FORWARD, "terminate_on_collision": False})
     env.reset(seed=0)
     other = ForwardCamera(**env.config["camera"]["forward"])  # no shared geometry
     seen: set[int] = set()
@@ -114,13 +117,16 @@ def test_labels_and_image_agree_pixel_for_pixel_while_driving_in_traffic():
         args = (env.raster, env.ego.position, env.ego.heading, *env._agents)
         image, labels = env.camera.render(*args), other.render(*args, semantic=True)
         seen |= set(np.unique(labels).tolist())
-        for cls in (*ROAD, SemanticClass.SIDEWALK, SemanticClass.VERGE,
-                    SemanticClass.VEHICLE, SemanticClass.PEDESTRIAN):
-            assert (image[labels == cls] == CLASS_COLOURS[cls]).all()
         packed = np.concatenate([image, np.zeros_like(image[..., :1])], -1).view(
             np.uint32)[..., 0]
+        look = env.raster.look
+        palette = np.concatenate([look.palette, np.zeros_like(look.palette[:, :1])],
+                                 -1).view(np.uint32)[:, 0]
+        for cls in (*ROAD, SemanticClass.SIDEWALK, SemanticClass.VERGE,
+                    SemanticClass.VEHICLE, SemanticClass.PEDESTRIAN):
+            assert np.isin(packed[labels == cls], palette[look.code_class == cls]).all()
         prop = labels == SemanticClass.PROP
-        assert np.isin(packed[prop], _KIND_COLOURS[2:]).all()  # poles, trunks, crowns
+        assert np.isin(packed[prop], kind_colours(look)[2:]).all()  # poles, trunks, crowns
     assert {SemanticClass.ROAD, SemanticClass.SIDEWALK, SemanticClass.BUILDING,
             SemanticClass.PROP} <= seen
 
@@ -175,9 +181,12 @@ def test_the_config_check_names_a_bad_forward_setting(key, value, message):
     assert message in str(err.value)
 
 
-def test_the_wall_runs_are_the_pixels_whose_ray_is_between_the_ground_and_the_roof():
-    """The sorted-runs wall lookup against its per-pixel definition, facade colours too."""
-    env = TownEnv({"task": "navigation_dynamic", "pose_index": 2, "camera": FORWARD})
+@pytest.mark.parametrize("town", ["town1", "town2"])
+def test_the_wall_runs_are_the_pixels_whose_ray_is_between_the_ground_and_the_roof(town: str):
+    """The sorted-runs wall lookup against its per-pixel definition, facade colours too:
+    windows only in the town's window rows (its storeys and shop fronts)."""
+    env = TownEnv({"town": town, "task": "navigation_dynamic", "pose_index": 2,
+                   "camera": FORWARD})
     env.reset(seed=0)
     cam = env.camera
     cam.render(env.raster, env.ego.position, env.ego.heading, NO_BOXES, NO_DOTS)
@@ -199,10 +208,12 @@ def test_the_wall_runs_are_the_pixels_whose_ray_is_between_the_ground_and_the_ro
     height = cam.mount_height_m + cam._rise * wall_m[ray]
     expected = hit[ray] & (height >= 0) & (height <= BUILDING_HEIGHT_M)
     assert expected.sum() > 1000 and np.array_equal(np.sort(wall), np.flatnonzero(expected))
-    storey = height[wall] % FLOOR_M
-    in_window_row = (storey > 1.0) & (storey < 2.2)
-    assert not (colour[~in_window_row] == _FACADE_COLOURS[2]).any()
-    assert (colour[in_window_row] == _FACADE_COLOURS[2]).mean() > 0.2  # window bays
+    rows = env.raster.look.facade.window_rows(BUILDING_HEIGHT_M)
+    in_window_row = ((height[wall, None] > rows[:, 0]) & (height[wall, None] < rows[:, 1])
+                     ).any(axis=1)
+    window = facade_colours(env.raster.look)[2]
+    assert not (colour[~in_window_row] == window).any()
+    assert (colour[in_window_row] == window).mean() > 0.2  # window bays
 
 
 def test_each_ground_pixel_is_the_pixel_that_sees_its_ground_point():

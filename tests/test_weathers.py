@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from cirl_trl.envs.raster import CLASS_COLOURS
+from cirl_trl.envs.looks import LOOKS, town_look
 from cirl_trl.envs.weathers import (
     NUM_RAIN_FRAMES,
     TEST_WEATHERS,
@@ -197,12 +197,15 @@ def test_image_of_the_wrong_shape_or_dtype_is_rejected(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", ALL_NAMES)
-def test_colouring_labels_weathers_their_class_colours(name: str) -> None:
-    """``colour_labels`` (the top-down camera's one-gather path) gives exactly what
-    ``apply_batch`` gives the image in the classes' colours, in every frame."""
+def test_colouring_codes_weathers_their_palette_colours(name: str) -> None:
+    """``colour_codes`` (the top-down camera's one-gather path) gives exactly what
+    ``apply_batch`` gives the image in the codes' palette colours, in every frame, for each
+    town's palette (of different lengths) through the same weather."""
     weather = Weather.from_name(name, SHAPE)
-    labels = np.random.default_rng(0).integers(0, len(CLASS_COLOURS), (NUM_RAIN_FRAMES + 3,
-                                                                       *SHAPE), dtype=np.uint8)
-    frames = np.arange(len(labels)) * 5
-    assert np.array_equal(weather.colour_labels(labels, frames),
-                          weather.apply_batch(CLASS_COLOURS[labels], frames))
+    for town in LOOKS:
+        palette = town_look(town).palette
+        codes = np.random.default_rng(0).integers(0, len(palette), (NUM_RAIN_FRAMES + 3,
+                                                                    *SHAPE), dtype=np.uint8)
+        frames = np.arange(len(codes)) * 5
+        assert np.array_equal(weather.colour_codes(codes, frames, palette),
+                              weather.apply_batch(palette[codes], frames))

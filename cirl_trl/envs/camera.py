@@ -14,8 +14,11 @@ import numpy as np
 
 from cirl_trl.envs.raster import CLASS_COLOURS, SemanticClass, TownRaster
 
-_LABELS = {k: k for k in SemanticClass}
+_LABELS = {k: k for k in SemanticClass}  # an agent's appearance code is its class, too
 _COLOURS = {k: CLASS_COLOURS[k] for k in SemanticClass}
+LAYERS = ("colours", "labels", "codes")
+"""What ``Camera.render_batch`` renders: RGB colours, ``SemanticClass`` labels or the
+raster's appearance codes (``looks``)."""
 MIN_CAMERA_PX = 16
 MAX_CAMERA_PX = 512
 
@@ -83,25 +86,29 @@ class Camera:
         pedestrians (m, 3): x, y, radius, all in metres and radians.
         """
         return self.render_batch(raster, position[None], np.array([heading]), [boxes], [dots],
-                                 semantic)[0]
+                                 "labels" if semantic else "colours")[0]
 
     def render_batch(self, raster: TownRaster, positions: np.ndarray, headings: np.ndarray,
                      boxes: Sequence[np.ndarray], dots: Sequence[np.ndarray],
-                     semantic: bool = False) -> np.ndarray:
+                     layer: str = "colours") -> np.ndarray:
         """The views from ``k`` poses in one town (``positions`` (k, 2), ``headings`` (k,),
         each pose's vehicles and pedestrians as for ``render``), stacked: (k, H, W, 3)
-        colours or (k, H, W) labels. One gather and one stamp serve every pose, so a
-        scoring batch's towns cost about as much as one town's numpy calls."""
+        colours, or (k, H, W) labels or appearance codes (``layer``, one of ``LAYERS``).
+        One gather and one stamp serve every pose, so a scoring batch's towns cost about as
+        much as one town's numpy calls."""
+        if layer not in LAYERS:
+            raise ValueError(f"camera layer={layer!r}; valid: {', '.join(LAYERS)}")
         index = raster.flat_index(*to_world(positions.T[:, :, None], headings[:, None],
                                             self._ahead, self._right))
         k = len(positions)
-        if semantic:
-            pixels = raster.classes.ravel().take(index, mode="clip").reshape(k, *self.shape)
-            paint = _LABELS
-        else:
+        if layer == "colours":
             pixels = packed_to_rgb(raster.packed_colours.take(index, mode="clip"),
                                    (k, *self.shape))
             paint = _COLOURS
+        else:
+            source = raster.classes if layer == "labels" else raster.codes
+            pixels = source.ravel().take(index, mode="clip").reshape(k, *self.shape)
+            paint = _LABELS
         self._stamp(pixels, positions, headings, boxes, dots, paint)
         pixels[:, self._ego_mask] = paint[SemanticClass.EGO]  # the car always sees itself
         return pixels

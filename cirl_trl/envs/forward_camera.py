@@ -9,7 +9,8 @@ depends only on the camera precomputed once:
 - building facades: a 2.5D caster. A fan of horizontal rays, one per column, is marched
   through the raster to the first building cell; each pixel reads the fan ray nearest its
   own bearing (a pitched camera's columns are not vertical in the world) and is wall where
-  its own ray is between the ground and the roof (``BUILDING_HEIGHT_M``) there. The pixels
+  its own ray is between the ground and the roof (``BUILDING_HEIGHT_M``) there, in the
+  town's facade (``looks.Facade``: its colours, storeys and window bays). The pixels
   are sorted once by (fan ray, rise), so a ray's wall and window pixels are runs of that
   order, found by one sorted search of the rises at the band edges;
 - vehicles, pedestrians, poles and trees as upright boxes: each pixel in a box's image
@@ -33,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from cirl_trl.envs.camera import check_resolution, packed_to_rgb
+from cirl_trl.envs.looks import TownLook
 from cirl_trl.envs.raster import (
     CLASS_COLOURS,
     POLE_RADIUS_M,
@@ -51,10 +53,6 @@ TRUNK_TOP_M = 2.0
 TRUNK_WIDTH_M = 0.4
 CROWN_BOTTOM_M = 1.6
 CROWN_TOP_M = 5.5
-FLOOR_M = 3.2
-"""Storey height of the facades' window rows [m]."""
-BAY_M = 4.0
-"""Width of one window bay along a facade [m]."""
 _NEAR_M = 0.05
 """Depth of the near plane for the boxes' image rectangles [m]."""
 _FINE_STEP_M = 0.5
@@ -65,8 +63,6 @@ _REFINE = 32
 share of a wall's rows at every distance); a second pass samples the step that ends at the
 first building sample at 32 points, placing the wall within 1/32 of the step. A building
 corner thinner than a step can be missed (beyond 20 m: 2 m)."""
-_WINDOW_M = np.array([1.0, 2.2])
-"""Bottom and top of the window row in each storey, above the storey's floor [m]."""
 
 
 def _packed(rgb: tuple[int, int, int] | np.ndarray) -> np.uint32:
@@ -88,12 +84,37 @@ _OBJECT_KINDS = (
 )
 _VEHICLE, _PEDESTRIAN, _POLE, _TRUNK, _CROWN = range(len(_OBJECT_KINDS))
 _KIND_LABELS = np.array([k.label for k in _OBJECT_KINDS], dtype=np.uint8)
-_KIND_COLOURS = np.array([_packed(k.rgb) for k in _OBJECT_KINDS], dtype=np.uint32)
-_FACADE = CLASS_COLOURS[SemanticClass.BUILDING].astype(float)
-# facade codes: 0 a wall facing along y, 1 one facing along x (shaded), 2 a window
-_FACADE_COLOURS = np.array([_packed(_FACADE.astype(np.uint8)),
-                            _packed((_FACADE * 0.8).astype(np.uint8)),
-                            _packed((64, 72, 88))], dtype=np.uint32)
+
+
+def kind_colours(look: TownLook) -> np.ndarray:
+    """Packed colours of the boxes' kinds in a town: its trees' crowns take its look's."""
+    colours = np.array([_packed(k.rgb) for k in _OBJECT_KINDS], dtype=np.uint32)
+    colours[_CROWN] = _packed(look.prop)
+    return colours
+
+
+def facade_colours(look: TownLook) -> np.ndarray:
+    """Packed colours of a town's facades: a wall facing along y, one facing along x
+    (shaded), a window."""
+    wall = np.array(look.facade.wall, dtype=float)
+    return np.array([_packed(wall.astype(np.uint8)), _packed((wall * 0.8).astype(np.uint8)),
+                     _packed(look.facade.window)], dtype=np.uint32)
+
+
+@dataclass(frozen=True)
+class _TownPaint:
+    """What the forward camera needs of a town beyond its rasters, drawn once per town."""
+
+    building: np.ndarray
+    """The raster's building cells, flat."""
+    band_m: np.ndarray
+    """Heights of the facade's band edges above the camera [m]: ground, each window row's
+    bottom and top, roof; the bands alternate wall, window row, wall, ..."""
+    window_span_m: np.ndarray
+    """(window rows, 2): where each row's windows start and end along a bay [m]."""
+    bay_m: float
+    facade_colours: np.ndarray
+    kind_colours: np.ndarray
 _SKY_TOP, _SKY_HORIZON = np.array([112, 156, 214]), np.array([196, 212, 228])
 
 
@@ -209,16 +230,12 @@ class ForwardCamera:
         key = pixel_ray * span + self._rise
         self._wall_order = np.argsort(key, kind="stable")
         self._wall_key = key[self._wall_order]
-        floors = np.arange(0.0, BUILDING_HEIGHT_M - _WINDOW_M[0], FLOOR_M)
-        windows = np.minimum(floors[:, None] + _WINDOW_M, BUILDING_HEIGHT_M).ravel()
-        self._band_m = np.concatenate([[0.0], windows, [BUILDING_HEIGHT_M]]) - mount_height_m
-        self._band_facade = np.arange(len(self._band_m) - 1) % 2 == 1  # wall, window, ...
         # the sky pales towards the horizon, as it does by day
         up = np.clip(self._rise / 0.35, 0.0, 1.0)[:, None] ** 0.8
         sky = (_SKY_HORIZON + up * (_SKY_TOP - _SKY_HORIZON)).astype(np.uint8)
         self._sky = np.concatenate([sky, np.zeros_like(sky[:, :1])], -1).view(
             np.uint32).ravel()
-        self._town: tuple[TownRaster, np.ndarray, np.ndarray] | None = None
+        self._town: tuple[TownRaster, _TownPaint] | None = None
         self._objects: tuple[tuple, np.ndarray] | None = None
         self._last: tuple[tuple, _Scene] | None = None
 
@@ -263,12 +280,13 @@ class ForwardCamera:
         np.take(raster.packed_colours, scene.ground_index, out=out[self._ground_start:],
                 mode="clip")
         out[scene.wall] = scene.facade
-        out[scene.object_pix] = _KIND_COLOURS[scene.object_kind]
+        out[scene.object_pix] = self._town_paint(raster).kind_colours[scene.object_kind]
         return packed_to_rgb(out, self.shape)
 
     def _scene(self, raster: TownRaster, position: np.ndarray, heading: float,
                boxes: np.ndarray, dots: np.ndarray) -> _Scene:
-        building = self._town_building(raster)
+        paint = self._town_paint(raster)
+        building = paint.building
         c, s = math.cos(heading), math.sin(heading)
         col0, row0 = PX_PER_M * (position - raster.origin)
         pose = np.array([[c, -s, col0], [s, c, row0]], dtype=np.float32)
@@ -280,17 +298,23 @@ class ForwardCamera:
             len(self._fan_ids), -1)
         camera = position + CAMERA_AHEAD_M * np.array([c, s])
         hit, wall_m, facade = self._cast_walls(raster, building, samples, camera, c, s)
-        wall, wall_colour, wall_depth = self._wall_pixels(hit, wall_m, facade)
+        wall, wall_colour, wall_depth = self._wall_pixels(paint, hit, wall_m, facade)
         depth = self._ground_m.copy()
         depth[wall] = wall_depth
         objects = self._objects_in_view(raster, camera, c, s, boxes, dots)
         object_pix, object_kind = self._draw_boxes(objects, depth)
         return _Scene(flat[:self._ground_count], wall, wall_colour, object_pix, object_kind)
 
-    def _town_building(self, raster: TownRaster) -> np.ndarray:
-        """The raster's building cells, flat, once per town."""
+    def _town_paint(self, raster: TownRaster) -> _TownPaint:
+        """The town's building cells and facades, kept while the town stays."""
         if self._town is None or self._town[0] is not raster:
-            self._town = raster, (raster.classes == SemanticClass.BUILDING).ravel()
+            look = raster.look
+            rows = look.facade.window_rows(BUILDING_HEIGHT_M)
+            band_m = np.concatenate([[0.0], rows[:, :2].ravel(), [BUILDING_HEIGHT_M]])
+            self._town = raster, _TownPaint(
+                (raster.classes == SemanticClass.BUILDING).ravel(),
+                band_m - self.mount_height_m, rows[:, 2:], look.facade.bay_m,
+                facade_colours(look), kind_colours(look))
         return self._town[1]
 
     def _cast_walls(self, raster: TownRaster, building: np.ndarray, samples: np.ndarray,
@@ -315,17 +339,20 @@ class ForwardCamera:
         col = ends[0].astype(np.intp)
         facing_x = col[:, 0] != col[:, 1]  # the ray crossed a column edge: an x-facing wall
         far = ends[:, :, 1] / PX_PER_M + raster.origin[:, None]  # world [m]
-        along = np.where(facing_x, far[1], far[0]) % BAY_M
-        wall = np.where(facing_x, _FACADE_COLOURS[1], _FACADE_COLOURS[0])[:, None]
-        window = (along > 1.2) & (along < 2.8)
-        bands = np.where(self._band_facade & window[:, None], _FACADE_COLOURS[2], wall)
+        paint = self._town_paint(raster)
+        along = (np.where(facing_x, far[1], far[0]) % paint.bay_m)[:, None]
+        colours = paint.facade_colours
+        wall = np.where(facing_x, colours[1], colours[0])[:, None]
+        bands = np.repeat(wall, len(paint.band_m) - 1, axis=1)
+        window = (along > paint.window_span_m[:, 0]) & (along < paint.window_span_m[:, 1])
+        bands[:, 1::2] = np.where(window, colours[2], wall)  # (rays, window rows)
         return hit, bracket[:, 1], bands
 
-    def _wall_pixels(self, hit: np.ndarray, wall_m: np.ndarray, facade: np.ndarray
-                     ) -> tuple[np.ndarray, ...]:
+    def _wall_pixels(self, paint: _TownPaint, hit: np.ndarray, wall_m: np.ndarray,
+                     facade: np.ndarray) -> tuple[np.ndarray, ...]:
         """Flat pixels showing a facade, their colours and depths [m]: those whose fan ray
         meets a wall between the ground and the roof, runs of ``_wall_order``."""
-        bounds = self._ray_key + self._band_m / wall_m[:, None]  # rise at each band edge
+        bounds = self._ray_key + paint.band_m / wall_m[:, None]  # rise at each band edge
         # a wall from h >= 0, a window from h > its bottom to h < its top, the roof h <= top:
         # "> b" is ">= the float after b", so one sorted search finds every edge
         bounds[:, 1::2] = np.nextafter(bounds[:, 1::2], np.inf)
@@ -336,7 +363,7 @@ class ForwardCamera:
         ends = counts.cumsum()
         run = np.arange(ends[-1]) + (edges[:, :-1].ravel() - ends + counts).repeat(counts)
         colour = facade.ravel().repeat(counts)
-        distance = wall_m.repeat(self._band_facade.size).repeat(counts)
+        distance = wall_m.repeat(len(paint.band_m) - 1).repeat(counts)
         return self._wall_order.take(run), colour, distance
 
     def _objects_in_view(self, raster: TownRaster, camera: np.ndarray, c: float, s: float,

@@ -1,22 +1,23 @@
-"""The static picture of a town: a semantic class raster and its colour rendering.
+"""The static picture of a town: a semantic class raster, its appearance codes and colours.
 
-Both are drawn once per town name at 0.25 m per pixel: the lane surfaces from the lane
+All are drawn once per town name at 0.25 m per pixel: the lane surfaces from the lane
 geometry, the sidewalks and verges around them, the lane markings with highway-env's
 ``LaneGraphics`` and the props (poles, trees). The class raster also drives the
 measurements (off-road and opposite-lane overlap, hitting a building or a prop), so what
-the camera shows and what the car is penalised for are the same pixels.
+the camera shows and what the car is penalised for are the same pixels. The town's look
+(``looks.TownLook``) then textures the classes into appearance codes and colours them.
 """
 
 from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 import pygame
 from highway_env.road.graphics import LaneGraphics, WorldSurface
 
+from cirl_trl.envs.looks import CLASS_COLOURS, SemanticClass, TownLook, town_look
 from cirl_trl.envs.towns import (
     LANE_WIDTH_M,
     NODE_HALF_SIZE_M,
@@ -29,37 +30,6 @@ from cirl_trl.envs.towns import (
 PX_PER_M = 4.0
 
 
-class SemanticClass(IntEnum):
-    """What a pixel of the town shows; the camera can render these labels exactly."""
-
-    BUILDING = 0
-    VERGE = 1
-    SIDEWALK = 2
-    ROAD = 3
-    JUNCTION = 4
-    LANE_MARKING = 5
-    PROP = 6
-    VEHICLE = 7
-    PEDESTRIAN = 8
-    EGO = 9
-
-
-# RGB colour of each class under ClearNoon (weathers change the picture afterwards).
-CLASS_COLOURS = np.array(
-    [
-        (126, 104, 92),  # building
-        (86, 142, 64),  # verge
-        (178, 178, 172),  # sidewalk
-        (72, 72, 78),  # road
-        (72, 72, 78),  # junction
-        (255, 255, 255),  # lane marking (highway-env's white)
-        (40, 84, 36),  # prop
-        (196, 64, 52),  # vehicle
-        (232, 190, 40),  # pedestrian
-        (40, 120, 232),  # ego
-    ],
-    dtype=np.uint8,
-)
 class TownLaneGraphics(LaneGraphics):
     """highway-env's lane markings, 0.5 m wide so a 0.5 m/px camera never misses them."""
 
@@ -85,6 +55,16 @@ class TownRaster:
     """(n, 3) float: x [m], y [m], radius [m] of every pole and tree."""
     packed_colours: np.ndarray
     """(rows * cols,) uint32: ``colours`` with RGB packed in one word, for fast gathers."""
+    codes: np.ndarray
+    """(rows, cols) uint8 appearance codes (see ``looks``): ``colours`` is their palette's;
+    ``classes`` itself in a town without textures."""
+    look: TownLook
+
+    def labels_of(self, codes: np.ndarray) -> np.ndarray:
+        """The ``SemanticClass`` of each appearance code in ``codes`` (any shape)."""
+        if self.codes is self.classes:  # no textures: the codes are the labels
+            return codes
+        return self.look.code_class.take(codes)
 
     def flat_index(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Flat raster indices of world points [m], for ``take(..., mode="clip")``.
@@ -205,12 +185,44 @@ def town_raster(name: str) -> TownRaster:
         c0, c1 = int(c - rad - 1), int(c + rad + 2)
         disk = (yy[r0:r1, c0:c1] + 0.5 - r) ** 2 + (xx[r0:r1, c0:c1] + 0.5 - c) ** 2 <= rad**2
         classes[r0:r1, c0:c1][disk] = SemanticClass.PROP
-    colours = _draw_lane_markings(town, CLASS_COLOURS[classes], origin)
-    marked = np.all(colours == CLASS_COLOURS[SemanticClass.LANE_MARKING], axis=-1)
+    # the markings are found in the class colours, so every look has the same classes
+    marked = np.all(_draw_lane_markings(town, CLASS_COLOURS[classes], origin)
+                    == CLASS_COLOURS[SemanticClass.LANE_MARKING], axis=-1)
     classes[marked] = SemanticClass.LANE_MARKING
+    look = town_look(name)
+    codes = _appearance_codes(classes, origin, look)
+    colours = look.palette[codes]
     packed = np.concatenate([colours, np.zeros_like(colours[..., :1])], axis=-1)
     return TownRaster(classes, colours, heading, origin, props,
-                      packed.reshape(-1, 4).view(np.uint32).ravel())
+                      packed.reshape(-1, 4).view(np.uint32).ravel(), codes, look)
+
+
+def _appearance_codes(classes: np.ndarray, origin: np.ndarray, look: TownLook) -> np.ndarray:
+    """The look's textures over ``classes``: roofs shaded per building lot with parapets
+    between lots, sidewalks in a checkerboard of slabs; ``classes`` itself without any."""
+    if not look.textures:
+        return classes
+    codes = classes.copy()
+    # world x and y [m] of the pixel centres, so a texture does not move with the raster
+    x = origin[0] + (np.arange(classes.shape[1]) + 0.5) / PX_PER_M
+    y = origin[1] + (np.arange(classes.shape[0]) + 0.5) / PX_PER_M
+    building = classes == SemanticClass.BUILDING
+    lot_x, lot_y = np.floor(x / look.lot_m[0]).astype(int), np.floor(y / look.lot_m[1]).astype(int)
+    lot_x -= lot_x.min()
+    lot_y -= lot_y.min()
+    shades = np.random.default_rng(look.texture_seed).choice(
+        np.array(look.roof_codes, dtype=np.uint8), (lot_y[-1] + 1, lot_x[-1] + 1))
+    roofs = shades[lot_y[:, None], lot_x[None, :]]
+    codes[building] = roofs[building]
+    if look.seam_code is not None:
+        seam_m = 2 / PX_PER_M  # two pixels: a camera at 0.5 m per pixel sees most of them
+        seam = ((x % look.lot_m[0] < seam_m)[None, :] | (y % look.lot_m[1] < seam_m)[:, None])
+        codes[building & seam] = look.seam_code
+    if look.paving_code is not None:
+        slab = (np.floor(y / look.slab_m).astype(int)[:, None]
+                + np.floor(x / look.slab_m).astype(int)[None, :]) % 2 == 1
+        codes[(classes == SemanticClass.SIDEWALK) & slab] = look.paving_code
+    return codes
 
 
 def _node_degrees(town: Town) -> dict[str, int]:

@@ -521,12 +521,13 @@ def observe_towns(towns: Sequence[TownEnv]) -> list[dict]:
         first = towns[members[0]]
         frames = np.array([towns[k].frame for k in members])
         if isinstance(first.camera, Camera):
-            # its colours are those of its labels: one render serves both
-            views = _render(towns, members, True)
-            weathered = first.weather.colour_labels(views, frames)
+            # its colours and labels are those of its appearance codes: one render serves both
+            codes = _render(towns, members, "codes")
+            weathered = first.weather.colour_codes(codes, frames, first.raster.look.palette)
+            views = first.raster.labels_of(codes) if first.config["labels"] else None
         else:
-            weathered = first.weather.apply_batch(_render(towns, members, False), frames)
-            views = _render(towns, members, True) if first.config["labels"] else None
+            weathered = first.weather.apply_batch(_render(towns, members, "colours"), frames)
+            views = _render(towns, members, "labels") if first.config["labels"] else None
         for i, k in enumerate(members):
             images[k] = weathered[i]
             labels[k] = views[i] if first.config["labels"] else None
@@ -540,15 +541,16 @@ def observe_towns(towns: Sequence[TownEnv]) -> list[dict]:
     return observations
 
 
-def _render(towns: Sequence[TownEnv], members: list[int], semantic: bool) -> np.ndarray:
-    """The camera views (k, H, W[, 3]) of ``towns[k]`` for ``k`` in ``members``: one batch
-    through a shared top-down camera, else the one town's own camera."""
+def _render(towns: Sequence[TownEnv], members: list[int], layer: str) -> np.ndarray:
+    """The camera views (k, H, W[, 3]) of ``towns[k]`` for ``k`` in ``members``, of one of
+    ``camera.LAYERS``: one batch through a shared top-down camera, else the one town's own
+    (forward) camera, which renders colours or labels."""
     first = towns[members[0]]
     if not isinstance(first.camera, Camera):
         return first.camera.render(first.raster, first.ego.position, first.ego.heading,
-                                   *first._agents, semantic=semantic)[None]
+                                   *first._agents, semantic=layer == "labels")[None]
     return first.camera.render_batch(
         first.raster, np.stack([towns[k].ego.position for k in members]),
         np.array([towns[k].ego.heading for k in members]),
         [towns[k]._agents[0] for k in members], [towns[k]._agents[1] for k in members],
-        semantic)
+        layer)

@@ -27,8 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cirl_trl.envs.raster import CLASS_COLOURS
-
 RGB = tuple[float, float, float]
 
 WEATHERS: dict[int, str] = {
@@ -299,13 +297,8 @@ class Weather:
         variants = np.stack(variants).reshape(len(variants), -1)
         self._offsets = (variants[:, :, None] * _VARIANT_STRIDE + channels).reshape(
             len(variants), -1).astype(np.uint16)
-        # the weathered colour of every class in every variant, for ``colour_labels``:
-        # one gather of 3-byte rows instead of an image's colours and then the tables
-        n_variants, n_classes = len(self._tables) // _VARIANT_STRIDE, len(CLASS_COLOURS)
-        self._class_colours = self._tables[
-            np.arange(n_variants)[:, None, None] * _VARIANT_STRIDE + channels
-            + CLASS_COLOURS[None]].reshape(-1, 3)
-        self._class_rows = variants * n_classes
+        self._variants = variants
+        self._palettes: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     @classmethod
     def from_name(cls, name: str, image_shape: tuple[int, int]) -> Weather:
@@ -340,15 +333,30 @@ class Weather:
         index = images.reshape(len(images), -1) + self._offsets[frames]
         return self._tables.take(index).reshape(images.shape)
 
-    def colour_labels(self, labels: np.ndarray, frame_indices: np.ndarray) -> np.ndarray:
-        """``apply_batch`` to the images that show class labels (k, H, W) in their
-        ``CLASS_COLOURS`` (as the top-down camera does): the same uint8 (k, H, W, 3)."""
-        if labels.shape[1:] != self.image_shape[:2]:
-            raise ValueError(f"weather {self.name} expects labels of shape "
-                             f"{self.image_shape[:2]}, got {labels.shape[1:]}")
-        frames = np.asarray(frame_indices) % len(self._class_rows)
-        index = self._class_rows[frames] + labels.reshape(len(labels), -1)
-        return self._class_colours.take(index, axis=0).reshape(*labels.shape, 3)
+    def colour_codes(self, codes: np.ndarray, frame_indices: np.ndarray, palette: np.ndarray
+                     ) -> np.ndarray:
+        """``apply_batch`` to the images that show appearance codes (k, H, W) in their
+        ``palette`` (codes, 3) colours (as the top-down camera does): the same uint8
+        (k, H, W, 3), in one gather."""
+        if codes.shape[1:] != self.image_shape[:2]:
+            raise ValueError(f"weather {self.name} expects codes of shape "
+                             f"{self.image_shape[:2]}, got {codes.shape[1:]}")
+        colours, rows = self._palette_tables(palette)
+        index = rows[np.asarray(frame_indices) % len(rows)] + codes.reshape(len(codes), -1)
+        return colours.take(index, axis=0).reshape(*codes.shape, 3)
+
+    def _palette_tables(self, palette: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The weathered colour of every code in every variant, (variants * codes, 3), and
+        each rain frame's first row per pixel: one gather of 3-byte rows instead of an
+        image's colours and then the tables. Kept per palette (one per town)."""
+        key = palette.tobytes()
+        if key not in self._palettes:
+            channels = np.arange(3) * _CHANNEL_STRIDE
+            n_variants = len(self._tables) // _VARIANT_STRIDE
+            colours = self._tables[np.arange(n_variants)[:, None, None] * _VARIANT_STRIDE
+                                   + channels + palette[None]].reshape(-1, 3)
+            self._palettes[key] = colours, self._variants * len(palette)
+        return self._palettes[key]
 
     def __repr__(self) -> str:
         return f"Weather({self.name!r}, id={self.id}, image_shape={self.image_shape[:2]})"
