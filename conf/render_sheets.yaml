@@ -5,7 +5,7 @@ defaults:
   - override hydra/help: cirl
   - _self_
 
-weather_view:            # where the weather sheet's camera stands (a town's settings)
+weather_view:            # where the sheets' cameras stand (a town's settings; towns.png: in each town)
   town: town1
   task: navigation_dynamic
   pose_index: 2

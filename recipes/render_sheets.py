@@ -1,5 +1,5 @@
 """Render the documentation sheets: both cameras under every weather, the forward camera
-beside the top-down one, and every town.
+beside the top-down one, and every town's look (its overview and both cameras' views).
 
     python recipes/render_sheets.py   # docs/weathers.png, docs/forward_camera.png, docs/towns.png
 """
@@ -25,7 +25,7 @@ def main(cfg: DictConfig) -> None:
     view = OmegaConf.to_container(cfg.weather_view, resolve=True)
     sheets = {"weathers.png": weather_sheet(view, cfg.seed, cfg.warmup_steps),
               "forward_camera.png": forward_sheet(view, cfg.seed, list(cfg.forward_steps)),
-              "towns.png": town_sheet(TOWN_NAMES)}
+              "towns.png": town_sheet(TOWN_NAMES, view, cfg.seed, cfg.warmup_steps)}
     for name, sheet in sheets.items():
         Image.fromarray(sheet).save(out / name, optimize=True)
         print(f"written {out / name} ({sheet.shape[1]} x {sheet.shape[0]})")

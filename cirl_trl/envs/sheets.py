@@ -1,5 +1,6 @@
 """The documentation sheets ``render_sheets`` writes: both cameras under every weather, the
-forward camera beside the top-down one along a drive, and every town's overview.
+forward camera beside the top-down one along a drive, and every town's look (its overview
+and both cameras' views).
 
 Kept apart from ``overview``, which ``TownEnv.render()`` imports: the weather sheet builds a
 ``TownEnv``, so here the import runs one way.
@@ -12,6 +13,8 @@ from collections.abc import Sequence
 import numpy as np
 from PIL import Image, ImageDraw
 
+from cirl_trl.envs.camera import Camera
+from cirl_trl.envs.forward_camera import ForwardCamera
 from cirl_trl.envs.overview import OVERVIEW_M_PER_PX
 from cirl_trl.envs.raster import CLASS_COLOURS, PX_PER_M, town_raster
 from cirl_trl.envs.town_env import TownEnv, make_camera
@@ -36,10 +39,11 @@ def _grid(tiles: Sequence[Image.Image], columns: int) -> np.ndarray:
     return np.asarray(sheet)
 
 
-def weather_sheet(config: dict, seed: int, warmup_steps: int, columns: int = 3,
-                  scale: int = 2) -> np.ndarray:
-    """The same pose under every weather, labelled with the weather's name: the top-down
-    camera's view beside the forward camera's."""
+def _clear_views(config: dict, seed: int, warmup_steps: int
+                 ) -> tuple[list[tuple[Camera | ForwardCamera, np.ndarray]], int]:
+    """The top-down and the forward camera, each with its view without weather, after
+    ``warmup_steps`` steps of a drive in the town ``config`` sets up; and the frame index
+    (for the weathers' rain) there."""
     env = TownEnv({**config, "camera": {"kind": "forward"}})
     top_down = make_camera(TownEnv.default_config()["camera"])
     env.reset(seed=seed)
@@ -47,10 +51,17 @@ def weather_sheet(config: dict, seed: int, warmup_steps: int, columns: int = 3,
         env.step(np.array([0.0, 0.4, 0.0]))
     args = (env.raster, env.ego.position, env.ego.heading, env.traffic.vehicle_boxes(),
             env.traffic.pedestrian_dots())
-    views = [(camera, camera.render(*args)) for camera in (top_down, env.camera)]
+    return [(camera, camera.render(*args)) for camera in (top_down, env.camera)], env.frame
+
+
+def weather_sheet(config: dict, seed: int, warmup_steps: int, columns: int = 3,
+                  scale: int = 2) -> np.ndarray:
+    """The same pose under every weather, labelled with the weather's name: the top-down
+    camera's view beside the forward camera's."""
+    views, frame = _clear_views(config, seed, warmup_steps)
     tiles = []
     for wid, name in WEATHERS.items():
-        pair = [_labelled(Weather.from_name(name, camera.shape).apply(clear, env.frame),
+        pair = [_labelled(Weather.from_name(name, camera.shape).apply(clear, frame),
                           f"{wid} {name}" if k == 0 else "forward", scale)
                 for k, (camera, clear) in enumerate(views)]
         height = max(t.height for t in pair)
@@ -88,14 +99,30 @@ def _pad(image: np.ndarray, height: int) -> np.ndarray:
     return out
 
 
-def town_sheet(names: Sequence[str]) -> np.ndarray:
-    """The overview of every town, labelled, at 1 m per pixel."""
+def town_sheet(names: Sequence[str], config: dict, seed: int, warmup_steps: int,
+               scale: int = 2) -> np.ndarray:
+    """Every town's look, a column each: its overview at 1 m per pixel over the top-down
+    and the forward camera's views (ClearNoon) after ``warmup_steps`` steps of the drive
+    ``config`` sets up there (its ``town`` replaced by each name)."""
     step = int(PX_PER_M * OVERVIEW_M_PER_PX)
-    tiles = [_labelled(town_raster(name).colours[::step, ::step], name, 1) for name in names]
-    height = max(t.height for t in tiles)
-    sheet = Image.new("RGB", (sum(t.width + 6 for t in tiles), height), (20, 20, 24))
-    x = 0
-    for tile in tiles:
-        sheet.paste(tile, (x, 0))
-        x += tile.width + 6
-    return np.asarray(sheet)
+    columns = []
+    for name in names:
+        overview = np.asarray(_labelled(town_raster(name).colours[::step, ::step], name, 1))
+        views, _ = _clear_views({**config, "town": name}, seed, warmup_steps)
+        views = [np.asarray(_labelled(clear, label, scale))
+                 for label, (_, clear) in zip(("top-down", "forward"), views, strict=True)]
+        height = max(v.shape[0] for v in views)
+        cameras = np.concatenate([_pad(views[0], height), _pad(views[1], height)], 1)
+        width = max(overview.shape[1], cameras.shape[1])
+        columns.append(np.concatenate([_widen(overview, width), _widen(cameras, width)], 0))
+    height = max(c.shape[0] for c in columns)
+    gap = np.full((height, 6, 3), 20, dtype=np.uint8)
+    parts = []
+    for column in columns:
+        parts += [_pad(column, height), gap]
+    return np.concatenate(parts[:-1], 1)
+
+
+def _widen(image: np.ndarray, width: int) -> np.ndarray:
+    """``image`` on the sheet's background, ``width`` columns wide."""
+    return _pad(image.transpose(1, 0, 2), width).transpose(1, 0, 2)
