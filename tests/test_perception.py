@@ -18,7 +18,7 @@ from torchrl.envs.utils import check_env_specs
 
 from cirl_trl.config import check_config
 from cirl_trl.envs.conditions import CONDITIONS
-from cirl_trl.envs.raster import CLASS_COLOURS, SemanticClass
+from cirl_trl.envs.raster import SemanticClass
 from cirl_trl.envs.torchrl_env import make_town_env
 from cirl_trl.envs.town_env import TownEnv
 from cirl_trl.errors import ConfigError
@@ -86,7 +86,11 @@ def test_labels_are_the_classes_of_exactly_the_camera_pixels(town):
                 labels = env.camera.render(env.raster, ego.position, ego.heading,
                                            *env._agents, semantic=True)
                 np.testing.assert_array_equal(obs["labels"], labels)
-                np.testing.assert_array_equal(CLASS_COLOURS[obs["labels"]], colours)
+                codes = env.camera.render_batch(env.raster, ego.position[None],
+                                                np.array([ego.heading]), [env._agents[0]],
+                                                [env._agents[1]], "codes")[0]
+                np.testing.assert_array_equal(env.raster.labels_of(codes), labels)
+                np.testing.assert_array_equal(env.raster.look.palette[codes], colours)
                 assert obs["labels"].dtype == np.uint8
                 assert obs["labels"] in env.observation_space["labels"]
                 seen += np.bincount(labels.ravel(), minlength=NUM_CLASSES)
