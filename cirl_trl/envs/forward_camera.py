@@ -321,7 +321,7 @@ class ForwardCamera:
                     camera: np.ndarray, c: float, s: float) -> tuple[np.ndarray, ...]:
         """Per fan ray, from its march ``samples`` (building or not): whether it meets a
         building cell in range, the distance to the first one [m] and its facade's colour
-        in each band of ``_band_m``."""
+        in each band of the town's ``_TownPaint.band_m``."""
         first = samples.argmax(axis=1)
         hit = samples[self._fan_ids, first]
         near = self._march_before_m[first]

@@ -102,7 +102,7 @@ def _pad(image: np.ndarray, height: int) -> np.ndarray:
 def town_sheet(names: Sequence[str], config: dict, seed: int, warmup_steps: int,
                scale: int = 2) -> np.ndarray:
     """Every town's look, a column each: its overview at 1 m per pixel over the top-down
-    and the forward camera's views (ClearNoon) after ``warmup_steps`` steps of the drive
+    and the forward camera's views (no weather) after ``warmup_steps`` steps of the drive
     ``config`` sets up there (its ``town`` replaced by each name)."""
     step = int(PX_PER_M * OVERVIEW_M_PER_PX)
     columns = []
