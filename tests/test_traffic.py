@@ -310,3 +310,24 @@ def test_a_blocked_pedestrian_turns_round_on_the_spot() -> None:
         previous = _pedestrian(traffic)
     assert max(steps) < 1.6 * DT + 1e-9, "the pedestrian jumped"
     assert ((previous - start) * walk.conjugate()).real < -1.0, "it turned round and walked"
+
+
+def test_a_car_in_a_junction_is_not_held_up_by_the_cars_behind_it() -> None:
+    """A connector's s counts from its road lane's end, so a car queued near the start of
+    that road lane is behind a car in the junction, never ahead of it (it was, and on
+    town2's short roads the junction car braked for it and jammed the junction)."""
+    town = load_town("town1")
+    traffic = Traffic(town, 2, 0)
+    traffic.reset(np.random.default_rng(0), np.zeros((0, 2)))
+    connector = next(i for i, node in enumerate(town.lane_node) if node is not None)
+    road = town.predecessors[connector][0]
+    for car, lane, s, nxt in ((0, connector, 3.0, town.successors[connector][0]),
+                              (1, road, 8.0, connector)):
+        traffic._lane[car], traffic._s[car], traffic._v[car] = lane, s, 5.0
+        traffic._next[car], traffic._next2[car] = nxt, town.successors[nxt][0]
+        traffic._granted[car] = lane == road  # the car behind may follow it in
+        traffic._refresh_car(car)
+    traffic.batch.update_vehicle_poses()
+    for _ in range(10):  # 1 s
+        traffic.step(DT, _parked_off("town1"), 0.0, 0.0)
+    assert traffic.vehicle_speeds_ms()[0] > 5.0

@@ -206,10 +206,12 @@ class Traffic:
         self._succ = np.array([succ + succ[:1] * (width - len(succ)) for succ in town.successors])
         self._succ_count = np.array([len(succ) for succ in town.successors])
         # sibling connectors start at the same point, so a car on one is ahead of a car
-        # on another by their s difference until they part
-        pred = [tuple(p) if c else (i,) for i, (p, c) in
-                enumerate(zip(town.predecessors, town.is_connector, strict=True))]
-        same_start = np.array([[pa == pb for pb in pred] for pa in pred])
+        # on another by their s difference until they part; a road lane starts where only
+        # it does (not where its own connectors start: their s counts from its end)
+        pred = [tuple(p) if c else None for p, c in
+                zip(town.predecessors, town.is_connector, strict=True)]
+        same_start = np.array([[a == b or (pa is not None and pa == pb)
+                                for b, pb in enumerate(pred)] for a, pa in enumerate(pred)])
         # _path_offset[a, b]: s on lane b minus this is the distance along the lane graph
         # from s = 0 of lane a (inf where b neither starts with a nor right after it)
         offset = np.full((n, n), np.inf)
