@@ -503,6 +503,19 @@ class RenderSheetsSchema:
 
 
 @dataclass
+class DrawPosePairsSchema:
+    """``conf/draw_pose_pairs.yaml``."""
+
+    # the town whose pairs file (cirl_trl/envs/pose_pairs_data/<town>.json) is drawn (required)
+    town: str | None = key(None, one_of(TOWN_NAMES))
+    seed: int = key(0)  # CoRL2017's tasks: task k is drawn from seed + k
+    path2_seed: int = key(100)  # the new-path Navigation routes
+    # true: overwrite a town's existing file (its pairs are the benchmark: every result on
+    # that town is then void)
+    replace: bool = key(False)
+
+
+@dataclass
 class PlotRLCurvesSchema:
     """``conf/plot_rl_curves.yaml``."""
 
@@ -568,7 +581,8 @@ SCHEMAS: dict[str, type] = {
     "il": ILSchema, "rl": RLSchema, "a2c": A2CSchema, "evaluate": EvaluateSchema,
     "fuzz_env": FuzzSchema, "train_perception": PerceptionSchema, "drive": DriveSchema,
     "bench_env": BenchEnvSchema, "bench_rl": BenchRLSchema, "render_sheets": RenderSheetsSchema,
-    "plot_rl_curves": PlotRLCurvesSchema, "preset": PresetSchema, "ablations": AblationsSchema,
+    "plot_rl_curves": PlotRLCurvesSchema, "draw_pose_pairs": DrawPosePairsSchema,
+    "preset": PresetSchema, "ablations": AblationsSchema,
 }
 for _name, _schema in SCHEMAS.items():
     ConfigStore.instance().store(group="cirl", name=_name, node=defaults(_schema))
@@ -634,7 +648,7 @@ def _check_collector(cfg: DictConfig) -> None:
 
 RECIPE_CHECKS = ("collect_demos", "train_il", "train_rl", "train_a2c", "evaluate", "fuzz_env",
                  "train_perception", "drive", "bench_env", "bench_rl", "render_sheets",
-                 "plot_rl_curves", "pipeline", "ablations")
+                 "plot_rl_curves", "pipeline", "ablations", "draw_pose_pairs")
 """Every recipe in ``recipes/``, each one's config checked by ``check_config``."""
 
 
@@ -681,7 +695,8 @@ def check_config(cfg: DictConfig, recipe: str) -> None:
     anything is built; raises ConfigError naming the key, its value and what is allowed."""
     town = is_town(cfg.get("env"))
     if recipe in ("collect_demos", "evaluate", "fuzz_env", "train_perception", "drive",
-                  "bench_env", "bench_rl", "render_sheets", "plot_rl_curves", "ablations"):
+                  "bench_env", "bench_rl", "render_sheets", "plot_rl_curves", "ablations",
+                  "draw_pose_pairs"):
         check_group(cfg, recipe, "")
         if recipe == "collect_demos":
             _check_collection_towns(cfg)

@@ -2,14 +2,23 @@
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import json
 
 import numpy as np
 import pytest
 
 from cirl_trl.envs.commands import Command
 from cirl_trl.envs.planner import Pose, Route, shortest_lanes
-from cirl_trl.envs.pose_pairs import POSES_PER_TASK, pose_pair
+from cirl_trl.envs.pose_pairs import (
+    PAIRS_DIR,
+    POSE_SETS,
+    POSES_PER_TASK,
+    draw_town_pairs,
+    pairs_text,
+    pose_pair,
+)
 from cirl_trl.envs.tasks import TASK_NAMES, get_task
 from cirl_trl.envs.towns import TOWN_NAMES, load_town
 
@@ -130,3 +139,25 @@ def test_bad_pose_sets_are_refused():
         pose_pair("town1", "navigation", 0, "path3")
     with pytest.raises(ValueError, match="Navigation routes only"):
         pose_pair("town1", "straight", 0, "path2")
+
+
+TOWN1_PAIRS_SHA256 = {
+    "corl2017": "2b4c62dbfdec7b68f7a815b46754a4072527edbcf3d52a184f994576237adaeb",
+    "path2": "e124e020c0ebb64796337914a0cb989ab1301d0d6b08bf5150ee9be9e66253b1",
+}
+"""town1's pairs as the benchmark fixed them: a change voids every training-town result."""
+
+
+def test_town1s_pairs_are_the_benchmarks():
+    pairs = json.loads((PAIRS_DIR / "town1.json").read_text())
+    for pose_set, digest in TOWN1_PAIRS_SHA256.items():
+        text = json.dumps(pairs[pose_set], sort_keys=True).encode()
+        assert hashlib.sha256(text).hexdigest() == digest, pose_set
+
+
+def test_town2s_pairs_are_what_its_recipe_draws():
+    """The file is the recipe's output for the seeds it names, byte for byte."""
+    path = PAIRS_DIR / "town2.json"
+    header = {k: v for k, v in json.loads(path.read_text()).items() if k not in POSE_SETS}
+    drawn = draw_town_pairs("town2", header["seed"], header["path2_seed"])
+    assert pairs_text(header, drawn) == path.read_text()

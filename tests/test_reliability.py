@@ -132,8 +132,8 @@ def test_a_bad_value_is_named_with_what_is_allowed(recipe, override, message):
 @pytest.mark.parametrize("recipe", RECIPE_CHECKS)
 def test_the_shipped_configs_pass(recipe, tmp_path):
     (tmp_path / "eval.json").write_text("{}")  # a finished RL run, for plot_rl_curves
-    runs = [f"runs={{cirl: {tmp_path}}}"] if recipe == "plot_rl_curves" else []
-    check_config(_compose(recipe, *runs), recipe)
+    required = {"plot_rl_curves": [f"runs={{cirl: {tmp_path}}}"], "draw_pose_pairs": ["town=town2"]}
+    check_config(_compose(recipe, *required.get(recipe, [])), recipe)
 
 
 RECIPES = sorted(p.stem for p in (ROOT / "recipes").glob("*.py"))
@@ -151,6 +151,9 @@ WRONG_VALUES = {  # recipe: (arguments, the start of its one line after "<recipe
                   "measures the frozen encoder's update")],
     "collect_demos": [(("collection.workers=0",), "collection.workers=0: must be >= 1"),
                       (("weathers=[Fog]",), "weathers=['Fog']: must be a non-empty list of ")],
+    "draw_pose_pairs": [((), "town=None: must be one of town1, town2"),
+                        (("town=town1",), "town='town1' has its pairs already (the benchmark "
+                         "of town1): pass replace=true to draw them again")],
     "drive": [(("driver=human",), "driver='human': must be one of autopilot, random"),
               (("frame_every=0",), "frame_every=0: must be in [1, 6553]")],
     "evaluate": [(("poses=0",), "poses=0: must be in [1, 25]"),

@@ -1,251 +1,50 @@
 """The benchmark's fixed (start, goal) pose pairs: 25 per task and town.
 
 A pose is a road lane, named by the nodes it runs between (``"c0r0>c1r0"``: from node
-c0r0 towards c1r0), and a longitudinal position on it [m]. The pairs were drawn once with
-a fixed seed among random poses, keeping those whose planned route fits the task
-(``tasks.Task.accepts``: Straight has no turn, One turn exactly one commanded turn,
-Navigation two or more) and length range; they are data now, and the tests check every
-one of them. As in CoRL2017, Nav. dynamic uses the Navigation pairs, with traffic.
+c0r0 towards c1r0), and a longitudinal position on it [m]. The pairs are drawn among random
+poses (whole metres, 5 m clear of the lane's ends), keeping those whose planned route fits
+the task (``tasks.Task.accepts``: Straight has no turn, One turn exactly one commanded turn,
+Navigation two or more) and length range. They are data, one file per town in
+``pose_pairs_data/`` beside this module, written by ``recipes/draw_pose_pairs.py`` (the
+file says how it was drawn), and the tests check every one of them. As in CoRL2017,
+Nav. dynamic uses the Navigation pairs, with traffic.
 """
 
 from __future__ import annotations
 
-from cirl_trl.envs.planner import Pose
-from cirl_trl.envs.tasks import get_task
-from cirl_trl.envs.towns import load_town
+import functools
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cirl_trl.envs.planner import NoRouteError, Pose, Route, random_pose
+from cirl_trl.envs.tasks import TASK_NAMES, get_task
+from cirl_trl.envs.towns import Town, load_town
 
 POSES_PER_TASK = 25
-
-_PAIRS: dict[str, dict[str, tuple]] = {
-    "town1": {
-        "straight": (
-            (("c3r0>c2r0", 24.0), ("c1r0>c0r0", 19.0)),
-            (("c0r0>c0r1", 31.0), ("c0r1>c0r2", 62.0)),
-            (("c1r1>c2r1", 53.0), ("c2r1>c3r1", 31.0)),
-            (("c0r2>c1r2", 73.0), ("c2r2>c3r2", 28.0)),
-            (("c3r0>c2r0", 36.0), ("c2r0>c1r0", 48.0)),
-            (("c0r1>c1r1", 42.0), ("c2r1>c3r1", 15.0)),
-            (("c0r0>c1r0", 16.0), ("c1r0>c2r0", 65.0)),
-            (("c0r2>c0r1", 41.0), ("c0r1>c0r0", 15.0)),
-            (("c0r1>c1r1", 60.0), ("c1r1>c2r1", 12.0)),
-            (("c1r0>c2r0", 41.0), ("c2r0>c3r0", 75.0)),
-            (("c3r2>c3r1", 31.0), ("c3r1>c3r0", 57.0)),
-            (("c1r2>c2r2", 27.0), ("c2r2>c3r2", 12.0)),
-            (("c1r2>c0r2", 8.0), ("c1r2>c0r2", 63.0)),
-            (("c2r1>c1r1", 13.0), ("c1r1>c0r1", 40.0)),
-            (("c1r2>c1r1", 52.0), ("c1r1>c1r0", 51.0)),
-            (("c2r2>c1r2", 25.0), ("c1r2>c0r2", 48.0)),
-            (("c3r2>c2r2", 74.0), ("c1r2>c0r2", 56.0)),
-            (("c3r2>c2r2", 46.0), ("c2r2>c1r2", 32.0)),
-            (("c3r0>c3r1", 27.0), ("c3r1>c3r2", 26.0)),
-            (("c1r0>c1r1", 63.0), ("c1r1>c1r2", 32.0)),
-            (("c0r2>c1r2", 42.0), ("c1r2>c2r2", 15.0)),
-            (("c2r0>c1r0", 30.0), ("c1r0>c0r0", 74.0)),
-            (("c3r2>c2r2", 10.0), ("c3r2>c2r2", 74.0)),
-            (("c0r0>c1r0", 38.0), ("c2r0>c3r0", 15.0)),
-            (("c1r0>c2r0", 8.0), ("c1r0>c2r0", 60.0)),
-        ),
-        "one_turn": (
-            (("c1r2>c1r1", 35.0), ("c1r1>c0r1", 42.0)),
-            (("c3r0>c3r1", 10.0), ("c3r1>c2r1", 76.0)),
-            (("c0r2>c0r1", 61.0), ("c0r1>c1r1", 67.0)),
-            (("c0r0>c0r1", 48.0), ("c1r1>c2r1", 59.0)),
-            (("c2r1>c2r0", 35.0), ("c1r0>c0r0", 42.0)),
-            (("c2r0>c1r0", 67.0), ("c1r0>c1r1", 65.0)),
-            (("c1r0>c1r1", 60.0), ("c1r1>c2r1", 71.0)),
-            (("c0r1>c1r1", 21.0), ("c2r1>c2r0", 35.0)),
-            (("c1r1>c1r0", 54.0), ("c2r0>c3r0", 71.0)),
-            (("c1r1>c0r1", 66.0), ("c0r1>c0r0", 54.0)),
-            (("c3r0>c3r1", 36.0), ("c2r1>c1r1", 72.0)),
-            (("c1r1>c1r2", 50.0), ("c2r2>c3r2", 38.0)),
-            (("c1r1>c0r1", 16.0), ("c0r1>c0r2", 64.0)),
-            (("c3r2>c3r1", 35.0), ("c2r1>c1r1", 32.0)),
-            (("c2r1>c1r1", 20.0), ("c0r1>c0r2", 63.0)),
-            (("c1r1>c1r2", 43.0), ("c1r2>c0r2", 69.0)),
-            (("c1r1>c1r2", 15.0), ("c1r2>c2r2", 12.0)),
-            (("c2r1>c1r1", 21.0), ("c0r1>c0r0", 22.0)),
-            (("c0r2>c1r2", 37.0), ("c1r1>c1r0", 16.0)),
-            (("c3r0>c2r0", 64.0), ("c1r0>c1r1", 38.0)),
-            (("c1r0>c1r1", 35.0), ("c1r1>c0r1", 45.0)),
-            (("c1r0>c1r1", 61.0), ("c2r2>c3r2", 14.0)),
-            (("c3r1>c2r1", 55.0), ("c2r1>c2r0", 43.0)),
-            (("c3r1>c2r1", 66.0), ("c0r1>c0r0", 28.0)),
-            (("c2r0>c2r1", 55.0), ("c2r1>c1r1", 73.0)),
-        ),
-        "navigation": (
-            (("c2r1>c3r1", 43.0), ("c0r1>c0r0", 12.0)),
-            (("c2r1>c3r1", 73.0), ("c1r0>c0r0", 61.0)),
-            (("c3r1>c3r0", 46.0), ("c0r0>c1r0", 53.0)),
-            (("c0r0>c1r0", 35.0), ("c1r2>c1r1", 57.0)),
-            (("c2r2>c3r2", 72.0), ("c0r0>c0r1", 22.0)),
-            (("c3r0>c3r1", 10.0), ("c0r0>c1r0", 47.0)),
-            (("c1r2>c2r2", 73.0), ("c1r1>c1r0", 35.0)),
-            (("c3r2>c2r2", 34.0), ("c3r1>c3r2", 22.0)),
-            (("c1r0>c1r1", 33.0), ("c0r2>c1r2", 66.0)),
-            (("c2r2>c1r2", 19.0), ("c3r2>c2r2", 69.0)),
-            (("c0r1>c0r0", 40.0), ("c0r1>c1r1", 10.0)),
-            (("c1r2>c1r1", 20.0), ("c3r1>c2r1", 25.0)),
-            (("c1r0>c2r0", 11.0), ("c2r1>c2r0", 57.0)),
-            (("c1r1>c2r1", 37.0), ("c3r1>c2r1", 12.0)),
-            (("c3r1>c3r2", 49.0), ("c2r1>c2r0", 33.0)),
-            (("c0r0>c1r0", 74.0), ("c1r2>c0r2", 69.0)),
-            (("c2r1>c2r0", 64.0), ("c2r2>c3r2", 28.0)),
-            (("c3r1>c3r0", 24.0), ("c1r2>c1r1", 20.0)),
-            (("c0r2>c1r2", 27.0), ("c2r1>c1r1", 42.0)),
-            (("c3r1>c2r1", 26.0), ("c1r2>c2r2", 61.0)),
-            (("c1r1>c1r0", 57.0), ("c0r2>c1r2", 9.0)),
-            (("c3r2>c2r2", 70.0), ("c2r1>c1r1", 46.0)),
-            (("c3r0>c3r1", 9.0), ("c2r0>c2r1", 53.0)),
-            (("c3r2>c3r1", 21.0), ("c2r0>c3r0", 34.0)),
-            (("c2r0>c3r0", 11.0), ("c2r2>c3r2", 37.0)),
-        ),
-    },
-    "town2": {
-        "straight": (
-            (("c0r3>c1r3", 45.0), ("c1r3>c2r3", 64.0)),
-            (("c1r3>c1r2", 13.0), ("c1r2>c1r1", 23.0)),
-            (("c2r0>c2r1", 27.0), ("c2r2>c2r3", 25.0)),
-            (("c1r1>c1r2", 15.0), ("c1r2>c1r3", 23.0)),
-            (("c2r3>c2r2", 34.0), ("c2r1>c2r0", 32.0)),
-            (("c2r2>c1r2", 32.0), ("c1r2>c0r2", 36.0)),
-            (("c2r0>c1r0", 14.0), ("c1r0>c0r0", 34.0)),
-            (("c0r2>c0r1", 24.0), ("c0r1>c0r0", 33.0)),
-            (("c2r2>c2r1", 22.0), ("c2r1>c2r0", 17.0)),
-            (("c0r2>c1r2", 37.0), ("c1r2>c2r2", 61.0)),
-            (("c1r0>c1r1", 12.0), ("c1r2>c1r3", 39.0)),
-            (("c0r0>c0r1", 24.0), ("c0r2>c0r3", 27.0)),
-            (("c0r0>c1r0", 39.0), ("c1r0>c2r0", 48.0)),
-            (("c1r0>c1r1", 12.0), ("c1r1>c1r2", 10.0)),
-            (("c1r2>c1r1", 36.0), ("c1r1>c1r0", 32.0)),
-            (("c0r3>c0r2", 11.0), ("c0r2>c0r1", 19.0)),
-            (("c2r3>c1r3", 46.0), ("c1r3>c0r3", 23.0)),
-            (("c2r0>c2r1", 17.0), ("c2r1>c2r2", 37.0)),
-            (("c0r0>c0r1", 33.0), ("c0r1>c0r2", 32.0)),
-            (("c0r3>c0r2", 41.0), ("c0r1>c0r0", 18.0)),
-            (("c1r3>c1r2", 37.0), ("c1r1>c1r0", 8.0)),
-            (("c2r3>c2r2", 12.0), ("c2r2>c2r1", 25.0)),
-            (("c2r1>c2r2", 30.0), ("c2r2>c2r3", 34.0)),
-            (("c0r1>c0r2", 17.0), ("c0r2>c0r3", 19.0)),
-            (("c2r0>c1r0", 10.0), ("c2r0>c1r0", 60.0)),
-        ),
-        "one_turn": (
-            (("c2r3>c1r3", 61.0), ("c1r2>c1r1", 25.0)),
-            (("c0r3>c1r3", 16.0), ("c1r3>c1r2", 40.0)),
-            (("c0r2>c1r2", 17.0), ("c1r1>c1r0", 11.0)),
-            (("c2r2>c2r1", 10.0), ("c2r1>c1r1", 39.0)),
-            (("c2r1>c2r2", 31.0), ("c2r2>c1r2", 58.0)),
-            (("c2r3>c2r2", 25.0), ("c1r2>c0r2", 33.0)),
-            (("c1r2>c1r1", 22.0), ("c1r1>c2r1", 66.0)),
-            (("c2r3>c2r2", 9.0), ("c2r2>c1r2", 25.0)),
-            (("c1r2>c1r3", 15.0), ("c1r3>c2r3", 57.0)),
-            (("c1r1>c1r2", 44.0), ("c1r3>c2r3", 35.0)),
-            (("c2r0>c1r0", 44.0), ("c1r1>c1r2", 33.0)),
-            (("c0r3>c0r2", 27.0), ("c1r2>c2r2", 44.0)),
-            (("c1r0>c1r1", 32.0), ("c1r2>c0r2", 23.0)),
-            (("c1r1>c2r1", 43.0), ("c2r2>c2r3", 39.0)),
-            (("c2r2>c1r2", 8.0), ("c0r2>c0r1", 19.0)),
-            (("c0r3>c1r3", 43.0), ("c1r2>c1r1", 32.0)),
-            (("c2r2>c1r2", 30.0), ("c1r2>c1r1", 32.0)),
-            (("c1r2>c1r1", 18.0), ("c1r0>c0r0", 20.0)),
-            (("c1r1>c1r2", 22.0), ("c1r3>c0r3", 30.0)),
-            (("c2r2>c1r2", 59.0), ("c0r2>c0r3", 18.0)),
-            (("c0r2>c1r2", 28.0), ("c2r2>c2r3", 18.0)),
-            (("c0r1>c0r2", 23.0), ("c1r2>c2r2", 11.0)),
-            (("c1r3>c1r2", 15.0), ("c1r1>c2r1", 17.0)),
-            (("c1r0>c1r1", 33.0), ("c1r3>c2r3", 11.0)),
-            (("c1r2>c0r2", 16.0), ("c0r2>c0r1", 34.0)),
-        ),
-        "navigation": (
-            (("c1r2>c1r3", 22.0), ("c2r3>c1r3", 16.0)),
-            (("c1r0>c0r0", 35.0), ("c2r0>c2r1", 8.0)),
-            (("c2r0>c2r1", 25.0), ("c2r0>c1r0", 46.0)),
-            (("c0r2>c0r1", 18.0), ("c1r1>c2r1", 29.0)),
-            (("c2r1>c1r1", 18.0), ("c1r3>c1r2", 31.0)),
-            (("c2r2>c2r3", 42.0), ("c1r3>c2r3", 16.0)),
-            (("c0r1>c0r0", 9.0), ("c2r1>c2r0", 10.0)),
-            (("c2r1>c2r2", 42.0), ("c2r0>c1r0", 13.0)),
-            (("c1r1>c1r2", 23.0), ("c1r0>c0r0", 45.0)),
-            (("c1r2>c0r2", 15.0), ("c2r2>c2r1", 36.0)),
-            (("c2r1>c2r2", 13.0), ("c0r1>c0r0", 26.0)),
-            (("c2r1>c2r2", 25.0), ("c0r3>c1r3", 45.0)),
-            (("c1r3>c2r3", 25.0), ("c1r1>c1r2", 24.0)),
-            (("c1r3>c0r3", 44.0), ("c0r2>c0r3", 24.0)),
-            (("c0r2>c0r1", 17.0), ("c2r3>c2r2", 34.0)),
-            (("c0r0>c0r1", 12.0), ("c0r3>c0r2", 25.0)),
-            (("c1r1>c1r0", 17.0), ("c1r2>c2r2", 45.0)),
-            (("c2r2>c2r1", 23.0), ("c1r2>c1r1", 40.0)),
-            (("c0r2>c0r1", 26.0), ("c2r2>c2r3", 20.0)),
-            (("c0r3>c1r3", 32.0), ("c1r0>c2r0", 22.0)),
-            (("c0r2>c0r1", 19.0), ("c1r1>c1r2", 44.0)),
-            (("c1r0>c1r1", 19.0), ("c1r1>c1r0", 22.0)),
-            (("c2r1>c2r0", 12.0), ("c2r2>c2r3", 42.0)),
-            (("c1r1>c2r1", 30.0), ("c1r3>c2r3", 28.0)),
-            (("c0r1>c0r0", 18.0), ("c1r3>c0r3", 32.0)),
-        ),
-    },
-}
-
-# The paper's "new path" settings (its Table 3): 25 more Navigation routes per town, drawn
-# the same way with another seed, none of them a CoRL2017 pair.
-_PATH2_PAIRS: dict[str, tuple] = {
-    "town1": (
-        (("c0r1>c1r1", 28.0), ("c2r2>c1r2", 23.0)),
-        (("c2r0>c3r0", 43.0), ("c2r1>c2r0", 30.0)),
-        (("c0r0>c0r1", 30.0), ("c2r0>c3r0", 30.0)),
-        (("c3r0>c2r0", 50.0), ("c2r1>c2r0", 49.0)),
-        (("c0r1>c0r0", 65.0), ("c1r0>c0r0", 61.0)),
-        (("c2r1>c3r1", 52.0), ("c2r0>c1r0", 31.0)),
-        (("c1r0>c2r0", 37.0), ("c1r2>c2r2", 37.0)),
-        (("c0r2>c1r2", 17.0), ("c3r1>c3r0", 29.0)),
-        (("c1r0>c2r0", 48.0), ("c0r0>c1r0", 44.0)),
-        (("c3r0>c3r1", 42.0), ("c1r2>c0r2", 51.0)),
-        (("c0r1>c0r2", 34.0), ("c3r0>c2r0", 58.0)),
-        (("c3r0>c3r1", 8.0), ("c0r0>c0r1", 26.0)),
-        (("c1r0>c1r1", 38.0), ("c3r0>c3r1", 48.0)),
-        (("c3r0>c3r1", 42.0), ("c0r1>c0r0", 36.0)),
-        (("c3r1>c2r1", 75.0), ("c1r1>c2r1", 61.0)),
-        (("c1r2>c2r2", 37.0), ("c2r0>c1r0", 42.0)),
-        (("c0r1>c0r0", 19.0), ("c1r2>c0r2", 60.0)),
-        (("c0r0>c0r1", 28.0), ("c1r2>c2r2", 36.0)),
-        (("c1r0>c0r0", 61.0), ("c2r1>c1r1", 57.0)),
-        (("c3r2>c2r2", 67.0), ("c2r1>c2r0", 9.0)),
-        (("c3r2>c2r2", 63.0), ("c1r0>c1r1", 44.0)),
-        (("c1r2>c1r1", 43.0), ("c2r1>c1r1", 47.0)),
-        (("c2r2>c1r2", 33.0), ("c1r0>c2r0", 42.0)),
-        (("c1r1>c0r1", 75.0), ("c0r1>c1r1", 28.0)),
-        (("c0r2>c1r2", 40.0), ("c1r0>c0r0", 52.0)),
-    ),
-    "town2": (
-        (("c2r2>c1r2", 44.0), ("c1r3>c1r2", 35.0)),
-        (("c0r1>c0r0", 37.0), ("c1r0>c0r0", 38.0)),
-        (("c0r0>c1r0", 30.0), ("c0r2>c1r2", 10.0)),
-        (("c1r0>c2r0", 32.0), ("c1r3>c1r2", 30.0)),
-        (("c1r3>c2r3", 46.0), ("c1r3>c0r3", 20.0)),
-        (("c1r0>c1r1", 5.0), ("c0r3>c1r3", 18.0)),
-        (("c1r1>c1r0", 32.0), ("c1r1>c1r2", 21.0)),
-        (("c0r3>c1r3", 24.0), ("c1r1>c1r2", 24.0)),
-        (("c0r2>c0r3", 12.0), ("c2r2>c2r1", 22.0)),
-        (("c0r2>c0r3", 28.0), ("c1r0>c1r1", 25.0)),
-        (("c0r3>c1r3", 31.0), ("c0r0>c1r0", 28.0)),
-        (("c1r2>c1r1", 28.0), ("c2r1>c1r1", 49.0)),
-        (("c2r1>c2r2", 30.0), ("c0r3>c0r2", 32.0)),
-        (("c0r2>c1r2", 25.0), ("c2r2>c1r2", 51.0)),
-        (("c0r1>c0r0", 23.0), ("c0r2>c0r1", 13.0)),
-        (("c0r1>c0r2", 26.0), ("c1r1>c1r2", 45.0)),
-        (("c2r1>c2r2", 7.0), ("c0r0>c0r1", 16.0)),
-        (("c2r3>c1r3", 66.0), ("c1r0>c1r1", 31.0)),
-        (("c1r0>c2r0", 65.0), ("c1r3>c2r3", 40.0)),
-        (("c0r1>c0r0", 12.0), ("c0r3>c0r2", 38.0)),
-        (("c0r0>c0r1", 17.0), ("c1r1>c1r2", 23.0)),
-        (("c1r0>c0r0", 38.0), ("c1r1>c1r0", 29.0)),
-        (("c2r1>c2r0", 33.0), ("c1r3>c1r2", 8.0)),
-        (("c2r1>c2r0", 32.0), ("c1r0>c2r0", 44.0)),
-        (("c1r2>c1r1", 22.0), ("c0r3>c1r3", 27.0)),
-    ),
-}
-
 POSE_SETS = ("corl2017", "path2")
-"""``corl2017``: the benchmark's pairs; ``path2``: the new-path Navigation routes."""
+"""``corl2017``: the benchmark's pairs; ``path2``: the paper's "new path" Navigation routes
+(its Table 3), drawn the same way with another seed, none of them a CoRL2017 pair."""
+PAIRS_DIR = Path(__file__).with_name("pose_pairs_data")
+"""``<town>.json``: a town's pairs of every task and pose set."""
+DRAWN_TASKS = {"corl2017": tuple(t for t in TASK_NAMES if not get_task(t).dynamic),
+               "path2": ("navigation",)}
+"""The tasks each pose set holds pairs of (Nav. dynamic drives the Navigation pairs)."""
+
+RoadPose = tuple[str, float]
+"""A pose as data: the road lane ``"A>B"`` and the position along it [m]."""
+PosePair = tuple[RoadPose, RoadPose]
+
+
+@functools.cache
+def _pairs_of(town: str) -> dict:
+    path = PAIRS_DIR / f"{town}.json"
+    if not path.is_file():
+        raise ValueError(f"{town!r} has no pose pairs ({path} is missing); draw them with "
+                         f"python recipes/draw_pose_pairs.py town={town}")
+    return json.loads(path.read_text())
 
 
 def pose_pair(town: str, task: str, index: int, pose_set: str = "corl2017"
@@ -258,13 +57,63 @@ def pose_pair(town: str, task: str, index: int, pose_set: str = "corl2017"
                          f"{POSES_PER_TASK - 1}, or None for a random route")
     if pose_set not in POSE_SETS:
         raise ValueError(f"unknown pose_set {pose_set!r}; valid pose sets: {', '.join(POSE_SETS)}")
-    if pose_set == "path2":
-        if task != "navigation":
-            raise ValueError(f"pose_set='path2' holds Navigation routes only, not {task!r}; "
-                             f"valid tasks for it: navigation, navigation_dynamic")
-        pairs = _PATH2_PAIRS[town]
-    else:
-        pairs = _PAIRS[town][task]
-    (start_road, start_s), (goal_road, goal_s) = pairs[index]
+    if task not in DRAWN_TASKS[pose_set]:
+        raise ValueError(f"pose_set={pose_set!r} holds Navigation routes only, not {task!r}; "
+                         f"valid tasks for it: navigation, navigation_dynamic")
+    (start_road, start_s), (goal_road, goal_s) = _pairs_of(town)[pose_set][task][index]
     return (Pose(town_map.road_lane(start_road), start_s),
             Pose(town_map.road_lane(goal_road), goal_s))
+
+
+def _road_pose(town: Town, pose: Pose) -> RoadPose:
+    return town.lane_keys[pose.lane][0].removesuffix(":0"), pose.s
+
+
+def draw_pairs(town_name: str, task: str, seed: int, count: int = POSES_PER_TASK,
+               exclude: frozenset[PosePair] = frozenset()) -> list[PosePair]:
+    """``count`` distinct pairs of ``task``'s routes in ``town_name``, none in ``exclude``,
+    drawn from ``seed``: random poses at whole metres, kept where the task accepts the route."""
+    town, kind = load_town(town_name), get_task(task)
+    rng = np.random.default_rng(seed)
+    pairs: list[PosePair] = []
+    for _ in range(10_000 * count):
+        start, goal = (random_pose(town, rng) for _ in range(2))
+        start, goal = Pose(start.lane, float(round(start.s))), Pose(goal.lane, float(round(goal.s)))
+        try:
+            route = Route(town, start, goal)
+        except NoRouteError:
+            continue
+        pair = (_road_pose(town, start), _road_pose(town, goal))
+        if kind.accepts(route) and pair not in exclude and pair not in pairs:
+            pairs.append(pair)
+            if len(pairs) == count:
+                return pairs
+    raise ValueError(f"only {len(pairs)} of {count} {task} routes found in {town_name}: its "
+                     f"roads are too short or too few for the task's {kind.min_length_m:.0f}-"
+                     f"{kind.max_length_m:.0f} m")
+
+
+def draw_town_pairs(town_name: str, seed: int, path2_seed: int) -> dict[str, dict]:
+    """Every pose set's pairs of ``town_name``: CoRL2017's tasks from ``seed``, the new-path
+    Navigation routes from ``path2_seed`` (none of them a CoRL2017 Navigation pair)."""
+    corl = {task: draw_pairs(town_name, task, seed + k)
+            for k, task in enumerate(DRAWN_TASKS["corl2017"])}
+    path2 = draw_pairs(town_name, "navigation", path2_seed,
+                       exclude=frozenset(corl["navigation"]))
+    return {"corl2017": corl, "path2": {"navigation": path2}}
+
+
+def pairs_text(header: dict[str, Any], pairs: dict[str, dict]) -> str:
+    """The JSON of a town's pairs file: ``header`` (town, how it was drawn, its seeds), then
+    ``pairs`` one a line, so that a diff reads pair by pair."""
+    lines = ["{", *(f"  {json.dumps(k)}: {json.dumps(v)}," for k, v in header.items())]
+    for k, pose_set in enumerate(POSE_SETS):
+        lines.append(f'  "{pose_set}": {{')
+        tasks = list(pairs[pose_set].items())
+        for j, (task, task_pairs) in enumerate(tasks):
+            lines.append(f'    "{task}": [')
+            lines += [f"      {json.dumps(p)}" + ("," if i + 1 < len(task_pairs) else "")
+                      for i, p in enumerate(task_pairs)]
+            lines.append("    ]" + ("," if j + 1 < len(tasks) else ""))
+        lines.append("  }" + ("," if k + 1 < len(POSE_SETS) else ""))
+    return "\n".join([*lines, "}"]) + "\n"

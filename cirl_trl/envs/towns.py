@@ -72,9 +72,19 @@ LAYOUTS: dict[str, TownLayout] = {
     "town1": _grid_layout(
         "town1", (0.0, 100.0, 200.0, 300.0), (0.0, 90.0, 180.0), (("c2r1", "c2r2"),), 11
     ),
-    # Test town: a different plan (3 x 4 nodes, uneven blocks) never used in training.
-    "town2": _grid_layout(
-        "town2", (0.0, 70.0, 160.0), (0.0, 60.0, 130.0, 200.0), (("c0r1", "c1r1"),), 22
+    # Test town: a plan of its own, never used in training (as CARLA's Town02 against
+    # Town01): half town1's area, no 4-way junction, eight T junctions offset from each
+    # other, blocks of four sizes (50 m x 50 m to 100 m x 100 m), roads of 45 to 100 m.
+    "town2": TownLayout(
+        "town2",
+        {"A": (0.0, 0.0), "B": (80.0, 0.0), "C": (180.0, 0.0),
+         "D": (0.0, 55.0), "E": (80.0, 55.0),
+         "F": (80.0, 100.0), "G": (130.0, 100.0), "H": (180.0, 100.0),
+         "I": (0.0, 150.0), "J": (80.0, 150.0), "K": (130.0, 150.0), "L": (180.0, 150.0)},
+        (("A", "B"), ("B", "C"), ("A", "D"), ("D", "I"), ("B", "E"), ("D", "E"),
+         ("E", "F"), ("F", "G"), ("G", "H"), ("C", "H"), ("H", "L"), ("F", "J"),
+         ("I", "J"), ("J", "K"), ("K", "L"), ("G", "K")),
+        22,
     ),
 }
 TOWN_NAMES = tuple(LAYOUTS)
