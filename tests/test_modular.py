@@ -115,6 +115,18 @@ def test_the_rules_drive_a_straight_route_on_the_forward_camera():
     assert outcome["success"] and not outcome["collided"]
 
 
+def test_the_rules_turn_on_the_forward_camera():
+    """One turn pose pairs 0 and 3 of town1: with the top-down camera's hand-over (3 m into
+    the exit road) both end against the kerb; held to the end of the exit run, both turn."""
+    camera = {**CAMERA, "kind": "forward"}
+    episodes = [{"town": "town1", "task": "one_turn", "pose_index": p, "weather": "ClearNoon"}
+                for p in (0, 3)]
+    outcomes = run_episodes(ModularPolicy(camera), {**SCORING, "camera": camera}, episodes,
+                            envs_per_worker=2, workers=1, progress=False)
+    assert [o["success"] for o in outcomes] == [True, True]
+    assert all(o["collision_static"] == 0 and o["offroad"] == 0 for o in outcomes)
+
+
 def test_episodes_of_a_stateful_policy_do_not_depend_on_their_batch():
     """The episode loop hands each env its own rules' state back, also once some envs of the
     batch have finished (the short route ends long before the long one)."""

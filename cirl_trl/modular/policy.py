@@ -23,6 +23,7 @@ from cirl_trl.envs.forward_camera import ForwardCamera
 from cirl_trl.envs.town_env import POLICY_HZ
 from cirl_trl.modular.birds_eye import BirdsEyeView
 from cirl_trl.modular.rules import (
+    FORWARD_SETTINGS,
     CameraGeometry,
     RuleDriver,
     RuleSettings,
@@ -42,8 +43,11 @@ class ModularPolicy(TensorDictModuleBase):
         # the rules read the top-down camera's map; a forward camera's is mapped onto it
         geometry = CameraGeometry(int(camera["height_px"]), int(camera["width_px"]),
                                   float(camera["m_per_px"]), float(camera["ego_row_fraction"]))
+        forward = camera["kind"] == "forward"
         self.birds_eye = (BirdsEyeView(ForwardCamera(**camera["forward"]), geometry)
-                          if camera["kind"] == "forward" else None)
+                          if forward else None)
+        if settings is None and forward:
+            settings = FORWARD_SETTINGS
         self.driver = RuleDriver(geometry, settings, dt_s)
         self.net = net
         self.in_keys = ["image" if net is not None else "labels", "speed", "command", "steer"]

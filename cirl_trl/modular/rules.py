@@ -105,6 +105,13 @@ class RuleSettings:
     """A measured lane this far off the estimate (direction, side) starts a new estimate."""
 
 
+FORWARD_SETTINGS = RuleSettings(exit_m=EXIT_RUN_M - 0.5)
+"""The rules on the forward camera's view mapped onto the ground (``birds_eye``): that view
+has no ground beside or behind the car, so the lane rows that find the exit lane pass only
+once the car points along it; a manoeuvre is held to near the end of its exit run before
+lane following takes over (EXPERIMENTS E32)."""
+
+
 @dataclass(frozen=True)
 class CameraGeometry:
     """Where the camera's pixels lie in the car's frame (``cirl_trl.envs.camera.Camera``)."""
