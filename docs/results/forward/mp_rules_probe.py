@@ -1,5 +1,6 @@
-"""MP's rules on true labels, forward camera: One turn and Navigation of the probe (training
-town and new town, pose pairs 0-5, ClearNoon and WetNoon), with RuleSettings overrides."""
+"""``python docs/results/forward/mp_rules_probe.py '{"exit_m": 11.5}'``: MP's rules on true
+labels, forward camera, with ``RuleSettings`` overrides (JSON): One turn and Navigation of
+the probe (training town and new town, pose pairs 0-5, ClearNoon and WetNoon)."""
 import json
 import sys
 
@@ -19,7 +20,7 @@ def main() -> None:
     out = run_episodes(ModularPolicy(camera, settings=RuleSettings(**overrides)), config, episodes,
                        envs_per_worker=12, workers=2, progress=False)
     cells = {}
-    for e, o in zip(episodes, out):
+    for e, o in zip(episodes, out, strict=True):
         cells.setdefault((e["town"], e["task"]), []).append(o["success"])
     print(overrides, {f"{t}/{k}": f"{100 * sum(v) / len(v):.0f}" for (t, k), v in cells.items()},
           "mean", f"{100 * sum(o['success'] for o in out) / len(out):.1f}", flush=True)
