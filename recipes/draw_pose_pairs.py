@@ -16,6 +16,7 @@ from omegaconf import DictConfig
 from cirl_trl.config import recipe
 from cirl_trl.envs.pose_pairs import PAIRS_DIR, draw_town_pairs, pairs_text
 from cirl_trl.errors import ConfigError
+from cirl_trl.files import atomic_write_text
 from cirl_trl.pipeline import git_commit
 
 
@@ -29,11 +30,9 @@ def main(cfg: DictConfig) -> None:
                           f"every result on {cfg.town} ({path})")
     pairs = draw_town_pairs(cfg.town, cfg.seed, cfg.path2_seed)
     command = shlex.join(["python", "recipes/draw_pose_pairs.py", *sys.argv[1:]])
-    tmp = path.with_suffix(".json.tmp")
     header = {"town": cfg.town, "drawn_by": f"{command} at {git_commit()}",
               "seed": cfg.seed, "path2_seed": cfg.path2_seed}
-    tmp.write_text(pairs_text(header, pairs))
-    tmp.replace(path)
+    atomic_write_text(path, pairs_text(header, pairs))
     counts = "; ".join(f"{pose_set}: " + ", ".join(f"{len(p)} {task}" for task, p in tasks.items())
                        for pose_set, tasks in pairs.items())
     print(f"written {path} ({counts})")

@@ -203,8 +203,9 @@ def test_the_wall_runs_are_the_pixels_whose_ray_is_between_the_ground_and_the_ro
              @ cam._points[:, cam._ground_count:].astype(float))
     col, row = (index + (PX_PER_M * (env.ego.position - env.raster.origin))[:, None]).astype(int)
     samples = building.take(row * env.raster.classes.shape[1] + col, mode="clip")
-    hit, wall_m, _ = cam._cast_walls(env.raster, building, samples.reshape(len(cam._fan_ids), -1),
-                                     camera, np.cos(heading), np.sin(heading))
+    hit, wall_m, _ = cam._cast_walls(env.raster, cam._town_paint(env.raster),
+                                     samples.reshape(len(cam._fan_ids), -1), camera,
+                                     np.cos(heading), np.sin(heading))
     height = cam.mount_height_m + cam._rise * wall_m[ray]
     expected = hit[ray] & (height >= 0) & (height <= BUILDING_HEIGHT_M)
     assert expected.sum() > 1000 and np.array_equal(np.sort(wall), np.flatnonzero(expected))

@@ -297,7 +297,7 @@ class ForwardCamera:
         samples = building.take(flat[self._ground_count:], mode="clip").reshape(
             len(self._fan_ids), -1)
         camera = position + CAMERA_AHEAD_M * np.array([c, s])
-        hit, wall_m, facade = self._cast_walls(raster, building, samples, camera, c, s)
+        hit, wall_m, facade = self._cast_walls(raster, paint, samples, camera, c, s)
         wall, wall_colour, wall_depth = self._wall_pixels(paint, hit, wall_m, facade)
         depth = self._ground_m.copy()
         depth[wall] = wall_depth
@@ -317,7 +317,7 @@ class ForwardCamera:
                 facade_colours(look), kind_colours(look))
         return self._town[1]
 
-    def _cast_walls(self, raster: TownRaster, building: np.ndarray, samples: np.ndarray,
+    def _cast_walls(self, raster: TownRaster, paint: _TownPaint, samples: np.ndarray,
                     camera: np.ndarray, c: float, s: float) -> tuple[np.ndarray, ...]:
         """Per fan ray, from its march ``samples`` (building or not): whether it meets a
         building cell in range, the distance to the first one [m] and its facade's colour
@@ -331,7 +331,7 @@ class ForwardCamera:
         start = PX_PER_M * (camera - raster.origin)[:, None]
         col, row = (start[:, :, None].astype(np.float32) + step[:, :, None].astype(np.float32)
                     * distance[:, 1:].astype(np.float32)).astype(np.int32)
-        inside = building.take(row * raster.classes.shape[1] + col, mode="clip")
+        inside = paint.building.take(row * raster.classes.shape[1] + col, mode="clip")
         inside[:, -1] = True  # the march's own building sample, whatever the rounding
         last = inside.argmax(axis=1)[:, None] + [0, 1]
         bracket = distance[self._fan_ids[:, None], last]  # (rays, 2): outside, inside
@@ -339,7 +339,6 @@ class ForwardCamera:
         col = ends[0].astype(np.intp)
         facing_x = col[:, 0] != col[:, 1]  # the ray crossed a column edge: an x-facing wall
         far = ends[:, :, 1] / PX_PER_M + raster.origin[:, None]  # world [m]
-        paint = self._town_paint(raster)
         along = (np.where(facing_x, far[1], far[0]) % paint.bay_m)[:, None]
         colours = paint.facade_colours
         wall = np.where(facing_x, colours[1], colours[0])[:, None]
