@@ -528,6 +528,8 @@ class PlotRLCurvesSchema:
 
 
 # -- pipeline ----------------------------------------------------------------------------
+TABLE1_METHODS = ("autopilot", "mp", "il", "rl_scratch", "rl_a3c", "cirl")
+"""The rows of the paper's Table 1, in its order: the pipeline's methods."""
 ABLATIONS = ("none", "steer_reward_off", "demo_replay", "more_steps", "reward_x10",
              "reward_div10", "no_speed_reward", "no_offroad_collision_reward", "paper_settings")
 """The paper's ablations (Tables 5 and 7), ``conf/ablation/<name>.yaml``; ``none``: CIRL;
@@ -543,6 +545,12 @@ class PresetSchema:
     # top_down | forward: every stage on that camera (forward: its whole 88 x 200 frame as the
     # crop, the actors' image_shape [3, 88, 200])
     camera: str = key("top_down", one_of(CAMERA_KINDS))
+    # the rows of Table 1 this preset trains and scores, in the table's order; only their
+    # stages run (cirl trains il's stage too, as its start)
+    methods: list[str] = key(list(TABLE1_METHODS), Allowed(
+        lambda v: isinstance(v, list) and bool(v) and len(set(v)) == len(v)
+        and all(m in TABLE1_METHODS for m in v),
+        f"a non-empty list of distinct methods from {', '.join(TABLE1_METHODS)}"))
     model: list[str] = key([], OVERRIDES)  # for train_il and train_rl: the network and its input
     collect_demos: list[str] = key([], OVERRIDES)
     train_il: list[str] = key([], OVERRIDES)
@@ -705,6 +713,10 @@ def check_config(cfg: DictConfig, recipe: str) -> None:
                         "weather_view.")
     elif recipe == "pipeline":
         check_group(cfg.preset, "preset", "preset.")
+        if cfg.preset.rl_seeds and "cirl" not in cfg.preset.methods:
+            raise ConfigError(f"preset.rl_seeds={list(cfg.preset.rl_seeds)}: CIRL's RL stage "
+                              f"over seeds needs cirl in preset.methods "
+                              f"({list(cfg.preset.methods)}), or preset.rl_seeds=[]")
     elif recipe == "train_il":
         check_group(cfg.il, "il", "il.")
     elif recipe == "train_rl":

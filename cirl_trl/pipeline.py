@@ -140,38 +140,44 @@ def camera_overrides(camera: str) -> tuple[list[str], list[str]]:
 def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stage]:
     """Demonstrations, imitation, CIRL, the two RL baselines, MP's perception, then the
     scorings of the autopilot and the five methods, in the paper's Table 1 order, all on
-    the preset's camera."""
+    the preset's camera; only the stages of ``preset["methods"]``."""
     run_dir = shown_path(run_dir)
+    methods = set(preset["methods"])
     demos = run_dir / "demos"
     il_checkpoint = run_dir / "train_il" / "checkpoints" / "best.pt"
     env, actor = camera_overrides(preset["camera"])
     learner = [*env, *actor, *preset["model"]]  # the stages that train an actor
     rl = [*learner, *preset["train_rl"], f"rl.demo_replay.data_path={demos}"]
     score = [*env, *preset["evaluate"]]
-    policies = {"autopilot": "autopilot",
-                "mp": run_dir / "train_perception" / "checkpoints" / "perception.pt",
-                "il": il_checkpoint,
-                "rl_scratch": run_dir / "train_scratch" / "checkpoints" / "actor.pt",
-                "rl_a3c": run_dir / "train_a2c" / "checkpoints" / "actor.pt",
-                "cirl": run_dir / "train_cirl" / "checkpoints" / "actor.pt"}
-    stages = [
-        Stage("collect_demos", "collect_demos", "collect_demos",
-              [f"data.path={demos}", *env, *preset["collect_demos"]]),
-        Stage("train_il", "train_il", "train_il",
-              [f"data_path={demos}", *learner, *preset["train_il"]]),
-        Stage("train_cirl", "train_rl", "train_cirl", ["init=il", f"il_checkpoint={il_checkpoint}",
-                                                        *rl]),
-        Stage("train_scratch", "train_rl", "train_scratch", ["init=scratch", *rl]),
-        Stage("train_a2c", "train_a2c", "train_a2c", [*learner, *preset["train_a2c"]]),
-        Stage("train_perception", "train_perception", "train_perception",
-              [*env, *preset["train_perception"]]),
-        *(Stage(f"score_{m}", "evaluate", f"score/{m}", [f"policy={p}", *score])
-          for m, p in policies.items()),
+    every_policy = {"autopilot": "autopilot",
+                    "mp": run_dir / "train_perception" / "checkpoints" / "perception.pt",
+                    "il": il_checkpoint,
+                    "rl_scratch": run_dir / "train_scratch" / "checkpoints" / "actor.pt",
+                    "rl_a3c": run_dir / "train_a2c" / "checkpoints" / "actor.pt",
+                    "cirl": run_dir / "train_cirl" / "checkpoints" / "actor.pt"}
+    policies = {m: p for m, p in every_policy.items() if m in methods}
+    trainings = [  # (stage, the methods that need it)
+        (Stage("collect_demos", "collect_demos", "collect_demos",
+               [f"data.path={demos}", *env, *preset["collect_demos"]]),
+         {"il", "cirl", "rl_scratch"}),  # rl_scratch: its demo replay, where switched on
+        (Stage("train_il", "train_il", "train_il",
+               [f"data_path={demos}", *learner, *preset["train_il"]]), {"il", "cirl"}),
+        (Stage("train_cirl", "train_rl", "train_cirl",
+               ["init=il", f"il_checkpoint={il_checkpoint}", *rl]), {"cirl"}),
+        (Stage("train_scratch", "train_rl", "train_scratch", ["init=scratch", *rl]),
+         {"rl_scratch"}),
+        (Stage("train_a2c", "train_a2c", "train_a2c", [*learner, *preset["train_a2c"]]),
+         {"rl_a3c"}),
+        (Stage("train_perception", "train_perception", "train_perception",
+               [*env, *preset["train_perception"]]), {"mp"}),
     ]
-    if preset.get("extras"):
+    stages = [stage for stage, needed_by in trainings if needed_by & methods]
+    stages += [Stage(f"score_{m}", "evaluate", f"score/{m}", [f"policy={p}", *score])
+               for m, p in policies.items()]
+    if preset.get("extras") and "cirl" in methods:
         stages.append(Stage("score_cirl_extras", "evaluate", "score/cirl_extras",
                             [f"policy={policies['cirl']}", *env, *preset["extras"]]))
-    return stages + seed_stages(preset, run_dir, rl, policies, score)
+    return stages + seed_stages(preset, run_dir, rl, every_policy, score)
 
 
 def seed_stages(preset: Mapping[str, Any], run_dir: Path, rl: Sequence[str],
@@ -225,13 +231,17 @@ def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: st
     results = merge_results([d / "results.json" for d in score_dirs])
     atomic_write_text(run_dir / "results.json", json.dumps(results, indent=2))
     (run_dir / "results.md").write_text(results_markdown(results))
-    curves = plot_learning_curves({"CIRL": run_dir / "train_cirl",
-                                   "RL from scratch (DDPG)": run_dir / "train_scratch",
-                                   "RL (A3C-style A2C)": run_dir / "train_a2c"},
-                                  run_dir / "rl_curves.png")
+    trained = {"cirl": ("CIRL", "train_cirl"), "rl_scratch": ("RL from scratch (DDPG)",
+                                                              "train_scratch"),
+               "rl_a3c": ("RL (A3C-style A2C)", "train_a2c")}
+    rl_runs = {label: run_dir / d for m, (label, d) in trained.items()
+               if m in preset["methods"]}
+    curves = plot_learning_curves(rl_runs, run_dir / "rl_curves.png") if rl_runs else None
     videos = sorted(p for d in score_dirs for p in (d / "videos").glob("*.gif"))
-    perception = json.loads((run_dir / "train_perception" / "iou.json").read_text())
-    report = write_report(run_dir, preset, command, records, results, curves.name, videos,
+    perception = (json.loads((run_dir / "train_perception" / "iou.json").read_text())
+                  if "mp" in preset["methods"] else None)
+    report = write_report(run_dir, preset, command, records, results,
+                          curves.name if curves else None, videos,
                           perception, probes)
     print(f"[pipeline] written {report}")
     return report

@@ -243,7 +243,7 @@ def test_the_ablation_sweep_end_to_end_at_a_tiny_budget(tiny_pipeline, tmp_path)
     assert results["none"]["cirl"]["new_town"]["one_turn"]["episodes"] == 1
 
 
-@pytest.mark.parametrize("preset", ["quick", "default", "paper"])
+@pytest.mark.parametrize("preset", ["quick", "default", "paper", "forward"])
 def test_every_stage_of_every_preset_composes_with_its_recipe(preset, tmp_path):
     import torchrl.trainers.algorithms.configs  # noqa: F401  torchrl's config nodes
 
@@ -254,8 +254,14 @@ def test_every_stage_of_every_preset_composes_with_its_recipe(preset, tmp_path):
         stages = pipeline_stages(OmegaConf.to_container(chosen), tmp_path)
         for stage in stages:  # an override of a key the recipe lacks fails here
             cfg = compose(stage.recipe, overrides=list(stage.overrides))
-            if preset == "paper" and stage.recipe in ("train_il", "train_rl", "train_a2c"):
+            if preset in ("paper", "forward") and stage.recipe in ("train_il", "train_rl",
+                                                                   "train_a2c"):
                 assert cfg.model.image_shape == [3, 88, 200]
+    if preset == "forward":  # only the stages of its four methods
+        assert [s.name for s in stages] == [
+            "collect_demos", "train_il", "train_cirl", "train_perception", "score_autopilot",
+            "score_mp", "score_il", "score_cirl"]
+        return
     assert [s.name for s in stages][:6] == ["collect_demos", "train_il", "train_cirl",
                                             "train_scratch", "train_a2c", "train_perception"]
     assert ("score_cirl_extras" in [s.name for s in stages]) == (preset == "paper")
@@ -291,6 +297,32 @@ def test_a_preset_on_the_forward_camera_puts_every_stage_on_it(tmp_path):
         bad = compose("pipeline", overrides=["preset.camera=fisheye"])
     with pytest.raises(ConfigError, match=r"preset\.camera='fisheye': must be one of"):
         check_config(bad, "pipeline")
+
+
+def test_a_preset_trains_and_scores_only_its_methods(tmp_path):
+    from cirl_trl.config import check_config
+    from cirl_trl.pipeline import pipeline_stages
+
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        chosen = compose("pipeline", overrides=["preset=quick", "preset.methods=[mp,rl_a3c]"])
+        check_config(chosen, "pipeline")
+        stages = pipeline_stages(OmegaConf.to_container(chosen.preset), tmp_path)
+        # CIRL starts from IL's stage, so cirl alone trains it
+        cirl = pipeline_stages(OmegaConf.to_container(compose(
+            "pipeline", overrides=["preset=quick", "preset.methods=[cirl]"]).preset), tmp_path)
+        seeds = compose("pipeline", overrides=["preset.methods=[il]"])  # rl_seeds [1, 2]
+        empty = compose("pipeline", overrides=["preset.methods=[]"])
+        unknown = compose("pipeline", overrides=["preset.methods=[il,pid]"])
+    assert [s.name for s in stages] == ["train_a2c", "train_perception", "score_mp",
+                                        "score_rl_a3c"]
+    assert [s.name for s in cirl] == ["collect_demos", "train_il", "train_cirl", "score_cirl"]
+    with pytest.raises(ConfigError, match=r"preset\.rl_seeds=\[1, 2\]: .* needs cirl in "
+                                          r"preset\.methods \(\['il'\]\)"):
+        check_config(seeds, "pipeline")
+    for bad in (empty, unknown):
+        with pytest.raises(ConfigError, match=r"preset\.methods=.*: must be a non-empty list "
+                                              r"of distinct methods from autopilot, mp, il"):
+            check_config(bad, "pipeline")
 
 
 @pytest.mark.parametrize("launcher, plugin, target", [
