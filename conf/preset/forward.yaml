@@ -1,17 +1,16 @@
 # TownBench on the forward camera (issue 17), sized to run within about two hours on 2 CPU
 # cores: the four rows of Table 1 that matter here (the RL baselines from scratch stay at
-# 0-3 % on the top-down camera), imitation at half the default's steps, CIRL's RL stage at
-# the default 0.1M frames, and every cell scored on its first 10 pose pairs of 25.
+# 0-3 % on the top-down camera), the default's demonstrations, imitation and RL stage, and
+# every cell scored on its first 10 pose pairs of 25.
 defaults:
   - /cirl/preset@_here_
   - _self_
 
 name: forward
 note: "preset=forward: the forward camera (88 x 200, the whole frame as the crop); 100,000
-  demonstration frames, 10,000 imitation steps (the default 20,000), 0.1M RL frames for
-  CIRL, no RL baselines from scratch, 10 pose pairs of 25 in every cell."
+  demonstration frames, 20,000 imitation steps, 0.1M RL frames for CIRL (the default's), no
+  RL baselines from scratch, 10 pose pairs of 25 in every cell."
 camera: forward
 methods: [autopilot, mp, il, cirl]
-train_il: [il.steps=10000, il.lr_decay_steps=4000]
 evaluate: [poses=10]
 rl_seeds: []
