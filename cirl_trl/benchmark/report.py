@@ -169,7 +169,7 @@ def write_report(run_dir: str | Path, preset: Mapping[str, Any], command: str,
                   "in the training town and the new town, 6 pose pairs, 2 weathers; success "
                   "%):", "", seeds_table(probes)]
     if curves:
-        lines += ["", "## Learning curves: CIRL against the RL baselines", "",
+        lines += ["", "## Learning curves of the RL stages", "",
                   f"![learning curves]({curves})"]
     if videos:
         lines += ["", "## Videos (camera view | overview, with the command)", "",
