@@ -38,16 +38,22 @@ def main(cfg: DictConfig) -> None:
     results = measure_all(cfg.camera.height_px, cfg.camera.width_px, cfg.stock_steps,
                           cfg.town_steps, cfg.collector_frames, cfg.num_envs,
                           cfg.camera_frames, cfg.seed)
-    print("measuring scoring_town_steps ...")
-    camera = {**TownEnv.default_config()["camera"], **cfg.camera}
-    scoring = scoring_town_steps({**TownEnv.default_config(), "camera": camera},
-                                 cfg.scoring_envs, cfg.scoring_steps, cfg.seed)
+    defaults = TownEnv.default_config()
+    scoring = {}
+    for name, camera in (("top_down", {**defaults["camera"], **cfg.camera}),
+                         ("forward", {**defaults["camera"], "kind": "forward"})):
+        print(f"measuring scoring_town_steps, {name} camera ...")
+        scoring[name] = scoring_town_steps({**defaults, "camera": camera}, cfg.scoring_envs,
+                                           cfg.scoring_steps, cfg.seed)
     ratios = {
         "c_over_a": results["navigation_dynamic"] / results["stock_intersection"],
         "d_over_c": results["navigation_dynamic_collector"] / results["navigation_dynamic"],
         "c_forward_over_a": results["navigation_dynamic_forward"]
         / results["stock_intersection"],
         "forward_over_top_down": results["camera_forward"] / results["camera_top_down"],
+        # a scoring batch's town steps per second, as the pipeline steps its towns
+        "e_forward_over_a": 1000 / scoring["forward"]["town_step_ms"]
+        / results["stock_intersection"],
     }
     print(f"\nsteps/s on one core (core {core}), camera {cfg.camera.height_px} x "
           f"{cfg.camera.width_px}, {platform.processor() or platform.machine()}")
@@ -67,9 +73,15 @@ def main(cfg: DictConfig) -> None:
           f"{cfg.scoring_steps} steps, ms per town step:")
     print("| figure | ms |\n|---|---:|")
     print(f"| (e) a town step in a scoring worker (TownBatchEnv, CoRL2017's rules) | "
-          f"{scoring['town_step_ms']:.3f} |")
-    print(f"| (f) MP's rules on the true labels | {scoring['mp_rules_ms']:.3f} |")
-    print("(e) target <= 0.4 ms, (f) target <= 0.2 ms")
+          f"{scoring['top_down']['town_step_ms']:.3f} |")
+    print(f"| (f) MP's rules on the true labels | {scoring['top_down']['mp_rules_ms']:.3f} |")
+    print(f"| (e') (e) with the forward camera (88 x 200) | "
+          f"{scoring['forward']['town_step_ms']:.3f} |")
+    print(f"| (f') MP's rules on the forward camera's true labels | "
+          f"{scoring['forward']['mp_rules_ms']:.3f} |")
+    print(f"(e) target <= 0.4 ms, (f) target <= 0.2 ms; (e') as town steps/s: "
+          f"{1000 / scoring['forward']['town_step_ms']:,.0f} = "
+          f"{ratios['e_forward_over_a']:.1f}x (a)")
     run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
     out = run_dir / cfg.output
     out.write_text(json.dumps({"steps_per_s": results, "ratios": ratios,
