@@ -218,6 +218,11 @@ def probe_cells(path: str | Path) -> dict[str, Any]:
     return next(iter(results.values()))
 
 
+CURVE_LABELS = {"train_cirl": "CIRL", "train_scratch": "RL from scratch (DDPG)",
+                "train_a2c": "RL (A3C-style A2C)"}
+"""The RL stages whose learning curves the report plots, and their labels."""
+
+
 def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: str | Path,
                  command: str) -> Path:
     """Every stage of ``preset`` (skipping finished ones), then ``report.md``."""
@@ -231,15 +236,12 @@ def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: st
     results = merge_results([d / "results.json" for d in score_dirs])
     atomic_write_text(run_dir / "results.json", json.dumps(results, indent=2))
     (run_dir / "results.md").write_text(results_markdown(results))
-    trained = {"cirl": ("CIRL", "train_cirl"), "rl_scratch": ("RL from scratch (DDPG)",
-                                                              "train_scratch"),
-               "rl_a3c": ("RL (A3C-style A2C)", "train_a2c")}
-    rl_runs = {label: run_dir / d for m, (label, d) in trained.items()
-               if m in preset["methods"]}
+    ran = {s.name: run_dir / s.directory for s in stages}  # the preset's methods' stages
+    rl_runs = {label: ran[name] for name, label in CURVE_LABELS.items() if name in ran}
     curves = plot_learning_curves(rl_runs, run_dir / "rl_curves.png") if rl_runs else None
     videos = sorted(p for d in score_dirs for p in (d / "videos").glob("*.gif"))
-    perception = (json.loads((run_dir / "train_perception" / "iou.json").read_text())
-                  if "mp" in preset["methods"] else None)
+    perception = (json.loads((ran["train_perception"] / "iou.json").read_text())
+                  if "train_perception" in ran else None)
     report = write_report(run_dir, preset, command, records, results,
                           curves.name if curves else None, videos,
                           perception, probes)
