@@ -131,6 +131,30 @@ def test_labels_and_image_agree_pixel_for_pixel_while_driving_in_traffic(town: s
             SemanticClass.PROP} <= seen
 
 
+@pytest.mark.parametrize("town", ["town1", "town2"])
+def test_the_observation_is_the_views_codes_weathered_and_classed(town: str):
+    """The env weathers the forward view's appearance codes in one gather (``colour_codes``):
+    exactly the weather applied to the colour image, and the labels are the codes'
+    classes, in a rainy weather whose textures change with the frame."""
+    env = TownEnv({"town": town, "task": "navigation_dynamic", "pose_index": 1,
+                   "camera": FORWARD, "weather": "HardRainNoon", "labels": True,
+                   "terminate_on_collision": False})
+    env.reset(seed=0)
+    other = ForwardCamera(**env.config["camera"]["forward"])
+    for _ in range(6):
+        obs, *_ = env.step(np.array([0.0, 0.6, 0.0]))
+        args = (env.raster, env.ego.position, env.ego.heading, *env._agents)
+        colours = other.render(*args)
+        assert np.array_equal(obs["image"], env.weather.apply(colours, env.frame))
+        assert np.array_equal(obs["labels"], other.render(*args, semantic=True))
+        codes = other.render_layer(*args, "codes")
+        palette, code_class = other.appearance(env.raster)
+        assert np.array_equal(palette[codes], colours)
+        assert np.array_equal(code_class[codes], obs["labels"])
+    with pytest.raises(ValueError, match="layer='depth'; valid: colours, labels, codes"):
+        other.render_layer(*args, "depth")
+
+
 def test_every_weather_applies_to_the_forward_image():
     env = _straight()
     image = _render(env, semantic=False)
@@ -183,14 +207,14 @@ def test_the_config_check_names_a_bad_forward_setting(key, value, message):
 
 @pytest.mark.parametrize("town", ["town1", "town2"])
 def test_the_wall_runs_are_the_pixels_whose_ray_is_between_the_ground_and_the_roof(town: str):
-    """The sorted-runs wall lookup against its per-pixel definition, facade colours too:
+    """The sorted-runs wall lookup against its per-pixel definition, facade codes too:
     windows only in the town's window rows (its storeys and shop fronts)."""
     env = TownEnv({"town": town, "task": "navigation_dynamic", "pose_index": 2,
                    "camera": FORWARD})
     env.reset(seed=0)
     cam = env.camera
     cam.render(env.raster, env.ego.position, env.ego.heading, NO_BOXES, NO_DOTS)
-    wall, colour = cam._last[1].wall, cam._last[1].facade
+    wall, code = cam._last[1].wall, cam._last[1].facade
     # each pixel's fan ray, back from the sort key (ray * span + rise)
     ray = np.empty(cam._rise.shape, np.intp)
     ray[cam._wall_order] = np.rint((cam._wall_key - cam._rise[cam._wall_order])
@@ -212,9 +236,9 @@ def test_the_wall_runs_are_the_pixels_whose_ray_is_between_the_ground_and_the_ro
     rows = env.raster.look.facade.window_rows(BUILDING_HEIGHT_M)
     in_window_row = ((height[wall, None] > rows[:, 0]) & (height[wall, None] < rows[:, 1])
                      ).any(axis=1)
-    window = facade_colours(env.raster.look)[2]
-    assert not (colour[~in_window_row] == window).any()
-    assert (colour[in_window_row] == window).mean() > 0.2  # window bays
+    window = cam._town_paint(env.raster).facade_codes[2]
+    assert not (code[~in_window_row] == window).any()
+    assert (code[in_window_row] == window).mean() > 0.2  # window bays
 
 
 def test_each_ground_pixel_is_the_pixel_that_sees_its_ground_point():

@@ -43,7 +43,6 @@ def test_town2_colours_every_static_class_and_its_facades_its_own_way():
 def test_codes_keep_the_classes_and_give_the_colours(town: str):
     raster = town_raster(town)
     assert np.array_equal(raster.look.code_class[raster.codes], raster.classes)
-    assert np.array_equal(raster.labels_of(raster.codes), raster.classes)
     assert np.array_equal(raster.colours, raster.look.palette[raster.codes])
 
 

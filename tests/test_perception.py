@@ -89,7 +89,7 @@ def test_labels_are_the_classes_of_exactly_the_camera_pixels(town):
                 codes = env.camera.render_batch(env.raster, ego.position[None],
                                                 np.array([ego.heading]), [env._agents[0]],
                                                 [env._agents[1]], "codes")[0]
-                np.testing.assert_array_equal(env.raster.labels_of(codes), labels)
+                np.testing.assert_array_equal(env.raster.look.code_class[codes], labels)
                 np.testing.assert_array_equal(env.raster.look.palette[codes], colours)
                 assert obs["labels"].dtype == np.uint8
                 assert obs["labels"] in env.observation_space["labels"]

@@ -88,6 +88,11 @@ class Camera:
         return self.render_batch(raster, position[None], np.array([heading]), [boxes], [dots],
                                  "labels" if semantic else "colours")[0]
 
+    def appearance(self, raster: TownRaster) -> tuple[np.ndarray, np.ndarray]:
+        """The colour (codes, 3) and the class (codes,) of every appearance code of a view of
+        ``raster``: the town's own (``TownLook``)."""
+        return raster.look.palette, raster.look.code_class
+
     def render_batch(self, raster: TownRaster, positions: np.ndarray, headings: np.ndarray,
                      boxes: Sequence[np.ndarray], dots: Sequence[np.ndarray],
                      layer: str = "colours") -> np.ndarray:

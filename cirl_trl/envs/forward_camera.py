@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from cirl_trl.envs.camera import check_resolution, packed_to_rgb
+from cirl_trl.envs.camera import LAYERS, check_resolution
 from cirl_trl.envs.looks import TownLook
 from cirl_trl.envs.raster import (
     CLASS_COLOURS,
@@ -93,6 +93,11 @@ def kind_colours(look: TownLook) -> np.ndarray:
     return colours
 
 
+def _rgb(packed: np.ndarray) -> np.ndarray:
+    """(n, 3) uint8 colours of ``_packed`` ones."""
+    return packed.view(np.uint8).reshape(-1, 4)[:, :3]
+
+
 def facade_colours(look: TownLook) -> np.ndarray:
     """Packed colours of a town's facades: a wall facing along y, one facing along x
     (shaded), a window."""
@@ -113,8 +118,15 @@ class _TownPaint:
     window_span_m: np.ndarray
     """(window rows, 2): where each row's windows start and end along a bay [m]."""
     bay_m: float
-    facade_colours: np.ndarray
-    kind_colours: np.ndarray
+    palette: np.ndarray
+    """(codes, 3) uint8: the colour of every appearance code of the view: the town's codes,
+    then the facade's three (``facade_colours``), the boxes' kinds and the sky's shades."""
+    code_class: np.ndarray
+    """(codes,) uint8: the ``SemanticClass`` of each of them."""
+    facade_codes: np.ndarray
+    kind_codes: np.ndarray
+    sky_codes: np.ndarray
+    """(H * W,) uint8: each pixel's sky shade (the ground's pixels' too, painted over)."""
 _SKY_TOP, _SKY_HORIZON = np.array([112, 156, 214]), np.array([196, 212, 228])
 
 
@@ -233,8 +245,7 @@ class ForwardCamera:
         # the sky pales towards the horizon, as it does by day
         up = np.clip(self._rise / 0.35, 0.0, 1.0)[:, None] ** 0.8
         sky = (_SKY_HORIZON + up * (_SKY_TOP - _SKY_HORIZON)).astype(np.uint8)
-        self._sky = np.concatenate([sky, np.zeros_like(sky[:, :1])], -1).view(
-            np.uint32).ravel()
+        self._sky_rgb, self._sky_shade = np.unique(sky, axis=0, return_inverse=True)
         self._town: tuple[TownRaster, _TownPaint] | None = None
         self._objects: tuple[tuple, np.ndarray] | None = None
         self._last: tuple[tuple, _Scene] | None = None
@@ -262,26 +273,40 @@ class ForwardCamera:
                boxes: np.ndarray, dots: np.ndarray, semantic: bool = False) -> np.ndarray:
         """The view from a pose: colours (H, W, 3) uint8, or class labels (H, W) if semantic.
 
-        ``boxes`` and ``dots`` as for ``Camera.render``. The geometry of the last pose is
-        kept, so its labels after its colours cost only the painting.
+        ``boxes`` and ``dots`` as for ``Camera.render``."""
+        return self.render_layer(raster, position, heading, boxes, dots,
+                                 "labels" if semantic else "colours")
+
+    def render_layer(self, raster: TownRaster, position: np.ndarray, heading: float,
+                     boxes: np.ndarray, dots: np.ndarray, layer: str) -> np.ndarray:
+        """The view from a pose in one of ``camera.LAYERS``: colours (H, W, 3), or labels or
+        appearance codes (H, W), uint8; the codes' colours and classes are ``appearance``'s.
+
+        The geometry of the last pose is kept, so its labels after its colours cost only
+        the painting.
         """
+        if layer not in LAYERS:
+            raise ValueError(f"camera layer={layer!r}; valid: {', '.join(LAYERS)}")
         key = (id(raster), position.tobytes(), float(heading), boxes.tobytes(), dots.tobytes())
         if self._last is None or self._last[0] != key:
             self._last = key, self._scene(raster, position, heading, boxes, dots)
-        scene = self._last[1]
-        if semantic:
-            out = np.full(self._rise.shape, SemanticClass.BUILDING, dtype=np.uint8)
-            np.take(raster.classes, scene.ground_index, out=out[self._ground_start:],
-                    mode="clip")
-            out[scene.wall] = SemanticClass.BUILDING
-            out[scene.object_pix] = _KIND_LABELS[scene.object_kind]
-            return out.reshape(self.shape)
-        out = self._sky.copy()
-        np.take(raster.packed_colours, scene.ground_index, out=out[self._ground_start:],
+        scene, paint = self._last[1], self._town_paint(raster)
+        codes = paint.sky_codes.copy()
+        np.take(raster.codes.ravel(), scene.ground_index, out=codes[self._ground_start:],
                 mode="clip")
-        out[scene.wall] = scene.facade
-        out[scene.object_pix] = self._town_paint(raster).kind_colours[scene.object_kind]
-        return packed_to_rgb(out, self.shape)
+        codes[scene.wall] = scene.facade
+        codes[scene.object_pix] = paint.kind_codes.take(scene.object_kind)
+        if layer == "colours":
+            return paint.palette.take(codes, axis=0).reshape(*self.shape, 3)
+        if layer == "labels":
+            codes = paint.code_class.take(codes)
+        return codes.reshape(self.shape)
+
+    def appearance(self, raster: TownRaster) -> tuple[np.ndarray, np.ndarray]:
+        """The colour (codes, 3) and the class (codes,) of every appearance code of a view of
+        ``raster`` (``render_layer``'s ``codes``)."""
+        paint = self._town_paint(raster)
+        return paint.palette, paint.code_class
 
     def _scene(self, raster: TownRaster, position: np.ndarray, heading: float,
                boxes: np.ndarray, dots: np.ndarray) -> _Scene:
@@ -298,30 +323,44 @@ class ForwardCamera:
             len(self._fan_ids), -1)
         camera = position + CAMERA_AHEAD_M * np.array([c, s])
         hit, wall_m, facade = self._cast_walls(raster, paint, samples, camera, c, s)
-        wall, wall_colour, wall_depth = self._wall_pixels(paint, hit, wall_m, facade)
+        wall, wall_code, wall_depth = self._wall_pixels(paint, hit, wall_m, facade)
         depth = self._ground_m.copy()
         depth[wall] = wall_depth
         objects = self._objects_in_view(raster, camera, c, s, boxes, dots)
         object_pix, object_kind = self._draw_boxes(objects, depth)
-        return _Scene(flat[:self._ground_count], wall, wall_colour, object_pix, object_kind)
+        return _Scene(flat[:self._ground_count], wall, wall_code, object_pix, object_kind)
 
     def _town_paint(self, raster: TownRaster) -> _TownPaint:
-        """The town's building cells and facades, kept while the town stays."""
+        """The town's building cells, facades and the view's appearance codes, kept while
+        the town stays."""
         if self._town is None or self._town[0] is not raster:
             look = raster.look
             rows = look.facade.window_rows(BUILDING_HEIGHT_M)
             band_m = np.concatenate([[0.0], rows[:, :2].ravel(), [BUILDING_HEIGHT_M]])
+            # the view's codes: the town's, then the facade's, the kinds' and the sky's
+            facade = _rgb(facade_colours(look))
+            kinds = _rgb(kind_colours(look))
+            palette = np.concatenate([look.palette, facade, kinds, self._sky_rgb])
+            if len(palette) > 256:
+                raise ValueError(f"the forward view needs {len(palette)} appearance codes "
+                                 "(its sky's shades and the town's); at most 256 fit in uint8")
+            first = np.cumsum([len(look.palette), len(facade), len(kinds)]).astype(np.uint8)
+            code_class = np.concatenate([
+                look.code_class, np.full(len(facade), SemanticClass.BUILDING, np.uint8),
+                _KIND_LABELS, np.full(len(self._sky_rgb), SemanticClass.BUILDING, np.uint8)])
             self._town = raster, _TownPaint(
                 (raster.classes == SemanticClass.BUILDING).ravel(),
-                band_m - self.mount_height_m, rows[:, 2:], look.facade.bay_m,
-                facade_colours(look), kind_colours(look))
+                band_m - self.mount_height_m, rows[:, 2:], look.facade.bay_m, palette,
+                code_class, first[0] + np.arange(len(facade), dtype=np.uint8),
+                first[1] + np.arange(len(kinds), dtype=np.uint8),
+                (first[2] + self._sky_shade).astype(np.uint8))
         return self._town[1]
 
     def _cast_walls(self, raster: TownRaster, paint: _TownPaint, samples: np.ndarray,
                     camera: np.ndarray, c: float, s: float) -> tuple[np.ndarray, ...]:
         """Per fan ray, from its march ``samples`` (building or not): whether it meets a
-        building cell in range, the distance to the first one [m] and its facade's colour
-        in each band of the town's ``_TownPaint.band_m``."""
+        building cell in range, the distance to the first one [m] and its facade's appearance
+        code in each band of the town's ``_TownPaint.band_m``."""
         first = samples.argmax(axis=1)
         hit = samples[self._fan_ids, first]
         near = self._march_before_m[first]
@@ -340,16 +379,16 @@ class ForwardCamera:
         facing_x = col[:, 0] != col[:, 1]  # the ray crossed a column edge: an x-facing wall
         far = ends[:, :, 1] / PX_PER_M + raster.origin[:, None]  # world [m]
         along = (np.where(facing_x, far[1], far[0]) % paint.bay_m)[:, None]
-        colours = paint.facade_colours
-        wall = np.where(facing_x, colours[1], colours[0])[:, None]
+        codes = paint.facade_codes
+        wall = np.where(facing_x, codes[1], codes[0])[:, None]
         bands = np.repeat(wall, len(paint.band_m) - 1, axis=1)
         window = (along > paint.window_span_m[:, 0]) & (along < paint.window_span_m[:, 1])
-        bands[:, 1::2] = np.where(window, colours[2], wall)  # (rays, window rows)
+        bands[:, 1::2] = np.where(window, codes[2], wall)  # (rays, window rows)
         return hit, bracket[:, 1], bands
 
     def _wall_pixels(self, paint: _TownPaint, hit: np.ndarray, wall_m: np.ndarray,
                      facade: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Flat pixels showing a facade, their colours and depths [m]: those whose fan ray
+        """Flat pixels showing a facade, their codes and depths [m]: those whose fan ray
         meets a wall between the ground and the roof, runs of ``_wall_order``."""
         bounds = self._ray_key + paint.band_m / wall_m[:, None]  # rise at each band edge
         # a wall from h >= 0, a window from h > its bottom to h < its top, the roof h <= top:
@@ -361,9 +400,9 @@ class ForwardCamera:
         counts = counts.ravel()
         ends = counts.cumsum()
         run = np.arange(ends[-1]) + (edges[:, :-1].ravel() - ends + counts).repeat(counts)
-        colour = facade.ravel().repeat(counts)
+        code = facade.ravel().repeat(counts)
         distance = wall_m.repeat(len(paint.band_m) - 1).repeat(counts)
-        return self._wall_order.take(run), colour, distance
+        return self._wall_order.take(run), code, distance
 
     def _objects_in_view(self, raster: TownRaster, camera: np.ndarray, c: float, s: float,
                          boxes: np.ndarray, dots: np.ndarray) -> np.ndarray:
@@ -498,7 +537,7 @@ class _Scene:
     ground_index: np.ndarray
     """Raster flat index under every ground pixel (rows from ``_ground_start`` on)."""
     wall: np.ndarray
-    """Flat pixels showing a facade, and their packed colours."""
+    """Flat pixels showing a facade, and their appearance codes."""
     facade: np.ndarray
     object_pix: np.ndarray
     """Flat pixels showing a box, far boxes first, and each one's kind."""

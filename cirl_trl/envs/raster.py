@@ -60,12 +60,6 @@ class TownRaster:
     ``classes`` itself in a town without textures."""
     look: TownLook
 
-    def labels_of(self, codes: np.ndarray) -> np.ndarray:
-        """The ``SemanticClass`` of each appearance code in ``codes`` (any shape)."""
-        if self.codes is self.classes:  # no textures: the codes are the labels
-            return codes
-        return self.look.code_class.take(codes)
-
     def flat_index(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Flat raster indices of world points [m], for ``take(..., mode="clip")``.
 

@@ -520,14 +520,11 @@ def observe_towns(towns: Sequence[TownEnv]) -> list[dict]:
     for members in groups.values():
         first = towns[members[0]]
         frames = np.array([towns[k].frame for k in members])
-        if isinstance(first.camera, Camera):
-            # its colours and labels are those of its appearance codes: one render serves both
-            codes = _render(towns, members, "codes")
-            weathered = first.weather.colour_codes(codes, frames, first.raster.look.palette)
-            views = first.raster.labels_of(codes) if first.config["labels"] else None
-        else:
-            weathered = first.weather.apply_batch(_render(towns, members, "colours"), frames)
-            views = _render(towns, members, "labels") if first.config["labels"] else None
+        # colours and labels are those of the appearance codes: one render serves both
+        codes = _render(towns, members, "codes")
+        palette, code_class = first.camera.appearance(first.raster)
+        weathered = first.weather.colour_codes(codes, frames, palette)
+        views = code_class.take(codes) if first.config["labels"] else None
         for i, k in enumerate(members):
             images[k] = weathered[i]
             labels[k] = views[i] if first.config["labels"] else None
@@ -544,11 +541,11 @@ def observe_towns(towns: Sequence[TownEnv]) -> list[dict]:
 def _render(towns: Sequence[TownEnv], members: list[int], layer: str) -> np.ndarray:
     """The camera views (k, H, W[, 3]) of ``towns[k]`` for ``k`` in ``members``, of one of
     ``camera.LAYERS``: one batch through a shared top-down camera, else the one town's own
-    (forward) camera, which renders colours or labels."""
+    (forward) camera."""
     first = towns[members[0]]
     if not isinstance(first.camera, Camera):
-        return first.camera.render(first.raster, first.ego.position, first.ego.heading,
-                                   *first._agents, semantic=layer == "labels")[None]
+        return first.camera.render_layer(first.raster, first.ego.position, first.ego.heading,
+                                         *first._agents, layer)[None]
     return first.camera.render_batch(
         first.raster, np.stack([towns[k].ego.position for k in members]),
         np.array([towns[k].ego.heading for k in members]),
