@@ -245,8 +245,8 @@ def test_each_ground_pixel_is_the_pixel_that_sees_its_ground_point():
     camera = ForwardCamera(**TownEnv.default_config()["camera"]["forward"])
     ground = np.flatnonzero(camera._ground_m < camera.max_range_m)
     reach_m = camera._ground_m[ground]
-    ahead_m = CAMERA_AHEAD_M + reach_m * camera._rays[0][ground]
-    right_m = reach_m * camera._rays[1][ground]
+    ahead_m = CAMERA_AHEAD_M + reach_m * camera._rays[ground, 0]
+    right_m = reach_m * camera._rays[ground, 1]
     assert np.array_equal(camera.ground_pixels(ahead_m, right_m), ground)
     # behind the camera, beside it, and beyond its range no pixel sees the ground
     assert (camera.ground_pixels(np.array([0.0, 5.0, 100.0]), np.array([0.0, 30.0, 0.0]))

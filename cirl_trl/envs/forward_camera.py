@@ -202,7 +202,7 @@ class ForwardCamera:
         # per pixel, for the boxes: its horizontal direction and metres per metre of rise
         # (a level ray's, huge, of the sign that keeps the slab test right)
         per_rise = 1 / np.where(self._rise == 0, 1e-300, self._rise)
-        self._rays = np.stack([ray_ahead, ray_right, per_rise])
+        self._rays = np.column_stack([ray_ahead, ray_right, per_rise])  # a pixel a row
         # the rise falls down each column, so the ground is every row from one on
         self._ground_start = int(np.argmax(self._rise[::width_px] < 0)) * width_px
         ground = slice(self._ground_start, None)
@@ -467,26 +467,24 @@ class ForwardCamera:
                              -length / 2 - ox, length / 2 - ox, -width / 2 - oy,
                              width / 2 - oy, bottom - self.mount_height_m,
                              top - self.mount_height_m, kind], counts, axis=1)
-        first, cols, start, jump, cos, sin, a1, a2, r1, r2, b1, b2, kind = per_box
+        first, cols, start, jump, cos, sin = per_box[:6]
+        faces, kind = per_box[6:12], per_box[12]
         local = np.arange(len(first), dtype=float)
-        pix = (local + start + (local - first) // cols * jump).astype(np.intp)
-        ray_ahead, ray_right, per_rise = self._rays.take(pix, axis=1)
-        along = ray_ahead * cos + ray_right * sin  # the pixel's ray along the box's axes
-        across = ray_right * cos - ray_ahead * sin
+        # the row within the rectangle: a float quotient of integers below 2^20 floors exactly
+        pix = (local + start + np.floor((local - first) / cols) * jump).astype(np.intp)
+        ray_ahead, ray_right, per_rise = self._rays.take(pix, axis=0).T
         # the ray's distances [m] to each slab's two faces: along, across, up
         with np.errstate(divide="ignore", invalid="ignore"):  # rays along a side: +-inf
-            a1 /= along
-            a2 /= along
-            r1 /= across
-            r2 /= across
-        b1 *= per_rise
-        b2 *= per_rise
-        enter = np.maximum(np.maximum(np.minimum(a1, a2), np.minimum(r1, r2)), 0.0)
-        leave = np.minimum(np.maximum(a1, a2), np.maximum(r1, r2))
+            faces[:2] /= ray_ahead * cos + ray_right * sin  # the ray along the box's axes
+            faces[2:4] /= ray_right * cos - ray_ahead * sin
+        faces[4:] *= per_rise
+        near, far = np.minimum(faces[0::2], faces[1::2]), np.maximum(faces[0::2], faces[1::2])
+        enter = np.maximum(near[0], near[1])
+        np.maximum(enter, 0.0, out=enter)
+        leave = np.minimum(far[0], far[1])
         # in the box: in its footprint between its bottom and top; a box stands on the
         # ground (bottom >= 0), so the ray meets it before the ground if at all
-        covered = ((np.maximum(enter, np.minimum(b1, b2)) <= np.minimum(leave,
-                                                                         np.maximum(b1, b2)))
+        covered = ((np.maximum(enter, near[2]) <= np.minimum(leave, far[2]))
                    & (enter < depth.take(pix)))
         # in order, so a nearer box's pixels are written after (over) a farther one's
         return pix[covered], kind[covered].astype(np.intp)

@@ -120,7 +120,9 @@ class Footprint:
         lane_heading = raster.lane_heading.ravel().take(index, mode="clip")
         # a point is in the opposite lane when the lane under it runs against the car
         opposite = np.cos(lane_heading - headings[:, None]) < 0.0  # NaN (no lane): False
-        return _OFFROAD[classes].mean(axis=1), opposite.mean(axis=1), _SOLID[classes].any(axis=1)
+        points = classes.shape[1]  # counts over it: a mean's fractions, in fewer numpy calls
+        return (_OFFROAD.take(classes).sum(axis=1) / points, opposite.sum(axis=1) / points,
+                _SOLID.take(classes).any(axis=1))
 
 
 def boxes_overlap(box: np.ndarray, others: np.ndarray) -> np.ndarray:

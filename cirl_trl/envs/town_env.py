@@ -449,13 +449,15 @@ def measure_towns(towns: Sequence[TownEnv]) -> list[Measurements]:
         offroad[m], opposite[m], static[m] = towns[members[0]].footprint.overlaps_batch(
             raster, positions[m], headings[m])  # in a building: a static collision
         near, prop = np.nonzero(_near(raster.props[None], positions[m, None], 4.0))
-        static[m[near[box_circles_overlap(boxes[m[near]], raster.props[prop])]]] = True
+        if near.size:
+            static[m[near[box_circles_overlap(boxes[m[near]], raster.props[prop])]]] = True
     vehicle_town, vehicle = _agent_hits(towns, boxes, 0, 6.0, boxes_overlap)
     pedestrian_town, _ = _agent_hits(towns, boxes, 1, 4.0, box_circles_overlap)
     pedestrian = np.zeros(n, dtype=bool)
     pedestrian[pedestrian_town] = True
     # hits are rare: only the towns with one look up theirs
-    hit_vehicles = {k: vehicle[vehicle_town == k] for k in np.unique(vehicle_town)}
+    hit_vehicles = ({k: vehicle[vehicle_town == k] for k in np.unique(vehicle_town)}
+                    if vehicle_town.size else {})
     return [_measurements(town, offroad[k], opposite[k], hit_vehicles.get(k, _NO_HITS),
                           bool(pedestrian[k]), bool(static[k]))
             for k, town in enumerate(towns)]
@@ -477,6 +479,8 @@ def _agent_hits(towns: Sequence[TownEnv], boxes: np.ndarray, which: int, radius_
     owner = np.repeat(np.arange(len(towns)), sizes)
     agents = np.concatenate(agents)
     near = np.flatnonzero(_near(agents, boxes[owner, :2], radius_m))
+    if not near.size:  # nothing within reach, the usual case
+        return _NO_HITS, _NO_HITS
     hit = near[test(boxes[owner[near]], agents[near])]
     return owner[hit], hit - np.cumsum([0, *sizes])[owner[hit]]
 
