@@ -342,6 +342,8 @@ class Weather:
             raise ValueError(f"weather {self.name} expects codes of shape "
                              f"{self.image_shape[:2]}, got {codes.shape[1:]}")
         colours, rows = self._palette_tables(palette)
+        if not self.params.is_rainy:  # one table for every pixel: the codes index it
+            return colours.take(codes, axis=0)
         index = rows[np.asarray(frame_indices) % len(rows)] + codes.reshape(len(codes), -1)
         return colours.take(index, axis=0).reshape(*codes.shape, 3)
 
