@@ -22,6 +22,9 @@ depends only on the camera precomputed once:
 Depth is the horizontal distance along a pixel's ray, the same measure for the ground, the
 walls and the boxes. Labels are the top-down camera's classes; the sky is labelled
 ``BUILDING`` (class 0, the town's "nothing to drive on"), as CARLA labels the sky "None".
+A view is painted in appearance codes (the town's, the facade's, the boxes' kinds and the
+sky's shades, ``appearance``), so one render gives the env its weathered colours and its
+labels, each in one gather, as the top-down camera's codes do.
 """
 
 from __future__ import annotations
