@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from cirl_trl.envs.camera import LAYERS, check_resolution
+from cirl_trl.envs.camera import LAYERS, check_resolution, packed_to_rgb
 from cirl_trl.envs.looks import TownLook
 from cirl_trl.envs.raster import (
     CLASS_COLOURS,
@@ -124,6 +124,8 @@ class _TownPaint:
     palette: np.ndarray
     """(codes, 3) uint8: the colour of every appearance code of the view: the town's codes,
     then the facade's three (``facade_colours``), the boxes' kinds and the sky's shades."""
+    packed_palette: np.ndarray
+    """(codes,) uint32: ``palette`` packed, for a colour image in one fast gather."""
     code_class: np.ndarray
     """(codes,) uint8: the ``SemanticClass`` of each of them."""
     facade_codes: np.ndarray
@@ -300,7 +302,7 @@ class ForwardCamera:
         codes[scene.wall] = scene.facade
         codes[scene.object_pix] = paint.kind_codes.take(scene.object_kind)
         if layer == "colours":
-            return paint.palette.take(codes, axis=0).reshape(*self.shape, 3)
+            return packed_to_rgb(paint.packed_palette.take(codes), self.shape)
         if layer == "labels":
             codes = paint.code_class.take(codes)
         return codes.reshape(self.shape)
@@ -354,7 +356,9 @@ class ForwardCamera:
             self._town = raster, _TownPaint(
                 (raster.classes == SemanticClass.BUILDING).ravel(),
                 band_m - self.mount_height_m, rows[:, 2:], look.facade.bay_m, palette,
-                code_class, first[0] + np.arange(len(facade), dtype=np.uint8),
+                np.concatenate([palette, np.zeros_like(palette[:, :1])], 1).view(
+                    np.uint32).ravel(), code_class,
+                first[0] + np.arange(len(facade), dtype=np.uint8),
                 first[1] + np.arange(len(kinds), dtype=np.uint8),
                 (first[2] + self._sky_shade).astype(np.uint8))
         return self._town[1]
