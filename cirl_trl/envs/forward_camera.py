@@ -354,13 +354,15 @@ class ForwardCamera:
                 look.code_class, np.full(len(facade), SemanticClass.BUILDING, np.uint8),
                 _KIND_LABELS, np.full(len(self._sky_rgb), SemanticClass.BUILDING, np.uint8)])
             self._town = raster, _TownPaint(
-                (raster.classes == SemanticClass.BUILDING).ravel(),
-                band_m - self.mount_height_m, rows[:, 2:], look.facade.bay_m, palette,
-                np.concatenate([palette, np.zeros_like(palette[:, :1])], 1).view(
-                    np.uint32).ravel(), code_class,
-                first[0] + np.arange(len(facade), dtype=np.uint8),
-                first[1] + np.arange(len(kinds), dtype=np.uint8),
-                (first[2] + self._sky_shade).astype(np.uint8))
+                building=(raster.classes == SemanticClass.BUILDING).ravel(),
+                band_m=band_m - self.mount_height_m, window_span_m=rows[:, 2:],
+                bay_m=look.facade.bay_m, palette=palette,
+                packed_palette=np.concatenate([palette, np.zeros_like(palette[:, :1])],
+                                              1).view(np.uint32).ravel(),
+                code_class=code_class,
+                facade_codes=first[0] + np.arange(len(facade), dtype=np.uint8),
+                kind_codes=first[1] + np.arange(len(kinds), dtype=np.uint8),
+                sky_codes=(first[2] + self._sky_shade).astype(np.uint8))
         return self._town[1]
 
     def _cast_walls(self, raster: TownRaster, paint: _TownPaint, samples: np.ndarray,
