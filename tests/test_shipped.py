@@ -61,14 +61,18 @@ def test_a_damaged_or_unknown_shipped_policy_is_refused_by_name(tmp_path):
 ENV = OmegaConf.to_container(option("env/town"), resolve=True)
 
 
-@pytest.mark.parametrize("name", ["il", "cirl"])
-def test_the_committed_policies_load_by_name_and_drive_their_probe_routes(name):
-    # what the README quotes them for: both complete the probe's Straight routes (poses 0-1
-    # of the training town, ClearNoon), from a fresh clone, without training
-    assert {"il", "cirl"} <= set(shipped_manifest())
-    config = ENV["base_env"]["config"]
+@pytest.mark.parametrize(("name", "camera"), [("il", "top_down"), ("cirl", "top_down"),
+                                             ("il_forward", "forward"),
+                                             ("cirl_forward", "forward")])
+def test_the_committed_policies_load_by_name_and_drive_their_probe_routes(name, camera):
+    # what the README quotes them for: each completes the probe's Straight routes (poses 0-1
+    # of the training town, ClearNoon) on the camera it learnt from, from a fresh clone,
+    # without training
+    assert {"il", "cirl", "il_forward", "cirl_forward"} <= set(shipped_manifest())
+    config = {**ENV["base_env"]["config"]}
+    config["camera"] = {**config["camera"], "kind": camera}
     loaded = load_policy(name, config)
-    assert loaded.method == name
+    assert loaded.method == name.removesuffix("_forward")
     results = evaluate(loaded.module, config, ["training"], ["straight"], poses=2,
                        transforms=loaded.transforms, workers=1, weathers=["ClearNoon"],
                        progress=False)
