@@ -15,7 +15,7 @@ from cirl_trl.envs.forward_camera import (
     facade_colours,
     kind_colours,
 )
-from cirl_trl.envs.raster import CLASS_COLOURS, PX_PER_M, SemanticClass
+from cirl_trl.envs.raster import CLASS_COLOURS, PX_PER_M, SemanticClass, pack_rgb
 from cirl_trl.envs.town_env import TownEnv
 from cirl_trl.envs.weathers import WEATHERS, Weather
 from cirl_trl.errors import ConfigError
@@ -91,8 +91,8 @@ def test_the_nearer_object_hides_the_farther_one(car_m, person_m):
 def test_a_building_beside_the_road_shows_facade_pixels_standing_on_the_ground():
     env = _straight()
     image, labels = _render(env, semantic=False), _render(env)
-    packed = np.concatenate([image, np.zeros_like(image[..., :1])], -1).view(np.uint32)[..., 0]
-    facade_rgb = facade_colours(env.raster.look)
+    packed = pack_rgb(image)
+    facade_rgb = pack_rgb(facade_colours(env.raster.look))
     facade = np.isin(packed, facade_rgb)
     horizon = _horizon_row(env)
     for side in (slice(0, 20), slice(180, 200)):  # both sides of a town street
@@ -117,16 +117,15 @@ def test_labels_and_image_agree_pixel_for_pixel_while_driving_in_traffic(town: s
         args = (env.raster, env.ego.position, env.ego.heading, *env._agents)
         image, labels = env.camera.render(*args), other.render(*args, semantic=True)
         seen |= set(np.unique(labels).tolist())
-        packed = np.concatenate([image, np.zeros_like(image[..., :1])], -1).view(
-            np.uint32)[..., 0]
+        packed = pack_rgb(image)
         look = env.raster.look
-        palette = np.concatenate([look.palette, np.zeros_like(look.palette[:, :1])],
-                                 -1).view(np.uint32)[:, 0]
+        palette = pack_rgb(look.palette)
         for cls in (*ROAD, SemanticClass.SIDEWALK, SemanticClass.VERGE,
                     SemanticClass.VEHICLE, SemanticClass.PEDESTRIAN):
             assert np.isin(packed[labels == cls], palette[look.code_class == cls]).all()
         prop = labels == SemanticClass.PROP
-        assert np.isin(packed[prop], kind_colours(look)[2:]).all()  # poles, trunks, crowns
+        # poles, trunks, crowns
+        assert np.isin(packed[prop], pack_rgb(kind_colours(look)[2:])).all()
     assert {SemanticClass.ROAD, SemanticClass.SIDEWALK, SemanticClass.BUILDING,
             SemanticClass.PROP} <= seen
 

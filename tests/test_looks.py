@@ -30,7 +30,8 @@ def test_town2_colours_every_static_class_and_its_facades_its_own_way():
     town1, town2 = town_look("town1"), town_look("town2")
     for cls in STATIC:
         assert not np.array_equal(town1.palette[cls], town2.palette[cls]), cls.name
-    assert not set(facade_colours(town1)) & set(facade_colours(town2))
+    assert not set(map(tuple, facade_colours(town1).tolist())) & set(
+        map(tuple, facade_colours(town2).tolist()))
     rows1, rows2 = (look.facade.window_rows(10.0) for look in (town1, town2))
     assert rows1.shape != rows2.shape or not np.allclose(rows1, rows2)
     # what every town shares: the agents and the lane markings

@@ -44,6 +44,7 @@ from cirl_trl.envs.raster import (
     PX_PER_M,
     SemanticClass,
     TownRaster,
+    pack_rgb,
 )
 
 CAMERA_AHEAD_M = 2.0
@@ -68,10 +69,6 @@ first building sample at 32 points, placing the wall within 1/32 of the step. A 
 corner thinner than a step can be missed (beyond 20 m: 2 m)."""
 
 
-def _packed(rgb: tuple[int, int, int] | np.ndarray) -> np.uint32:
-    return np.array([*rgb, 0], dtype=np.uint8).view(np.uint32)[0]
-
-
 @dataclass(frozen=True)
 class _Kind:
     label: SemanticClass
@@ -90,23 +87,18 @@ _KIND_LABELS = np.array([k.label for k in _OBJECT_KINDS], dtype=np.uint8)
 
 
 def kind_colours(look: TownLook) -> np.ndarray:
-    """Packed colours of the boxes' kinds in a town: its trees' crowns take its look's."""
-    colours = np.array([_packed(k.rgb) for k in _OBJECT_KINDS], dtype=np.uint32)
-    colours[_CROWN] = _packed(look.prop)
+    """(kinds, 3) uint8 colours of the boxes' kinds in a town: its trees' crowns take its
+    look's."""
+    colours = np.array([k.rgb for k in _OBJECT_KINDS], dtype=np.uint8)
+    colours[_CROWN] = look.prop
     return colours
 
 
-def _rgb(packed: np.ndarray) -> np.ndarray:
-    """(n, 3) uint8 colours of ``_packed`` ones."""
-    return packed.view(np.uint8).reshape(-1, 4)[:, :3]
-
-
 def facade_colours(look: TownLook) -> np.ndarray:
-    """Packed colours of a town's facades: a wall facing along y, one facing along x
+    """(3, 3) uint8 colours of a town's facades: a wall facing along y, one facing along x
     (shaded), a window."""
     wall = np.array(look.facade.wall, dtype=float)
-    return np.array([_packed(wall.astype(np.uint8)), _packed((wall * 0.8).astype(np.uint8)),
-                     _packed(look.facade.window)], dtype=np.uint32)
+    return np.array([wall, wall * 0.8, look.facade.window]).astype(np.uint8)
 
 
 @dataclass(frozen=True)
@@ -343,8 +335,7 @@ class ForwardCamera:
             rows = look.facade.window_rows(BUILDING_HEIGHT_M)
             band_m = np.concatenate([[0.0], rows[:, :2].ravel(), [BUILDING_HEIGHT_M]])
             # the view's codes: the town's, then the facade's, the kinds' and the sky's
-            facade = _rgb(facade_colours(look))
-            kinds = _rgb(kind_colours(look))
+            facade, kinds = facade_colours(look), kind_colours(look)
             palette = np.concatenate([look.palette, facade, kinds, self._sky_rgb])
             if len(palette) > 256:
                 raise ValueError(f"the forward view needs {len(palette)} appearance codes "
@@ -357,8 +348,7 @@ class ForwardCamera:
                 building=(raster.classes == SemanticClass.BUILDING).ravel(),
                 band_m=band_m - self.mount_height_m, window_span_m=rows[:, 2:],
                 bay_m=look.facade.bay_m, palette=palette,
-                packed_palette=np.concatenate([palette, np.zeros_like(palette[:, :1])],
-                                              1).view(np.uint32).ravel(),
+                packed_palette=pack_rgb(palette),
                 code_class=code_class,
                 facade_codes=first[0] + np.arange(len(facade), dtype=np.uint8),
                 kind_codes=first[1] + np.arange(len(kinds), dtype=np.uint8),

@@ -186,9 +186,14 @@ def town_raster(name: str) -> TownRaster:
     look = town_look(name)
     codes = _appearance_codes(classes, origin, look)
     colours = look.palette[codes]
-    packed = np.concatenate([colours, np.zeros_like(colours[..., :1])], axis=-1)
-    return TownRaster(classes, colours, heading, origin, props,
-                      packed.reshape(-1, 4).view(np.uint32).ravel(), codes, look)
+    return TownRaster(classes, colours, heading, origin, props, pack_rgb(colours).ravel(),
+                      codes, look)
+
+
+def pack_rgb(rgb: np.ndarray) -> np.ndarray:
+    """(..., 3) uint8 colours as (...,) uint32 words, one per colour: one-word gathers."""
+    rgb = np.asarray(rgb, dtype=np.uint8)
+    return np.concatenate([rgb, np.zeros_like(rgb[..., :1])], axis=-1).view(np.uint32)[..., 0]
 
 
 def _appearance_codes(classes: np.ndarray, origin: np.ndarray, look: TownLook) -> np.ndarray:
