@@ -22,7 +22,7 @@ from cirl_trl.envs.town_env import TownEnv, camera_view, make_camera
 from cirl_trl.errors import CheckpointError
 from cirl_trl.evaluation import run_episodes
 from cirl_trl.evaluation.episodes import make_episode_env
-from cirl_trl.modular.birds_eye import BirdsEyeView
+from cirl_trl.modular.birds_eye import BIRDS_EYE_M_PER_PX, BirdsEyeView, birds_eye_geometry
 from cirl_trl.modular.policy import STATE_KEY, ModularPolicy
 from cirl_trl.modular.rules import (
     LEFT_TURN_RADIUS_M,
@@ -125,6 +125,28 @@ def test_the_rules_turn_on_the_forward_camera():
                             envs_per_worker=2, workers=1, progress=False)
     assert [o["success"] for o in outcomes] == [True, True]
     assert all(o["collision_static"] == 0 and o["offroad"] == 0 for o in outcomes)
+
+
+def test_the_rules_drive_a_navigation_route_on_the_forward_camera():
+    """Navigation pose pair 1 of town1: on the top-down camera's 0.5 m cells the lane
+    estimate after its first left turn is 0.07 rad off the road, and the car drives off it
+    steering straight; on the forward map's finer cells it completes the route."""
+    camera = {**CAMERA, "kind": "forward"}
+    policy = ModularPolicy(camera)
+    assert policy.driver.geometry.m_per_px == BIRDS_EYE_M_PER_PX < CAMERA["m_per_px"]
+    outcome, = run_episodes(policy, {**SCORING, "camera": camera},
+                            [{"town": "town1", "task": "navigation", "pose_index": 1,
+                              "weather": "ClearNoon"}], workers=1, progress=False)
+    assert outcome["success"] and outcome["offroad"] == 0 and not outcome["collided"]
+
+
+def test_the_forward_map_covers_the_top_down_cameras_ground():
+    top_down = CameraGeometry(CAMERA["height_px"], CAMERA["width_px"], CAMERA["m_per_px"],
+                              CAMERA["ego_row_fraction"])
+    fine = birds_eye_geometry(top_down)
+    assert fine.height_px * fine.m_per_px == top_down.height_px * top_down.m_per_px
+    assert fine.width_px * fine.m_per_px == top_down.width_px * top_down.m_per_px
+    assert fine.ego_row * fine.m_per_px == top_down.ego_row * top_down.m_per_px
 
 
 def test_episodes_of_a_stateful_policy_do_not_depend_on_their_batch():

@@ -21,7 +21,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from cirl_trl.envs.forward_camera import ForwardCamera
 from cirl_trl.envs.town_env import POLICY_HZ
-from cirl_trl.modular.birds_eye import BirdsEyeView
+from cirl_trl.modular.birds_eye import BirdsEyeView, birds_eye_geometry
 from cirl_trl.modular.rules import (
     FORWARD_SETTINGS,
     CameraGeometry,
@@ -40,10 +40,13 @@ class ModularPolicy(TensorDictModuleBase):
     def __init__(self, camera: Mapping[str, Any], net: SegmentationNet | None = None,
                  settings: RuleSettings | None = None, dt_s: float = 1 / POLICY_HZ) -> None:
         super().__init__()
-        # the rules read the top-down camera's map; a forward camera's is mapped onto it
+        # the rules read the top-down camera's map; a forward camera's is mapped onto the
+        # same ground, in finer cells
         geometry = CameraGeometry(int(camera["height_px"]), int(camera["width_px"]),
                                   float(camera["m_per_px"]), float(camera["ego_row_fraction"]))
         forward = camera["kind"] == "forward"
+        if forward:
+            geometry = birds_eye_geometry(geometry)
         self.birds_eye = (BirdsEyeView(ForwardCamera(**camera["forward"]), geometry)
                           if forward else None)
         if settings is None and forward:
