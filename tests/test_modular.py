@@ -22,7 +22,12 @@ from cirl_trl.envs.town_env import TownEnv, camera_view, make_camera
 from cirl_trl.errors import CheckpointError
 from cirl_trl.evaluation import run_episodes
 from cirl_trl.evaluation.episodes import make_episode_env
-from cirl_trl.modular.birds_eye import BIRDS_EYE_M_PER_PX, BirdsEyeView, birds_eye_geometry
+from cirl_trl.modular.birds_eye import (
+    BIRDS_EYE_M_PER_PX,
+    BOTTOM_ROWS_UNREAD,
+    BirdsEyeView,
+    birds_eye_geometry,
+)
 from cirl_trl.modular.policy import STATE_KEY, ModularPolicy
 from cirl_trl.modular.rules import (
     LEFT_TURN_RADIUS_M,
@@ -147,6 +152,17 @@ def test_the_forward_map_covers_the_top_down_cameras_ground():
     assert fine.height_px * fine.m_per_px == top_down.height_px * top_down.m_per_px
     assert fine.width_px * fine.m_per_px == top_down.width_px * top_down.m_per_px
     assert fine.ego_row * fine.m_per_px == top_down.ego_row * top_down.m_per_px
+
+
+def test_the_forward_map_does_not_read_the_views_bottom_rows():
+    policy = ModularPolicy({**CAMERA, "kind": "forward"})
+    height, width = CAMERA["forward"]["height_px"], CAMERA["forward"]["width_px"]
+    view = np.full((1, height, width), SemanticClass.ROAD, dtype=np.uint8)
+    view[:, -BOTTOM_ROWS_UNREAD:] = SemanticClass.JUNCTION
+    assert not (policy.birds_eye(view) == SemanticClass.JUNCTION).any()
+    view[:] = SemanticClass.JUNCTION
+    view[:, -BOTTOM_ROWS_UNREAD:] = SemanticClass.ROAD  # every other row is read
+    assert (policy.birds_eye(view) == SemanticClass.JUNCTION).sum() == policy.birds_eye.seen.sum()
 
 
 def test_episodes_of_a_stateful_policy_do_not_depend_on_their_batch():

@@ -51,8 +51,9 @@ class BirdsEyeView:
         ahead_m = (geometry.ego_row - rows) * geometry.m_per_px
         right_m = (cols - geometry.width_px / 2) * geometry.m_per_px
         self.pixels = camera.ground_pixels(ahead_m.ravel(), right_m.ravel())
+        """Per top-down cell, the forward pixel (flat index) that sees it, or -1 (also where
+        only the view's bottom rows do)."""
         self.pixels[self.pixels >= (camera.shape[0] - BOTTOM_ROWS_UNREAD) * camera.shape[1]] = -1
-        """Per top-down cell, the forward pixel (flat index) that sees it, or -1."""
         self.seen = self.pixels >= 0
         self.shape = (geometry.height_px, geometry.width_px)
 
