@@ -56,12 +56,13 @@ class BirdsEyeView:
         self.pixels[self.pixels >= (camera.shape[0] - BOTTOM_ROWS_UNREAD) * camera.shape[1]] = -1
         self.seen = self.pixels >= 0
         self.shape = (geometry.height_px, geometry.width_px)
+        # unseen cells read one column past the view's pixels, which holds UNSEEN: one gather
+        self._index = np.where(self.seen, self.pixels, camera.shape[0] * camera.shape[1])
 
     def __call__(self, labels: np.ndarray) -> np.ndarray:
         flat = labels.reshape(labels.shape[0], -1)
-        out = np.full((labels.shape[0], self.seen.size), UNSEEN, dtype=labels.dtype)
-        out[:, self.seen] = flat[:, self.pixels[self.seen]]
-        return out.reshape(labels.shape[0], *self.shape)
+        flat = np.concatenate([flat, np.full((len(flat), 1), UNSEEN, flat.dtype)], axis=1)
+        return flat.take(self._index, axis=1).reshape(labels.shape[0], *self.shape)
 
 
 __all__ = ["BIRDS_EYE_M_PER_PX", "BOTTOM_ROWS_UNREAD", "BirdsEyeView", "birds_eye_geometry"]

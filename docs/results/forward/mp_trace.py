@@ -13,7 +13,7 @@ import torch
 from tensordict import TensorDict
 
 from cirl_trl.benchmark.policies import load_policy
-from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.envs.town_env import POLICY_HZ, TownEnv
 from cirl_trl.modular.policy import STATE_KEY
 from cirl_trl.modular.rules import STATE_FIELDS
 
@@ -28,7 +28,7 @@ def main() -> None:
     obs, _ = env.reset(seed=0, options={"pose_index": pose})
     td = TensorDict({}, batch_size=[1])
     rows, steer = [], 0.0
-    for t in range(int(env.budget_s * 10) + 1):
+    for t in range(int(env.budget_s * POLICY_HZ) + 1):
         td.update({"labels": torch.from_numpy(obs["labels"][None]).long(),
                    "image": torch.from_numpy(obs["image"][None]),
                    "speed": torch.tensor([[float(obs["speed"][0])]]),
