@@ -130,6 +130,38 @@ def test_labels_and_image_agree_pixel_for_pixel_while_driving_in_traffic(town: s
             SemanticClass.PROP} <= seen
 
 
+def test_a_car_standing_still_sees_the_traffic_move_and_the_town_stay():
+    """The camera keeps what a pose sees of the town; the boxes are drawn anew each frame,
+    and a new pose, town or layer is drawn from scratch: every view is a fresh camera's."""
+    env = TownEnv({"task": "navigation_dynamic", "pose_index": 1, "camera": FORWARD,
+                   "terminate_on_collision": False})
+    env.reset(seed=0)
+    town2 = TownEnv({"town": "town2", "task": "straight", "pose_index": 0, "camera": FORWARD})
+    town2.reset(seed=0)
+    ahead = _vehicle(env, 12.0)
+    views = []
+    for pose_env, boxes, layer in [(env, ahead, "colours"), (env, NO_BOXES, "colours"),
+                                   (env, ahead, "labels"), (town2, NO_BOXES, "labels"),
+                                   (env, ahead + [[0.0, 0.0, 0.5, 0.0, 0.0]], "labels")]:
+        args = (pose_env.raster, pose_env.ego.position, pose_env.ego.heading, boxes, NO_DOTS)
+        fresh = ForwardCamera(**env.config["camera"]["forward"])
+        view = env.camera.render_layer(*args, layer)
+        np.testing.assert_array_equal(view, fresh.render_layer(*args, layer))
+        views.append(view)
+    assert not np.array_equal(views[0], views[1])  # the car ahead, then gone
+    assert not np.array_equal(views[2], views[4])  # the car turned
+    # driving off, then braking to a stand in traffic: the others move on
+    poses = set()
+    for step in range(30):
+        env.step(np.array([0.0, 0.6, 0.0]) if step < 5 else np.array([0.0, 0.0, 1.0]))
+        args = (env.raster, env.ego.position, env.ego.heading, *env._agents)
+        fresh = ForwardCamera(**env.config["camera"]["forward"])
+        np.testing.assert_array_equal(env.camera.render_layer(*args, "codes"),
+                                      fresh.render_layer(*args, "codes"))
+        poses.add(env.ego.position.tobytes())
+    assert env.ego.speed == 0 and 5 <= len(poses) < 30
+
+
 @pytest.mark.parametrize("town", ["town1", "town2"])
 def test_the_observation_is_the_views_codes_weathered_and_classed(town: str):
     """The env weathers the forward view's appearance codes in one gather (``colour_codes``):

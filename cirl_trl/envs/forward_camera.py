@@ -246,6 +246,9 @@ class ForwardCamera:
         self._town: tuple[TownRaster, _TownPaint] | None = None
         self._objects: tuple[tuple, np.ndarray] | None = None
         self._last: tuple[tuple, _Scene] | None = None
+        # a car standing still (braking, queueing, waiting at a crossing) sees the same town
+        # again: only the traffic's boxes are drawn anew
+        self._still: tuple[TownRaster, tuple, tuple[np.ndarray, ...]] | None = None
 
     def ground_pixels(self, ahead_m: np.ndarray, right_m: np.ndarray) -> np.ndarray:
         """The flat index of the pixel whose ray meets the ground at each car-frame point
@@ -307,25 +310,34 @@ class ForwardCamera:
 
     def _scene(self, raster: TownRaster, position: np.ndarray, heading: float,
                boxes: np.ndarray, dots: np.ndarray) -> _Scene:
-        paint = self._town_paint(raster)
-        building = paint.building
         c, s = math.cos(heading), math.sin(heading)
+        camera = position + CAMERA_AHEAD_M * np.array([c, s])
+        pose = (position.tobytes(), float(heading))
+        if self._still is None or self._still[0] is not raster or self._still[1] != pose:
+            self._still = raster, pose, self._town_scene(raster, position, camera, c, s)
+        ground_index, wall, wall_code, depth = self._still[2]
+        objects = self._objects_in_view(raster, camera, c, s, boxes, dots)
+        object_pix, object_kind = self._draw_boxes(objects, depth)
+        return _Scene(ground_index, wall, wall_code, object_pix, object_kind)
+
+    def _town_scene(self, raster: TownRaster, position: np.ndarray, camera: np.ndarray,
+                    c: float, s: float) -> tuple[np.ndarray, ...]:
+        """What a pose sees of the town itself, before the boxes: the raster index under
+        every ground pixel, the facade's pixels and codes, and every pixel's depth [m]."""
+        paint = self._town_paint(raster)
         col0, row0 = PX_PER_M * (position - raster.origin)
         pose = np.array([[c, -s, col0], [s, c, row0]], dtype=np.float32)
         index = (pose @ self._points).astype(np.int32)
         flat = index[1]
         flat *= raster.classes.shape[1]
         flat += index[0]
-        samples = building.take(flat[self._ground_count:], mode="clip").reshape(
+        samples = paint.building.take(flat[self._ground_count:], mode="clip").reshape(
             len(self._fan_ids), -1)
-        camera = position + CAMERA_AHEAD_M * np.array([c, s])
         hit, wall_m, facade = self._cast_walls(raster, paint, samples, camera, c, s)
         wall, wall_code, wall_depth = self._wall_pixels(paint, hit, wall_m, facade)
         depth = self._ground_m.copy()
         depth[wall] = wall_depth
-        objects = self._objects_in_view(raster, camera, c, s, boxes, dots)
-        object_pix, object_kind = self._draw_boxes(objects, depth)
-        return _Scene(flat[:self._ground_count], wall, wall_code, object_pix, object_kind)
+        return flat[:self._ground_count], wall, wall_code, depth
 
     def _town_paint(self, raster: TownRaster) -> _TownPaint:
         """The town's building cells, facades and the view's appearance codes, kept while
