@@ -464,6 +464,9 @@ class BenchEnvSchema:
     # (a) highway-env intersection-v0 is slow: fewer steps suffice
     stock_steps: int = key(600, POSITIVE)
     town_steps: int = key(5000, POSITIVE)  # (b) and (c)
+    # (a), (c) and (c') in this many alternating rounds (their steps split over them), so
+    # that each ratio to (a) compares figures measured moments apart
+    rounds: int = key(3, POSITIVE)
     collector_frames: int = key(8000, POSITIVE)  # (d)
     num_envs: int = key(8, POSITIVE)  # towns per TownBatchEnv in (d)
     # (g), (h): frames each camera renders alone (timed: the render only)

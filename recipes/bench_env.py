@@ -11,11 +11,12 @@ import platform
 from pathlib import Path
 
 import hydra
+import numpy as np
 from omegaconf import DictConfig
 
 from cirl_trl.benchmark.throughput import scoring_town_steps
 from cirl_trl.config import recipe
-from cirl_trl.envs.throughput import measure_all, pin_to_one_core
+from cirl_trl.envs.throughput import measure_all, pin_to_one_core, still_fraction
 from cirl_trl.envs.town_env import TownEnv
 
 ROWS = (
@@ -35,9 +36,11 @@ CAMERA_ROWS = (
 @recipe("bench_env")
 def main(cfg: DictConfig) -> None:
     core = pin_to_one_core()
-    results = measure_all(cfg.camera.height_px, cfg.camera.width_px, cfg.stock_steps,
-                          cfg.town_steps, cfg.collector_frames, cfg.num_envs,
-                          cfg.camera_frames, cfg.seed)
+    results, rounds = measure_all(cfg.camera.height_px, cfg.camera.width_px, cfg.stock_steps,
+                                  cfg.town_steps, cfg.collector_frames, cfg.num_envs,
+                                  cfg.camera_frames, cfg.seed, cfg.rounds)
+    forward_still = still_fraction({"task": "navigation_dynamic", "camera": {"kind": "forward"},
+                                    "terminate_on_collision": False}, 1000, cfg.seed)
     defaults = TownEnv.default_config()
     scoring = {}
     for name, camera in (("top_down", {**defaults["camera"], **cfg.camera}),
@@ -45,11 +48,13 @@ def main(cfg: DictConfig) -> None:
         print(f"measuring scoring_town_steps, {name} camera ...")
         scoring[name] = scoring_town_steps({**defaults, "camera": camera}, cfg.scoring_envs,
                                            cfg.scoring_steps, cfg.seed)
+    stock = np.array(rounds["stock_intersection"])
     ratios = {
-        "c_over_a": results["navigation_dynamic"] / results["stock_intersection"],
+        # each round's ratio to the (a) of the same round, their median
+        "c_over_a": float(np.median(np.array(rounds["navigation_dynamic"]) / stock)),
         "d_over_c": results["navigation_dynamic_collector"] / results["navigation_dynamic"],
-        "c_forward_over_a": results["navigation_dynamic_forward"]
-        / results["stock_intersection"],
+        "c_forward_over_a": float(np.median(np.array(rounds["navigation_dynamic_forward"])
+                                            / stock)),
         "forward_over_top_down": results["camera_forward"] / results["camera_top_down"],
         # a scoring batch's town steps per second, as the pipeline steps its towns
         "e_forward_over_a": 1000 / scoring["forward"]["town_step_ms"]
@@ -60,6 +65,12 @@ def main(cfg: DictConfig) -> None:
     print("| figure | steps/s |\n|---|---:|")
     for key, label in ROWS:
         print(f"| {label} | {results[key]:,.0f} |")
+    print(f"\n(a), (c) and (c') in {cfg.rounds} alternating rounds, each figure their median; "
+          "steps/s by round:")
+    for key, values in rounds.items():
+        print(f"  {key}: {', '.join(f'{v:,.0f}' for v in values)}")
+    print(f"(c')'s random actions leave the car standing after {forward_still:.0%} of its "
+          "steps (the forward camera keeps a standing car's view of the town)")
     print(f"\n(c) / (a) = {ratios['c_over_a']:.1f}x (target >= 10x); "
           f"(b) = {results['empty_town']:,.0f} (target >= 1,000); "
           f"(d) / (c) = {ratios['d_over_c']:.2f} (target >= 0.85); "
@@ -84,7 +95,8 @@ def main(cfg: DictConfig) -> None:
           f"{ratios['e_forward_over_a']:.1f}x (a)")
     run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
     out = run_dir / cfg.output
-    out.write_text(json.dumps({"steps_per_s": results, "ratios": ratios,
+    out.write_text(json.dumps({"steps_per_s": results, "rounds_steps_per_s": rounds,
+                               "forward_still_fraction": forward_still, "ratios": ratios,
                                "scoring_ms_per_town_step": scoring,
                                "camera": dict(cfg.camera), "num_envs": cfg.num_envs,
                                "core": core}, indent=2))

@@ -52,6 +52,11 @@ def test_bench_env_prints_the_table_and_writes_json(tmp_path):
                             "navigation_dynamic_collector", "navigation_dynamic_forward",
                             "camera_top_down", "camera_forward"}
     assert all(v > 0 for v in figures.values())
+    rounds = written["rounds_steps_per_s"]  # the default 3 rounds of (a), (c) and (c')
+    assert {k: len(v) for k, v in rounds.items()} == {
+        "stock_intersection": 3, "navigation_dynamic": 3, "navigation_dynamic_forward": 3}
+    assert all(figures[k] == sorted(v)[1] for k, v in rounds.items())  # the median round
+    assert 0 <= written["forward_still_fraction"] <= 1
 
 
 def test_bench_rl_times_the_stages_update_beside_plain_pytorch(tmp_path):

@@ -10,6 +10,9 @@ actions and resets counted (episodes restart as they end):
 (c') (c) with the forward camera;
 and two in camera frames per second: each camera alone rendering the colour image of
 Nav. dynamic scenes (the car driving its lane from each benchmark start, in traffic).
+
+(a), (c) and (c') take turns over a few rounds, so that the ratios to (a) compare figures
+measured moments apart: this shared machine's speed drifts by a third within minutes.
 """
 
 from __future__ import annotations
@@ -111,30 +114,61 @@ def pin_to_one_core() -> int | None:
     return core
 
 
+def still_fraction(config: dict, steps: int, seed: int) -> float:
+    """The share of random-action steps of ``TownEnv(config)`` after which the car stands
+    where it stood: random throttle and brake keep it standing most of the time."""
+    env = TownEnv(config)
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    still, before = 0, None
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        pose = (env.ego.position.tobytes(), env.ego.heading)
+        still += pose == before
+        before = None if terminated or truncated else pose
+        if before is None:
+            env.reset()
+    return still / steps
+
+
+RATIO_FIGURES = ("stock_intersection", "navigation_dynamic", "navigation_dynamic_forward")
+"""The figures measured in alternating rounds: (a) and the two compared with it."""
+
+
 def measure_all(height_px: int, width_px: int, stock_steps: int, town_steps: int,
                 collector_frames: int, num_envs: int, camera_frames: int, seed: int,
-                progress: Callable[[str], None] = print) -> dict[str, float]:
+                rounds: int = 1, progress: Callable[[str], None] = print
+                ) -> tuple[dict[str, float], dict[str, list[float]]]:
     """All figures, keyed ``stock_intersection``, ``empty_town``, ``navigation_dynamic``,
     ``navigation_dynamic_collector``, ``navigation_dynamic_forward`` (steps/s) and
     ``camera_top_down``, ``camera_forward`` (frames/s; the forward camera at its default
-    size)."""
+    size); and each of ``RATIO_FIGURES`` in every one of ``rounds`` alternating rounds
+    (``stock_steps`` and ``town_steps`` split over them), its figure the rounds' median."""
     camera = {"height_px": height_px, "width_px": width_px}
     forward = {"kind": "forward"}
     empty = {"task": "navigation", "camera": camera, "terminate_on_collision": False}
     dynamic = {"task": "navigation_dynamic", "camera": camera, "terminate_on_collision": False}
-    results: dict[str, float] = {}
-    for name, run in (
-        ("stock_intersection", lambda: stock_intersection(height_px, width_px, stock_steps,
-                                                          seed)),
-        ("empty_town", lambda: town(empty, town_steps, seed)),
-        ("navigation_dynamic", lambda: town(dynamic, town_steps, seed)),
-        ("navigation_dynamic_collector", lambda: town_collector(dynamic, num_envs,
-                                                                collector_frames, seed)),
-        ("navigation_dynamic_forward", lambda: town({**dynamic, "camera": forward},
-                                                    town_steps, seed)),
-        ("camera_top_down", lambda: camera_frames_per_s(camera, camera_frames, seed)),
-        ("camera_forward", lambda: camera_frames_per_s(forward, camera_frames, seed)),
-    ):
-        progress(f"measuring {name} ...")
-        results[name] = float(np.round(run(), 1))
-    return results
+    stock_round, town_round = -(-stock_steps // rounds), -(-town_steps // rounds)
+    runs: dict[str, Callable[[], float]] = {
+        "stock_intersection": lambda: stock_intersection(height_px, width_px, stock_round,
+                                                         seed),
+        "empty_town": lambda: town(empty, town_steps, seed),
+        "navigation_dynamic": lambda: town(dynamic, town_round, seed),
+        "navigation_dynamic_collector": lambda: town_collector(dynamic, num_envs,
+                                                               collector_frames, seed),
+        "navigation_dynamic_forward": lambda: town({**dynamic, "camera": forward}, town_round,
+                                                   seed),
+        "camera_top_down": lambda: camera_frames_per_s(camera, camera_frames, seed),
+        "camera_forward": lambda: camera_frames_per_s(forward, camera_frames, seed),
+    }
+    per_round: dict[str, list[float]] = {name: [] for name in RATIO_FIGURES}
+    for k in range(rounds):
+        for name in RATIO_FIGURES:
+            progress(f"measuring {name} (round {k + 1} of {rounds}) ...")
+            per_round[name].append(float(np.round(runs[name](), 1)))
+    results = {name: float(np.median(values)) for name, values in per_round.items()}
+    for name, run in runs.items():
+        if name not in results:
+            progress(f"measuring {name} ...")
+            results[name] = float(np.round(run(), 1))
+    return {name: results[name] for name in runs}, per_round
