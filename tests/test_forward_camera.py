@@ -142,7 +142,7 @@ def test_a_car_standing_still_sees_the_traffic_move_and_the_town_stay():
     views = []
     for pose_env, boxes, layer in [(env, ahead, "colours"), (env, NO_BOXES, "colours"),
                                    (env, ahead, "labels"), (town2, NO_BOXES, "labels"),
-                                   (env, ahead + [[0.0, 0.0, 0.5, 0.0, 0.0]], "labels")]:
+                                   (env, ahead + np.array([[0, 0, 0.5, 0, 0]]), "labels")]:
         args = (pose_env.raster, pose_env.ego.position, pose_env.ego.heading, boxes, NO_DOTS)
         fresh = ForwardCamera(**env.config["camera"]["forward"])
         view = env.camera.render_layer(*args, layer)
