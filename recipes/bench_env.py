@@ -16,7 +16,12 @@ from omegaconf import DictConfig
 
 from cirl_trl.benchmark.throughput import scoring_town_steps
 from cirl_trl.config import recipe
-from cirl_trl.envs.throughput import measure_all, pin_to_one_core, still_fraction
+from cirl_trl.envs.throughput import (
+    dynamic_town,
+    measure_all,
+    pin_to_one_core,
+    still_fraction,
+)
 from cirl_trl.envs.town_env import TownEnv
 
 ROWS = (
@@ -39,8 +44,7 @@ def main(cfg: DictConfig) -> None:
     results, rounds = measure_all(cfg.camera.height_px, cfg.camera.width_px, cfg.stock_steps,
                                   cfg.town_steps, cfg.collector_frames, cfg.num_envs,
                                   cfg.camera_frames, cfg.seed, cfg.rounds)
-    forward_still = still_fraction({"task": "navigation_dynamic", "camera": {"kind": "forward"},
-                                    "terminate_on_collision": False}, 1000, cfg.seed)
+    forward_still = still_fraction(dynamic_town({"kind": "forward"}), 1000, cfg.seed)
     defaults = TownEnv.default_config()
     scoring = {}
     for name, camera in (("top_down", {**defaults["camera"], **cfg.camera}),

@@ -312,9 +312,9 @@ class ForwardCamera:
                boxes: np.ndarray, dots: np.ndarray) -> _Scene:
         c, s = math.cos(heading), math.sin(heading)
         camera = position + CAMERA_AHEAD_M * np.array([c, s])
-        pose = (position.tobytes(), float(heading))
-        if self._still is None or self._still[0] is not raster or self._still[1] != pose:
-            self._still = raster, pose, self._town_scene(raster, position, camera, c, s)
+        pose_key = (position.tobytes(), float(heading))
+        if self._still is None or self._still[0] is not raster or self._still[1] != pose_key:
+            self._still = raster, pose_key, self._town_scene(raster, position, camera, c, s)
         ground_index, wall, wall_code, depth = self._still[2]
         objects = self._objects_in_view(raster, camera, c, s, boxes, dots)
         object_pix, object_kind = self._draw_boxes(objects, depth)

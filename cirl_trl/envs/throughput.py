@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import gymnasium as gym
 import numpy as np
@@ -32,15 +32,35 @@ from cirl_trl.envs.torchrl_env import TownBatchEnv
 from cirl_trl.envs.town_env import TownEnv, make_camera
 
 
-def _steps_per_s(env: gym.Env, steps: int, seed: int) -> float:
+def _random_drive(env: gym.Env, steps: int, seed: int) -> Iterator[bool]:
+    """``env`` reset and seeded now; then, as iterated, ``steps`` steps on random actions,
+    resetting as its episodes end, each yielding whether it ended one (the env already
+    reset then)."""
     env.reset(seed=seed)
     env.action_space.seed(seed)
+
+    def drive() -> Iterator[bool]:
+        for _ in range(steps):
+            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            if terminated or truncated:
+                env.reset()
+            yield terminated or truncated
+
+    return drive()
+
+
+def _steps_per_s(env: gym.Env, steps: int, seed: int) -> float:
+    drive = _random_drive(env, steps, seed)  # the first reset not timed
     start = time.perf_counter()
-    for _ in range(steps):
-        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-        if terminated or truncated:
-            env.reset()
+    for _ in drive:
+        pass
     return steps / (time.perf_counter() - start)
+
+
+def dynamic_town(camera: dict) -> dict:
+    """The config of (c) and (c'): Nav. dynamic's traffic, seen through ``camera``; a
+    collision does not end the episode."""
+    return {"task": "navigation_dynamic", "camera": camera, "terminate_on_collision": False}
 
 
 def stock_intersection(height_px: int, width_px: int, steps: int, seed: int) -> float:
@@ -118,16 +138,11 @@ def still_fraction(config: dict, steps: int, seed: int) -> float:
     """The share of random-action steps of ``TownEnv(config)`` after which the car stands
     where it stood: random throttle and brake keep it standing most of the time."""
     env = TownEnv(config)
-    env.reset(seed=seed)
-    env.action_space.seed(seed)
     still, before = 0, None
-    for _ in range(steps):
-        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+    for ended in _random_drive(env, steps, seed):
         pose = (env.ego.position.tobytes(), env.ego.heading)
         still += pose == before
-        before = None if terminated or truncated else pose
-        if before is None:
-            env.reset()
+        before = None if ended else pose
     return still / steps
 
 
@@ -147,7 +162,7 @@ def measure_all(height_px: int, width_px: int, stock_steps: int, town_steps: int
     camera = {"height_px": height_px, "width_px": width_px}
     forward = {"kind": "forward"}
     empty = {"task": "navigation", "camera": camera, "terminate_on_collision": False}
-    dynamic = {"task": "navigation_dynamic", "camera": camera, "terminate_on_collision": False}
+    dynamic = dynamic_town(camera)
     stock_round, town_round = -(-stock_steps // rounds), -(-town_steps // rounds)
     runs: dict[str, Callable[[], float]] = {
         "stock_intersection": lambda: stock_intersection(height_px, width_px, stock_round,
@@ -156,8 +171,7 @@ def measure_all(height_px: int, width_px: int, stock_steps: int, town_steps: int
         "navigation_dynamic": lambda: town(dynamic, town_round, seed),
         "navigation_dynamic_collector": lambda: town_collector(dynamic, num_envs,
                                                                collector_frames, seed),
-        "navigation_dynamic_forward": lambda: town({**dynamic, "camera": forward}, town_round,
-                                                   seed),
+        "navigation_dynamic_forward": lambda: town(dynamic_town(forward), town_round, seed),
         "camera_top_down": lambda: camera_frames_per_s(camera, camera_frames, seed),
         "camera_forward": lambda: camera_frames_per_s(forward, camera_frames, seed),
     }
