@@ -162,6 +162,37 @@ def test_a_car_standing_still_sees_the_traffic_move_and_the_town_stay():
     assert env.ego.speed == 0 and 5 <= len(poses) < 30
 
 
+def test_a_standing_car_draws_traffic_behind_and_before_a_tree_as_a_fresh_camera_does():
+    """Standing, the props are drawn once and only the traffic again: a car passing behind
+    a tree and then in front of it is hidden and shown as in a fresh camera's view."""
+    env = TownEnv({"task": "navigation_dynamic", "pose_index": 17, "camera": FORWARD})
+    env.reset(seed=0)
+    cam, heading = env.camera, env.ego.heading
+    toward = np.array([np.cos(heading), np.sin(heading)])
+    offset = env.raster.props[:, :2] - (env.ego.position + CAMERA_AHEAD_M * toward)
+    ahead = offset @ toward
+    across = np.abs(offset @ np.array([-toward[1], toward[0]]))
+    tree = np.flatnonzero((ahead > 8) & (ahead < 25) & (across < 0.45 * ahead)
+                          & (env.raster.props[:, 2] > 0.5))[0]
+    ray = offset[tree] / np.linalg.norm(offset[tree])
+    codes = cam._town_paint(env.raster).kind_codes
+    views = []
+    for step_m in (None, 6.0, 3.0, -3.0):  # no car; behind the tree, then before it
+        boxes = NO_BOXES if step_m is None else np.array(
+            [[*(env.raster.props[tree, :2] + step_m * ray), heading + np.pi / 2, 4.5, 2.0]])
+        args = (env.raster, env.ego.position, heading, boxes, NO_DOTS)
+        view = cam.render_layer(*args, "codes")
+        fresh = ForwardCamera(**env.config["camera"]["forward"])
+        np.testing.assert_array_equal(view, fresh.render_layer(*args, "codes"))
+        views.append(view)
+    tree_pixels = np.isin(views[0], codes[2:])
+    assert tree_pixels.sum() > 20
+    # the car behind the tree shows beside it and leaves the tree's pixels to it; in
+    # front, it covers some of them
+    assert (views[1] == codes[0]).any() and np.isin(views[1][tree_pixels], codes[2:]).all()
+    assert (views[3][tree_pixels] == codes[0]).any()
+
+
 @pytest.mark.parametrize("town", ["town1", "town2"])
 def test_the_observation_is_the_views_codes_weathered_and_classed(town: str):
     """The env weathers the forward view's appearance codes in one gather (``colour_codes``):
@@ -244,8 +275,6 @@ def test_the_wall_runs_are_the_pixels_whose_ray_is_between_the_ground_and_the_ro
                    "camera": FORWARD})
     env.reset(seed=0)
     cam = env.camera
-    cam.render(env.raster, env.ego.position, env.ego.heading, NO_BOXES, NO_DOTS)
-    wall, code = cam._last[1].wall, cam._last[1].facade
     # each pixel's fan ray, back from the sort key (ray * span + rise)
     ray = np.empty(cam._rise.shape, np.intp)
     ray[cam._wall_order] = np.rint((cam._wall_key - cam._rise[cam._wall_order])
@@ -258,16 +287,18 @@ def test_the_wall_runs_are_the_pixels_whose_ray_is_between_the_ground_and_the_ro
              @ cam._points[:, cam._ground_count:].astype(float))
     col, row = (index + (PX_PER_M * (env.ego.position - env.raster.origin))[:, None]).astype(int)
     samples = building.take(row * env.raster.classes.shape[1] + col, mode="clip")
-    hit, wall_m, _ = cam._cast_walls(env.raster, cam._town_paint(env.raster),
-                                     samples.reshape(len(cam._fan_ids), -1), camera,
-                                     np.cos(heading), np.sin(heading))
+    paint = cam._town_paint(env.raster)
+    hit, wall_m, facade = cam._cast_walls(env.raster, paint,
+                                          samples.reshape(len(cam._fan_ids), -1), camera,
+                                          np.cos(heading), np.sin(heading))
+    wall, code, _ = cam._wall_pixels(paint, hit, wall_m, facade)
     height = cam.mount_height_m + cam._rise * wall_m[ray]
     expected = hit[ray] & (height >= 0) & (height <= BUILDING_HEIGHT_M)
     assert expected.sum() > 1000 and np.array_equal(np.sort(wall), np.flatnonzero(expected))
     rows = env.raster.look.facade.window_rows(BUILDING_HEIGHT_M)
     in_window_row = ((height[wall, None] > rows[:, 0]) & (height[wall, None] < rows[:, 1])
                      ).any(axis=1)
-    window = cam._town_paint(env.raster).facade_codes[2]
+    window = paint.facade_codes[2]
     assert not (code[~in_window_row] == window).any()
     assert (code[in_window_row] == window).mean() > 0.2  # window bays
 

@@ -248,7 +248,7 @@ class ForwardCamera:
         self._last: tuple[tuple, _Scene] | None = None
         # a car standing still (braking, queueing, waiting at a crossing) sees the same town
         # again: only the traffic's boxes are drawn anew
-        self._still: tuple[TownRaster, tuple, tuple[np.ndarray, ...]] | None = None
+        self._still: tuple[TownRaster, tuple, _TownView] | None = None
 
     def ground_pixels(self, ahead_m: np.ndarray, right_m: np.ndarray) -> np.ndarray:
         """The flat index of the pixel whose ray meets the ground at each car-frame point
@@ -291,10 +291,7 @@ class ForwardCamera:
         if self._last is None or self._last[0] != key:
             self._last = key, self._scene(raster, position, heading, boxes, dots)
         scene, paint = self._last[1], self._town_paint(raster)
-        codes = paint.sky_codes.copy()
-        np.take(raster.codes.ravel(), scene.ground_index, out=codes[self._ground_start:],
-                mode="clip")
-        codes[scene.wall] = scene.facade
+        codes = scene.town_codes.copy()
         codes[scene.object_pix] = paint.kind_codes.take(scene.object_kind)
         if layer == "colours":
             return packed_to_rgb(paint.packed_palette.take(codes), self.shape)
@@ -313,17 +310,30 @@ class ForwardCamera:
         c, s = math.cos(heading), math.sin(heading)
         camera = position + CAMERA_AHEAD_M * np.array([c, s])
         pose_key = (position.tobytes(), float(heading))
-        if self._still is None or self._still[0] is not raster or self._still[1] != pose_key:
-            self._still = raster, pose_key, self._town_scene(raster, position, camera, c, s)
-        ground_index, wall, wall_code, depth = self._still[2]
         objects = self._objects_in_view(raster, camera, c, s, boxes, dots)
-        object_pix, object_kind = self._draw_boxes(objects, depth)
-        return _Scene(ground_index, wall, wall_code, object_pix, object_kind)
+        if self._still is None or self._still[0] is not raster or self._still[1] != pose_key:
+            view = self._town_scene(raster, position, camera, c, s)
+            self._still = raster, pose_key, view
+            pix, box = self._draw_boxes(objects, view.depth)
+            view.drawn = objects, pix, box
+            return _Scene(view.codes, pix, objects[7].take(box).astype(np.intp))
+        view = self._still[2]
+        # standing again: the props stand where they stood, so only the traffic is drawn,
+        # each pixel of it kept where its box comes after the props' in the far-to-near
+        # order (an agent sorts before a prop of equal nearness: it is listed first)
+        if view.props is None:
+            view.props = self._props_layer(raster, view)
+        codes, prop_near = view.props
+        agents = objects[:, objects[7] <= _PEDESTRIAN]
+        pix, box = self._draw_boxes(agents, view.depth)
+        in_front = _box_near(agents).take(box) < prop_near.take(pix)
+        box = box[in_front]
+        return _Scene(codes, pix[in_front], agents[7].take(box).astype(np.intp))
 
     def _town_scene(self, raster: TownRaster, position: np.ndarray, camera: np.ndarray,
-                    c: float, s: float) -> tuple[np.ndarray, ...]:
-        """What a pose sees of the town itself, before the boxes: the raster index under
-        every ground pixel, the facade's pixels and codes, and every pixel's depth [m]."""
+                    c: float, s: float) -> _TownView:
+        """What a pose sees of the town itself, before the boxes: every pixel's appearance
+        code (sky, ground, facades) and depth [m]."""
         paint = self._town_paint(raster)
         col0, row0 = PX_PER_M * (position - raster.origin)
         pose = np.array([[c, -s, col0], [s, c, row0]], dtype=np.float32)
@@ -335,9 +345,26 @@ class ForwardCamera:
             len(self._fan_ids), -1)
         hit, wall_m, facade = self._cast_walls(raster, paint, samples, camera, c, s)
         wall, wall_code, wall_depth = self._wall_pixels(paint, hit, wall_m, facade)
+        codes = paint.sky_codes.copy()
+        np.take(raster.codes.ravel(), flat[:self._ground_count],
+                out=codes[self._ground_start:], mode="clip")
+        codes[wall] = wall_code
         depth = self._ground_m.copy()
         depth[wall] = wall_depth
-        return flat[:self._ground_count], wall, wall_code, depth
+        return _TownView(codes, depth)
+
+    def _props_layer(self, raster: TownRaster, view: _TownView
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """The town's codes with the props of the pose's first frame drawn over them, and
+        each pixel's ``_box_near`` of the last prop drawn on it (inf where none is)."""
+        objects, pix, box = view.drawn
+        prop = objects[7].take(box) > _PEDESTRIAN
+        pix, box = pix[prop], box[prop]
+        codes = view.codes.copy()
+        codes[pix] = self._town_paint(raster).kind_codes.take(objects[7].take(box).astype(np.intp))
+        prop_near = np.full(view.depth.shape, np.inf)
+        prop_near[pix] = _box_near(objects).take(box)  # the last write wins, as for the codes
+        return codes, prop_near
 
     def _town_paint(self, raster: TownRaster) -> _TownPaint:
         """The town's building cells, facades and the view's appearance codes, kept while
@@ -460,11 +487,12 @@ class ForwardCamera:
 
     def _draw_boxes(self, objects: np.ndarray, depth: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
-        """Pixels the boxes cover in front of ``depth``, far boxes first, and their kinds."""
+        """Pixels the boxes cover in front of ``depth``, far boxes first, and which box
+        (column of ``objects``) covers each."""
         if not objects.shape[1]:
             return np.zeros(0, np.intp), np.zeros(0, np.intp)
         w = self.shape[1]
-        ahead, right, psi, length, width, bottom, top, kind = objects
+        ahead, right, psi, length, width, bottom, top = objects[:7]
         cos, sin = np.cos(psi), np.sin(psi)
         r0, r1, c0, c1 = self._image_rectangles(objects, cos, sin)
         cols = c1 - c0
@@ -473,13 +501,13 @@ class ForwardCamera:
         ox, oy = -ahead * cos - right * sin, ahead * sin - right * cos  # camera, box frame
         # per box, repeated over its rectangle's pixels: where its pixels start, its width
         # and first pixel, the jump at each row's end, its axes, its slabs' bounds along
-        # them from the camera, its heights and kind
+        # them from the camera, its heights and its column
         per_box = np.repeat([first, cols, r0 * w + c0 - first, w - cols, cos, sin,
                              -length / 2 - ox, length / 2 - ox, -width / 2 - oy,
                              width / 2 - oy, bottom - self.mount_height_m,
-                             top - self.mount_height_m, kind], counts, axis=1)
+                             top - self.mount_height_m, np.arange(len(ahead))], counts, axis=1)
         first, cols, start, jump, cos, sin = per_box[:6]
-        faces, kind = per_box[6:12], per_box[12]
+        faces, box = per_box[6:12], per_box[12]
         local = np.arange(len(first), dtype=float)
         # the row within the rectangle: a float quotient of integers below 2^20 floors exactly
         pix = (local + start + np.floor((local - first) / cols) * jump).astype(np.intp)
@@ -498,7 +526,7 @@ class ForwardCamera:
         covered = ((np.maximum(enter, near[2]) <= np.minimum(leave, far[2]))
                    & (enter < depth.take(pix)))
         # in order, so a nearer box's pixels are written after (over) a farther one's
-        return pix[covered], kind[covered].astype(np.intp)
+        return pix[covered], box[covered].astype(np.intp)
 
     def _image_rectangles(self, objects: np.ndarray, cos: np.ndarray, sin: np.ndarray
                           ) -> tuple[np.ndarray, ...]:
@@ -539,15 +567,32 @@ _CORNER_TOP = np.repeat([False, True], 4)[:, None]
 """A box's corners: along its length and width in those units, and at its top or bottom."""
 
 
+def _box_near(objects: np.ndarray) -> np.ndarray:
+    """How near each box of ``_objects_in_view``'s comes [m ahead], its sorting key: the
+    same float operations as there, so the same bits."""
+    return objects[0] - np.hypot(objects[3], objects[4]) / 2
+
+
+@dataclass
+class _TownView:
+    """What one pose sees of the town: every pixel's appearance code (sky, ground,
+    facades) and depth [m]; once the car stands there for a second frame, also the codes
+    with the props drawn and each pixel's ``_box_near`` of the prop drawn there."""
+
+    codes: np.ndarray
+    depth: np.ndarray
+    drawn: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    """The first frame's boxes (``_objects_in_view``) and what ``_draw_boxes`` drew of them."""
+    props: tuple[np.ndarray, np.ndarray] | None = None
+
+
 @dataclass(frozen=True)
 class _Scene:
     """What one pose sees, before painting: colours and labels share it."""
 
-    ground_index: np.ndarray
-    """Raster flat index under every ground pixel (rows from ``_ground_start`` on)."""
-    wall: np.ndarray
-    """Flat pixels showing a facade, and their appearance codes."""
-    facade: np.ndarray
+    town_codes: np.ndarray
+    """(H * W,) uint8: the appearance code of every pixel before the boxes that are
+    ``object_pix`` (a standing car's: the props drawn already)."""
     object_pix: np.ndarray
     """Flat pixels showing a box, far boxes first, and each one's kind."""
     object_kind: np.ndarray
