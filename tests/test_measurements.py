@@ -97,6 +97,24 @@ def test_a_car_that_drives_away_and_knocks_again_adds_a_second_knock():
     assert infos[-1]["collision_intensity_static"] == pytest.approx(2 * first, rel=0.05)
 
 
+def test_a_car_is_measured_where_it_stands_driving_or_standing():
+    """What a car overlaps is kept while it stands where it stood, and measured anew as
+    soon as it moves: into the opposite lane, then braked to a stand across its line."""
+    env = TownEnv({"task": "straight", "pose_index": 2, "terminate_on_collision": False})
+    env.reset(seed=0)
+    measured, standing = set(), 0
+    drive = [[0.0, 0.5, 0.0]] * 15 + [[-0.5, 0.3, 0.0]] * 8 + [[0.0, 0.0, 1.0]] * 25
+    for action in drive:
+        before = env.ego.position.copy()
+        _, _, _, _, info = env.step(np.array(action))
+        standing += np.array_equal(before, env.ego.position)
+        fresh = env.footprint.overlaps(env.raster, env.ego.position, env.ego.heading)
+        overlaps = (info["offroad_fraction"], info["opposite_lane_fraction"])
+        assert overlaps == pytest.approx(fresh[:2], abs=1e-7)
+        measured.add(overlaps)
+    assert standing >= 5 and len(measured) > 1 and overlaps[1] > 0
+
+
 @pytest.mark.parametrize(("steer", "expected", "other"), [
     (0.5, "offroad_fraction", "opposite_lane_fraction"),   # right: onto the sidewalk
     (-0.5, "opposite_lane_fraction", "offroad_fraction"),  # left: into the opposite lane

@@ -198,6 +198,8 @@ class TownEnv(gym.Env):
         self.action_space = spaces.Box(np.array([-1.0, 0.0, 0.0], np.float32),
                                        np.array([1.0, 1.0, 1.0], np.float32))
         self.ego: EgoCar | None = None
+        # the pose last measured (position and heading bytes) and its overlaps of the town
+        self._overlaps: tuple[bytes, tuple[float, float, bool]] | None = None
         self.collision_intensity = CollisionIntensity()
 
     @classmethod
@@ -441,16 +443,23 @@ def measure_towns(towns: Sequence[TownEnv]) -> list[Measurements]:
                              np.full(n, EgoCar.WIDTH)])
     offroad, opposite = np.empty(n), np.empty(n)
     static = np.zeros(n, dtype=bool)
-    by_model: dict[str, list[int]] = {}
+    # a car standing where it stood overlaps the town as it did: only the others are tested
+    by_model: dict[str, list[tuple[int, bytes]]] = {}
     for k, town in enumerate(towns):
-        by_model.setdefault(town.config["town"], []).append(k)
+        pose = positions[k].tobytes() + headings[k].tobytes()
+        if town._overlaps is not None and town._overlaps[0] == pose:
+            offroad[k], opposite[k], static[k] = town._overlaps[1]
+        else:
+            by_model.setdefault(town.config["town"], []).append((k, pose))
     for members in by_model.values():
-        m, raster = np.array(members), towns[members[0]].raster
-        offroad[m], opposite[m], static[m] = towns[members[0]].footprint.overlaps_batch(
+        m, raster = np.array([k for k, _ in members]), towns[members[0][0]].raster
+        offroad[m], opposite[m], static[m] = towns[m[0]].footprint.overlaps_batch(
             raster, positions[m], headings[m])  # in a building: a static collision
         near, prop = np.nonzero(_near(raster.props[None], positions[m, None], 4.0))
         if near.size:
             static[m[near[box_circles_overlap(boxes[m[near]], raster.props[prop])]]] = True
+        for k, pose in members:
+            towns[k]._overlaps = pose, (offroad[k], opposite[k], static[k])
     vehicle_town, vehicle = _agent_hits(towns, boxes, 0, 6.0, boxes_overlap)
     pedestrian_town, _ = _agent_hits(towns, boxes, 1, 4.0, box_circles_overlap)
     pedestrian = np.zeros(n, dtype=bool)
