@@ -3,8 +3,10 @@
 Both on the towns of one scoring batch (``envs`` episodes of the suite's Nav. dynamic cell
 in the training conditions, every weather of it in turn, 20 vehicles and 50 pedestrians
 each), stepped together in one ``TownBatchEnv`` under CoRL2017's rules as a scoring worker
-steps them. The car brakes throughout, so no episode ends and every step drives every town;
-the traffic around it moves as in any episode.
+steps them. MP's rules drive every car on the true labels, as a scoring of MP with perfect
+perception would: the cars drive their routes (at about 16 km/h, standing after 2-3 % of
+their steps), so a step costs what a driving policy's does, and a few hundred steps end no
+episode.
 """
 
 from __future__ import annotations
@@ -13,15 +15,11 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
-import torch
 from torchrl.envs.utils import step_mdp
 
 from cirl_trl.benchmark.suite import suite_episodes
 from cirl_trl.evaluation.episodes import make_episode_env
 from cirl_trl.modular.policy import ModularPolicy
-
-BRAKE = (0.0, 0.0, 1.0)
-"""Steer, throttle, brake: a car that stands, so its episode never ends."""
 
 
 def scoring_town_steps(config: Mapping[str, Any], envs: int, steps: int, seed: int = 0
@@ -34,17 +32,19 @@ def scoring_town_steps(config: Mapping[str, Any], envs: int, steps: int, seed: i
     rules = ModularPolicy(config["camera"])
     env.set_seed(seed)
     td = env.reset()
-    brake = torch.tensor(BRAKE).expand(len(episodes), 3)
     env_s = rules_s = 0.0
     try:
-        for _ in range(steps):
+        for step in range(steps):
             tick = time.perf_counter()
-            rules(td)  # its action is not driven: the braking car keeps every town going
+            td = rules(td)
             rules_s += time.perf_counter() - tick
-            td.set("action", brake.clone())
             tick = time.perf_counter()
-            td = step_mdp(env.step(td))
+            td = env.step(td)
             env_s += time.perf_counter() - tick
+            if td.get(("next", "done")).any():
+                raise ValueError(f"scoring_steps={steps}: an episode ended at step {step + 1}, "
+                                 f"so at most {step} steps drive every town; use fewer")
+            td = step_mdp(td)
     finally:
         env.close()
     town_steps = steps * len(episodes)
