@@ -18,8 +18,10 @@ from tensordict.nn import TensorDictModule
 from cirl_trl.benchmark import evaluate, results_markdown
 from cirl_trl.benchmark.report import write_report
 from cirl_trl.benchmark.suite import suite_episodes
+from cirl_trl.benchmark.throughput import scoring_town_steps
 from cirl_trl.envs.conditions import ALL_CONDITIONS
 from cirl_trl.envs.overview import write_gif
+from cirl_trl.envs.town_env import TownEnv
 from cirl_trl.evaluation import autopilot_policy, run_episodes
 from cirl_trl.evaluation.infractions import INFRACTION_KINDS
 from cirl_trl.evaluation.videos import (
@@ -303,3 +305,13 @@ def test_a_killed_scoring_goes_on_from_its_journal_to_the_same_results(tmp_path)
                            capture_output=True, text=True, timeout=300)
     assert other.returncode != 0 and "Traceback" not in other.stderr
     assert "holds the episodes of another scoring: seed=0 there, 7 now" in other.stderr
+
+
+def test_the_scoring_throughput_refuses_more_steps_than_an_episode_lasts():
+    """The scoring figures (bench_env's (e) and (f)) drive the towns on MP's rules, so an
+    episode can end: more steps than the first one lasts are refused, naming the value."""
+    figures = scoring_town_steps(TownEnv.default_config(), envs=2, steps=20)
+    assert set(figures) == {"town_step_ms", "mp_rules_ms"}
+    assert all(v > 0 for v in figures.values())
+    with pytest.raises(ValueError, match=r"scoring_steps=5000: an episode ended at step \d+"):
+        scoring_town_steps(TownEnv.default_config(), envs=1, steps=5000)
