@@ -247,7 +247,7 @@ class ForwardCamera:
         self._objects: tuple[tuple, np.ndarray] | None = None
         self._last: tuple[tuple, _Scene] | None = None
         # a car standing still (braking, queueing, waiting at a crossing) sees the same town
-        # again: only the traffic's boxes are drawn anew
+        # and props again: only the traffic's boxes are drawn anew
         self._still: tuple[TownRaster, tuple, _TownView] | None = None
 
     def ground_pixels(self, ahead_m: np.ndarray, right_m: np.ndarray) -> np.ndarray:
