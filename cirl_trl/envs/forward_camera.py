@@ -184,8 +184,10 @@ class ForwardCamera:
         self.mount_height_m = float(mount_height_m)
         self.max_range_m = float(max_range_m)
         self.focal_px = _focal_px(width_px, fov_deg)
-        self._half_shape = np.array([[height_px / 2], [width_px / 2]])
         self._shape_limit = np.array([[height_px], [width_px]])
+        # from the image centre to a box's low and high (row, column) bounds
+        half = np.array([[height_px / 2], [width_px / 2]])
+        self._bound_offset = np.stack([half, half + 1])
         self._pitch = math.radians(pitch_down_deg)
         # each pixel's ray: horizontal unit direction (ahead, right) and rise per metre
         x = (np.arange(width_px) + 0.5 - width_px / 2)[None, :] / self.focal_px
@@ -541,23 +543,22 @@ class ForwardCamera:
         image = np.empty((2, *z.shape))  # the corners' rows and columns, before the division
         np.multiply(right + cl * sin + cw * cos, self.focal_px, out=image[1])
         np.multiply(a * sp + up * cp, -self.focal_px, out=image[0])
-        low, high = np.empty((2, 2, len(ahead)))
+        bounds = np.empty((2, 2, len(ahead)))  # low and high, each (rows, columns)
         np.divide(image, np.maximum(z, _NEAR_M), out=image)
-        image.min(axis=1, out=low)
-        image.max(axis=1, out=high)
-        cut = (z < _NEAR_M).any(axis=0)
-        if cut.any():
+        image.min(axis=1, out=bounds[0])
+        image.max(axis=1, out=bounds[1])
+        if z.min() < _NEAR_M:
             # a box cut by the near plane: its cut edges project between its corners seen
             # at the near plane, so those bound it too
+            cut = (z < _NEAR_M).any(axis=0)
             seen = image[:, :, cut] * np.maximum(z[:, cut], _NEAR_M) / _NEAR_M
-            low[:, cut] = np.minimum(low[:, cut], seen.min(axis=1))
-            high[:, cut] = np.maximum(high[:, cut], seen.max(axis=1))
-        low += self._half_shape
-        np.floor(low, out=low)
-        high += self._half_shape + 1
-        for bound in (low, high):
-            np.minimum(np.maximum(bound, 0, out=bound), self._shape_limit, out=bound)
-        (r0, c0), (r1, c1) = low.astype(np.intp), high.astype(np.intp)
+            bounds[0][:, cut] = np.minimum(bounds[0][:, cut], seen.min(axis=1))
+            bounds[1][:, cut] = np.maximum(bounds[1][:, cut], seen.max(axis=1))
+        # pixel indices, the high ones one past the last: clipped to the image and then
+        # truncated, which floors them (they are >= 0)
+        bounds += self._bound_offset
+        np.clip(bounds, 0, self._shape_limit, out=bounds)
+        (r0, c0), (r1, c1) = bounds.astype(np.intp)
         return r0, r1, c0, c1
 
 
