@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -95,6 +96,12 @@ def throttle_accel_ms2(throttle: float, speed_ms: float) -> float:
 def resistance_ms2(speed_ms: float) -> float:
     """Deceleration [m/s^2] of rolling resistance and drag; none once stopped."""
     return ROLLING_DECEL_MS2 + DRAG_DECEL_PER_MS2 * speed_ms**2 if speed_ms > 0 else 0.0
+
+
+def _length(vector: np.ndarray) -> float:
+    """``np.linalg.norm`` of a vector, the same float, without its wrapper's cost (a third
+    of it: this runs three times a step)."""
+    return math.sqrt(vector.dot(vector))
 
 
 def _near(objects: np.ndarray, position: np.ndarray, radius_m: float) -> np.ndarray:
@@ -299,13 +306,13 @@ class TownEnv(gym.Env):
                                                            ego.heading)
             m.offroad_fraction, m.opposite_lane_fraction = offroad, opposite
         self.measurements = m
-        self.collision_intensity.update(ego.position, float(np.linalg.norm(displacement_m)),
+        self.collision_intensity.update(ego.position, _length(displacement_m),
                                         m.closing_speed_ms)
-        self._distance_driven = float(np.linalg.norm(ego.position - before[0]))
+        self._distance_driven = _length(ego.position - before[0])
         self._track_route()
         previous = self.distance_to_goal_m
         self.distance_to_goal_m = self._route_remaining()
-        self._success = bool(np.linalg.norm(ego.position - self.route.goal_position)
+        self._success = bool(_length(ego.position - self.route.goal_position)
                              <= self.config["success_distance_m"])
         terminated = self._success or (m.collided and self.config["terminate_on_collision"])
         truncated = not terminated and self.time_s >= self.budget_s

@@ -728,13 +728,17 @@ def ego_state(position: np.ndarray, heading: float, speed_ms: float) -> Ego:
 
 def _vehicle_boxes(z: np.ndarray, heading: np.ndarray) -> np.ndarray:
     """(..., 5) boxes of cars at ``z`` (x + iy [m]) with ``heading`` [rad]."""
-    return np.stack([z.real, z.imag, heading, np.full(z.shape, Traffic.VEHICLE_LENGTH_M),
-                     np.full(z.shape, Traffic.VEHICLE_WIDTH_M)], axis=-1)
+    boxes = np.empty((*z.shape, 5))  # filled column by column: a third of np.stack's cost
+    boxes[..., 0], boxes[..., 1], boxes[..., 2] = z.real, z.imag, heading
+    boxes[..., 3], boxes[..., 4] = Traffic.VEHICLE_LENGTH_M, Traffic.VEHICLE_WIDTH_M
+    return boxes
 
 
 def _pedestrian_dots(z: np.ndarray) -> np.ndarray:
     """(..., 3) dots of pedestrians at ``z`` (x + iy [m])."""
-    return np.stack([z.real, z.imag, np.full(z.shape, Traffic.PEDESTRIAN_RADIUS_M)], axis=-1)
+    dots = np.empty((*z.shape, 3))
+    dots[..., 0], dots[..., 1], dots[..., 2] = z.real, z.imag, Traffic.PEDESTRIAN_RADIUS_M
+    return dots
 
 
 def _steps_in(old: np.ndarray, new: np.ndarray, centre: np.ndarray,
