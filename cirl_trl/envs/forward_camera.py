@@ -312,12 +312,12 @@ class ForwardCamera:
         c, s = math.cos(heading), math.sin(heading)
         camera = position + CAMERA_AHEAD_M * np.array([c, s])
         pose_key = (position.tobytes(), float(heading))
-        objects = self._objects_in_view(raster, camera, c, s, boxes, dots)
+        objects, near = self._objects_in_view(raster, camera, c, s, boxes, dots)
         if self._still is None or self._still[0] is not raster or self._still[1] != pose_key:
             view = self._town_scene(raster, position, camera, c, s)
             self._still = raster, pose_key, view
             pix, box = self._draw_boxes(objects, view.depth)
-            view.drawn = objects, pix, box
+            view.drawn = objects, near, pix, box
             return _Scene(view.codes, pix, objects[7].take(box).astype(np.intp))
         view = self._still[2]
         # standing again: the props stand where they stood, so only the traffic is drawn,
@@ -326,9 +326,10 @@ class ForwardCamera:
         if view.props is None:
             view.props = self._props_layer(raster, view)
         codes, prop_near = view.props
-        agents = objects[:, objects[7] <= _PEDESTRIAN]
+        agent = objects[7] <= _PEDESTRIAN
+        agents = objects[:, agent]
         pix, box = self._draw_boxes(agents, view.depth)
-        in_front = _box_near(agents).take(box) < prop_near.take(pix)
+        in_front = near[agent].take(box) < prop_near.take(pix)
         box = box[in_front]
         return _Scene(codes, pix[in_front], agents[7].take(box).astype(np.intp))
 
@@ -358,14 +359,15 @@ class ForwardCamera:
     def _props_layer(self, raster: TownRaster, view: _TownView
                      ) -> tuple[np.ndarray, np.ndarray]:
         """The town's codes with the props of the pose's first frame drawn over them, and
-        each pixel's ``_box_near`` of the last prop drawn on it (inf where none is)."""
-        objects, pix, box = view.drawn
+        each pixel's nearness (``_objects_in_view``'s) of the last prop drawn on it (inf
+        where none is)."""
+        objects, near, pix, box = view.drawn
         prop = objects[7].take(box) > _PEDESTRIAN
         pix, box = pix[prop], box[prop]
         codes = view.codes.copy()
         codes[pix] = self._town_paint(raster).kind_codes.take(objects[7].take(box).astype(np.intp))
         prop_near = np.full(view.depth.shape, np.inf)
-        prop_near[pix] = _box_near(objects).take(box)  # the last write wins, as for the codes
+        prop_near[pix] = near.take(box)  # the last write wins, as for the codes
         return codes, prop_near
 
     def _town_paint(self, raster: TownRaster) -> _TownPaint:
@@ -445,9 +447,11 @@ class ForwardCamera:
         return self._wall_order.take(run), code, distance
 
     def _objects_in_view(self, raster: TownRaster, camera: np.ndarray, c: float, s: float,
-                         boxes: np.ndarray, dots: np.ndarray) -> np.ndarray:
+                         boxes: np.ndarray, dots: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
         """Vehicles, pedestrians and props as upright boxes in the camera's frame, far to
-        near: fields (ahead, right, heading, length, width, bottom, top, kind) by boxes."""
+        near: fields (ahead, right, heading, length, width, bottom, top, kind) by boxes,
+        and how near each comes [m ahead], the key of that order."""
         n, m = len(boxes), len(dots)
         objects = self._object_fields(raster, n, m).copy()
         objects[:5, :n] = boxes.T
@@ -460,11 +464,13 @@ class ForwardCamera:
         visible = ((near > -2 * reach) & (near < self.max_range_m)
                    & (np.abs(car[1]) - 2 * reach < np.maximum(car[0], 0) * self._cone_tan))
         order = visible.nonzero()[0]
-        order = order.take((-near.take(order)).argsort(kind="stable"))
+        near = near.take(order)
+        far_first = (-near).argsort(kind="stable")
+        order = order.take(far_first)
         objects = objects.take(order, axis=1)
         objects[:2] = car.take(order, axis=1)
         objects[2] -= math.atan2(s, c)
-        return objects
+        return objects, near.take(far_first)
 
     def _object_fields(self, raster: TownRaster, n: int, m: int) -> np.ndarray:
         """``n`` vehicles', ``m`` pedestrians' and the town's props' fields (x, y, heading,
@@ -568,22 +574,17 @@ _CORNER_TOP = np.repeat([False, True], 4)[:, None]
 """A box's corners: along its length and width in those units, and at its top or bottom."""
 
 
-def _box_near(objects: np.ndarray) -> np.ndarray:
-    """How near each box of ``_objects_in_view``'s comes [m ahead], its sorting key: the
-    same float operations as there, so the same bits."""
-    return objects[0] - np.hypot(objects[3], objects[4]) / 2
-
-
 @dataclass
 class _TownView:
     """What one pose sees of the town: every pixel's appearance code (sky, ground,
     facades) and depth [m]; once the car stands there for a second frame, also the codes
-    with the props drawn and each pixel's ``_box_near`` of the prop drawn there."""
+    with the props drawn and each pixel's nearness of the prop drawn there."""
 
     codes: np.ndarray
     depth: np.ndarray
-    drawn: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-    """The first frame's boxes (``_objects_in_view``) and what ``_draw_boxes`` drew of them."""
+    drawn: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+    """The first frame's boxes and their nearness (``_objects_in_view``), and what
+    ``_draw_boxes`` drew of them."""
     props: tuple[np.ndarray, np.ndarray] | None = None
 
 
