@@ -570,6 +570,9 @@ class PresetSchema:
         lambda v: isinstance(v, list) and len(set(v)) == len(v)
         and all(isinstance(k, int) and k >= 0 for k in v),
         "a list of distinct integer seeds >= 0 ([] for none)"))
+    # stages run at once (cirl_trl/pipeline.py: the order they start in, which run alone);
+    # 1: one after another, each one's output on the console
+    jobs: int = key(2, POSITIVE)
 
 
 @dataclass

@@ -5,12 +5,18 @@ exited cleanly, ``stage.json`` there (command, commit, wall time). A rerun skips
 stage that has that file, so a stopped pipeline picks up where it stopped; the stage's
 own recipe resumes from its checkpoints. A failing stage stops the pipeline with the
 stage named and its log kept; the finished stages' outputs stay as they are.
+
+Stages start in their list order, up to ``jobs`` at once, each once the stages it
+``needs`` have finished: the RL stages and the scorings are single-threaded processes
+(one learner thread; env workers that wait while it updates), so two of them share the
+2 cores with little loss, while a multi-threaded training stage (``alone``) runs by itself.
 """
 
 from __future__ import annotations
 
 import datetime
 import json
+import os
 import shlex
 import subprocess
 import sys
@@ -42,6 +48,11 @@ class Stage:
     overrides: Sequence[str] = field(default_factory=tuple)
     multirun: bool = False
     """A Hydra sweep (``-m``): its jobs go to ``<directory>/<hydra.sweep.subdir>``."""
+    needs: Sequence[str] = field(default_factory=tuple)
+    """The stages whose outputs it reads: it starts once they have finished."""
+    alone: bool = False
+    """Its torch threads take every core: nothing runs beside it (OpenMP threads that share
+    their cores with another process lose most of their time waiting at barriers)."""
 
 
 def git_commit(cwd: str | Path | None = None) -> str:
@@ -63,6 +74,71 @@ def shown_path(path: str | Path) -> Path:
     return path.relative_to(Path.cwd()) if path.is_relative_to(Path.cwd()) else path
 
 
+def _finished_record(stage: Stage, run_dir: Path) -> dict[str, Any] | None:
+    marker = run_dir / stage.directory / "stage.json"
+    return {**json.loads(marker.read_text()), "skipped": True} if marker.is_file() else None
+
+
+class _StageRun:
+    """A stage's recipe running in its own process, its output going to its log (and, with
+    ``echo``, to the console as well, read by ``wait``)."""
+
+    def __init__(self, stage: Stage, run_dir: Path, recipes_dir: str | Path, echo: bool):
+        self.stage, self.echo = stage, echo
+        self.out = run_dir / stage.directory
+        recipe = Path(recipes_dir) / f"{stage.recipe}.py"
+        if stage.multirun:  # Hydra's -m goes before the overrides
+            self.command = [sys.executable, str(recipe), "-m", *stage.overrides,
+                            f"hydra.sweep.dir={self.out}"]
+        else:
+            self.command = [sys.executable, str(recipe), *stage.overrides,
+                            f"hydra.run.dir={self.out}"]
+        logs = run_dir / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
+        self.log_path = logs / f"{stage.name}.log"
+        self.commit = git_commit(recipes_dir)  # the code the stage runs is the code at its start
+        self.log = open(self.log_path, "ab")  # noqa: SIM115  closed when the process ends
+        self.start = time.perf_counter()
+        self.process = subprocess.Popen(self.command, stderr=subprocess.STDOUT,
+                                        stdout=subprocess.PIPE if echo else self.log)
+
+    def poll(self) -> dict[str, Any] | None:
+        """The stage's record once its process has exited (``StageError`` if it failed),
+        else None."""
+        pid, status, usage = os.wait4(self.process.pid, os.WNOHANG)
+        return None if pid == 0 else self._end(status, usage)
+
+    def wait(self) -> dict[str, Any]:
+        """Wait for the process to exit; its record (``StageError`` if it failed)."""
+        if self.echo:
+            assert self.process.stdout is not None
+            for chunk in iter(lambda: self.process.stdout.read1(4096), b""):
+                self.log.write(chunk)
+                sys.stdout.buffer.write(chunk)
+                sys.stdout.flush()
+        _, status, usage = os.wait4(self.process.pid, 0)
+        return self._end(status, usage)
+
+    def _end(self, status: int, usage: os.struct_rusage) -> dict[str, Any]:
+        wall_s = time.perf_counter() - self.start
+        self.process.returncode = code = os.waitstatus_to_exitcode(status)
+        self.log.close()
+        if code != 0:
+            tail = self.log_path.read_text(errors="replace").strip().splitlines()[-5:]
+            raise StageError(f"stage {self.stage.name!r} failed (exit code {code}); its log: "
+                             f"{self.log_path}; last lines:\n  " + "\n  ".join(tail))
+        record = {"stage": self.stage.name,
+                  "command": shlex.join(["python", f"recipes/{self.stage.recipe}.py",
+                                         *self.command[2:]]),
+                  "commit": self.commit, "wall_s": round(wall_s, 1),
+                  # the process and the workers it waited for: cpu_s / wall_s cores busy
+                  "cpu_s": round(usage.ru_utime + usage.ru_stime, 1),
+                  "finished": datetime.datetime.now().isoformat(timespec="seconds")}
+        self.out.mkdir(parents=True, exist_ok=True)  # where the recipe wrote nothing there
+        atomic_write_text(self.out / "stage.json", json.dumps(record, indent=2))
+        return record
+
+
 def run_stage(stage: Stage, run_dir: str | Path, recipes_dir: str | Path,
               echo: bool = True) -> dict[str, Any]:
     """Run ``stage`` unless its ``stage.json`` exists; returns that record.
@@ -70,54 +146,77 @@ def run_stage(stage: Stage, run_dir: str | Path, recipes_dir: str | Path,
     The recipe's output goes to ``<run_dir>/logs/<stage>.log`` (and the console).
     """
     run_dir = shown_path(run_dir)
-    out = run_dir / stage.directory
-    marker = out / "stage.json"
-    if marker.is_file():
-        return {**json.loads(marker.read_text()), "skipped": True}
-    recipe = Path(recipes_dir) / f"{stage.recipe}.py"
-    if stage.multirun:  # Hydra's -m goes before the overrides
-        command = [sys.executable, str(recipe), "-m", *stage.overrides,
-                   f"hydra.sweep.dir={out}"]
-    else:
-        command = [sys.executable, str(recipe), *stage.overrides, f"hydra.run.dir={out}"]
-    logs = run_dir / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
-    log_path = logs / f"{stage.name}.log"
-    commit = git_commit(recipes_dir)  # the code the stage runs is the code at its start
-    start = time.perf_counter()
-    with open(log_path, "ab") as log:
-        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-        assert process.stdout is not None
-        for chunk in iter(lambda: process.stdout.read1(4096), b""):
-            log.write(chunk)
-            if echo:
-                sys.stdout.buffer.write(chunk)
-                sys.stdout.flush()
-        code = process.wait()
-    if code != 0:
-        tail = log_path.read_text(errors="replace").strip().splitlines()[-5:]
-        raise StageError(f"stage {stage.name!r} failed (exit code {code}); its log: {log_path}; "
-                         f"last lines:\n  " + "\n  ".join(tail))
-    record = {"stage": stage.name,
-              "command": shlex.join(["python", f"recipes/{stage.recipe}.py", *command[2:]]),
-              "commit": commit, "wall_s": round(time.perf_counter() - start, 1),
-              "finished": datetime.datetime.now().isoformat(timespec="seconds")}
-    atomic_write_text(marker, json.dumps(record, indent=2))
-    return record
+    return _finished_record(stage, run_dir) or _StageRun(stage, run_dir, recipes_dir,
+                                                         echo).wait()
 
 
-def run_stages(stages: Sequence[Stage], run_dir: Path, recipes_dir: str | Path, label: str
-               ) -> list[dict[str, Any]]:
-    """``run_stage`` on each of ``stages`` in order, saying which one runs; their records."""
-    records = []
-    for k, stage in enumerate(stages, 1):
-        print(f"[{label} {k}/{len(stages)}] {stage.name} -> {run_dir / stage.directory}",
-              flush=True)
-        record = run_stage(stage, run_dir, recipes_dir)
-        if record.get("skipped"):
-            print(f"[{label}] {stage.name}: done before ({record['finished']}), skipped")
-        records.append(record)
-    return records
+def _check_order(stages: Sequence[Stage]) -> None:
+    names = [s.name for s in stages]
+    for k, stage in enumerate(stages):
+        late = [n for n in stage.needs if n not in names[:k]]
+        if late:
+            raise ValueError(f"stage {stage.name!r} needs {late}, which must come before it "
+                             f"in the list ({', '.join(names)})")
+
+
+def run_stages(stages: Sequence[Stage], run_dir: Path, recipes_dir: str | Path, label: str,
+               jobs: int = 1) -> list[dict[str, Any]]:
+    """``run_stage`` on each of ``stages``, saying which one runs; their records.
+
+    ``jobs=1``: one after another, each one's output on the console. More: stages start in
+    their list order, up to ``jobs`` at once, each once its ``needs`` have finished, an
+    ``alone`` stage with nothing beside it; their output goes to their logs. After a failed
+    stage no other starts; those running finish, then its ``StageError`` is raised.
+    """
+    if jobs < 1:
+        raise ValueError(f"jobs={jobs}: the stages run at once must be >= 1")
+    _check_order(stages)
+    run_dir = shown_path(run_dir)
+    records: dict[str, dict[str, Any]] = {}
+    running: list[_StageRun] = []
+    pending = list(enumerate(stages, 1))
+    failure: StageError | None = None
+    while pending or running:
+        while pending and failure is None:
+            k, stage = pending[0]
+            done = _finished_record(stage, run_dir)
+            if done:
+                print(f"[{label}] {stage.name}: done before ({done['finished']}), skipped",
+                      flush=True)
+                records[stage.name] = done
+                pending.pop(0)
+                continue
+            if (any(n not in records for n in stage.needs) or len(running) >= jobs
+                    or (running and (stage.alone or any(r.stage.alone for r in running)))):
+                break
+            print(f"[{label} {k}/{len(stages)}] {stage.name} -> {run_dir / stage.directory}"
+                  + ("" if jobs == 1 else f" (log: {run_dir / 'logs' / stage.name}.log)"),
+                  flush=True)
+            running.append(_StageRun(stage, run_dir, recipes_dir, echo=jobs == 1))
+            pending.pop(0)
+        if not running:
+            break
+        ended = []
+        while not ended:
+            for run in running:
+                try:
+                    record = run.wait() if jobs == 1 else run.poll()
+                except StageError as err:
+                    print(f"[{label}] {run.stage.name}: failed", flush=True)
+                    failure, record = failure or err, {}
+                if record is not None:
+                    ended.append(run)
+                    if record:
+                        records[run.stage.name] = record
+                        if jobs > 1:
+                            print(f"[{label}] {run.stage.name}: finished in "
+                                  f"{record['wall_s']:.0f} s", flush=True)
+            if not ended:
+                time.sleep(0.5)
+        running = [r for r in running if r not in ended]
+    if failure is not None:
+        raise failure
+    return [records[s.name] for s in stages]
 
 
 _FORWARD = ForwardCameraSchema()
@@ -138,9 +237,14 @@ def camera_overrides(camera: str) -> tuple[list[str], list[str]]:
 
 
 def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stage]:
-    """Demonstrations, imitation, CIRL, the two RL baselines, MP's perception, then the
-    scorings of the autopilot and the five methods, in the paper's Table 1 order, all on
-    the preset's camera; only the stages of ``preset["methods"]``."""
+    """Demonstrations, imitation, CIRL and its seeds, the two RL baselines, MP's perception,
+    the scorings of the autopilot and the five methods (in the paper's Table 1 order), the
+    probes, all on the preset's camera; only the stages of ``preset["methods"]``.
+
+    The list is the order the stages start in (``run_stages``): the imitation stage by
+    itself, then the RL stages two at a time, the autopilot's scoring beside the last of
+    them, MP's perception by itself, then the A2C stage beside the first scorings.
+    """
     run_dir = shown_path(run_dir)
     methods = set(preset["methods"])
     demos = run_dir / "demos"
@@ -155,49 +259,62 @@ def pipeline_stages(preset: Mapping[str, Any], run_dir: str | Path) -> list[Stag
                     "rl_scratch": run_dir / "train_scratch" / "checkpoints" / "actor.pt",
                     "rl_a3c": run_dir / "train_a2c" / "checkpoints" / "actor.pt",
                     "cirl": run_dir / "train_cirl" / "checkpoints" / "actor.pt"}
-    policies = {m: p for m, p in every_policy.items() if m in methods}
-    trainings = [  # (stage, the methods that need it)
+    trainer = {"mp": "train_perception", "il": "train_il", "rl_scratch": "train_scratch",
+               "rl_a3c": "train_a2c", "cirl": "train_cirl"}
+    scores = {m: Stage(f"score_{m}", "evaluate", f"score/{m}", [f"policy={p}", *score],
+                       needs=(trainer[m],) if m in trainer else ())
+              for m, p in every_policy.items()}
+    stages = [  # (stage, the methods that need it), in the order they start
         (Stage("collect_demos", "collect_demos", "collect_demos",
                [f"data.path={demos}", *env, *preset["collect_demos"]]),
          {"il", "cirl", "rl_scratch"}),  # rl_scratch: its demo replay, where switched on
         (Stage("train_il", "train_il", "train_il",
-               [f"data_path={demos}", *learner, *preset["train_il"]]), {"il", "cirl"}),
+               [f"data_path={demos}", *learner, *preset["train_il"]],
+               needs=("collect_demos",), alone=True), {"il", "cirl"}),
         (Stage("train_cirl", "train_rl", "train_cirl",
-               ["init=il", f"il_checkpoint={il_checkpoint}", *rl]), {"cirl"}),
-        (Stage("train_scratch", "train_rl", "train_scratch", ["init=scratch", *rl]),
-         {"rl_scratch"}),
+               ["init=il", f"il_checkpoint={il_checkpoint}", *rl],
+               needs=("collect_demos", "train_il")), {"cirl"}),
+        (Stage("train_scratch", "train_rl", "train_scratch", ["init=scratch", *rl],
+               needs=("collect_demos",)), {"rl_scratch"}),
+        *((s, {"cirl"}) for s in seed_trainings(preset, rl, il_checkpoint)),
+        (scores["autopilot"], {"autopilot"}),
+        (Stage("train_perception", "train_perception", "train_perception",
+               [*env, *preset["train_perception"]], alone=True), {"mp"}),
         (Stage("train_a2c", "train_a2c", "train_a2c", [*learner, *preset["train_a2c"]]),
          {"rl_a3c"}),
-        (Stage("train_perception", "train_perception", "train_perception",
-               [*env, *preset["train_perception"]]), {"mp"}),
+        *((scores[m], {m}) for m in every_policy if m != "autopilot"),
     ]
-    stages = [stage for stage, needed_by in trainings if needed_by & methods]
-    stages += [Stage(f"score_{m}", "evaluate", f"score/{m}", [f"policy={p}", *score])
-               for m, p in policies.items()]
+    stages = [stage for stage, needed_by in stages if needed_by & methods]
     if preset.get("extras") and "cirl" in methods:
         stages.append(Stage("score_cirl_extras", "evaluate", "score/cirl_extras",
-                            [f"policy={policies['cirl']}", *env, *preset["extras"]]))
-    return stages + seed_stages(preset, run_dir, rl, every_policy, score)
+                            [f"policy={every_policy['cirl']}", *env, *preset["extras"]],
+                            needs=("train_cirl",)))
+    return stages + seed_probes(preset, run_dir, every_policy, score)
 
 
-def seed_stages(preset: Mapping[str, Any], run_dir: Path, rl: Sequence[str],
-                policies: Mapping[str, str | Path], score: Sequence[str]) -> list[Stage]:
-    """CIRL's RL stage again with each of ``preset["rl_seeds"]`` (from the same imitation
-    checkpoint), then the probe for IL, CIRL and each seed (with ``score``, every scoring's
-    overrides); none where the list is empty."""
+def seed_trainings(preset: Mapping[str, Any], rl: Sequence[str], il_checkpoint: str | Path
+                   ) -> list[Stage]:
+    """CIRL's RL stage again (``rl``, its overrides) with each of ``preset["rl_seeds"]``, from
+    the same imitation checkpoint; none where the list is empty."""
+    return [Stage(f"train_cirl_seed{k}", "train_rl", f"train_cirl_seed{k}",
+                  ["init=il", f"il_checkpoint={il_checkpoint}", *rl, f"rl.seed={k}"],
+                  needs=("collect_demos", "train_il"))
+            for k in preset["rl_seeds"]]
+
+
+def seed_probes(preset: Mapping[str, Any], run_dir: Path, policies: Mapping[str, str | Path],
+                score: Sequence[str]) -> list[Stage]:
+    """The probe for IL, CIRL and each of ``preset["rl_seeds"]`` (with ``score``, every
+    scoring's overrides); none where the list is empty."""
     seeds = list(preset["rl_seeds"])
     if not seeds:
         return []
-    il_checkpoint = policies["il"]
-    trained = [Stage(f"train_cirl_seed{k}", "train_rl", f"train_cirl_seed{k}",
-                     ["init=il", f"il_checkpoint={il_checkpoint}", *rl, f"rl.seed={k}"])
-               for k in seeds]
-    probed = {"il": il_checkpoint, "cirl": policies["cirl"],
-              **{f"cirl_seed{k}": run_dir / f"train_cirl_seed{k}" / "checkpoints" / "actor.pt"
-                 for k in seeds}}
-    return trained + [Stage(f"probe_{name}", "evaluate", f"probe/{name}",
-                            [f"policy={policy}", "scope=probe", *score])
-                      for name, policy in probed.items()]
+    probed = {"il": (policies["il"], "train_il"), "cirl": (policies["cirl"], "train_cirl"),
+              **{f"cirl_seed{k}": (run_dir / f"train_cirl_seed{k}" / "checkpoints" / "actor.pt",
+                                   f"train_cirl_seed{k}") for k in seeds}}
+    return [Stage(f"probe_{name}", "evaluate", f"probe/{name}",
+                  [f"policy={policy}", "scope=probe", *score], needs=(trainer,))
+            for name, (policy, trainer) in probed.items()]
 
 
 def merge_results(paths: Sequence[str | Path]) -> Results:
@@ -228,7 +345,7 @@ def run_pipeline(preset: Mapping[str, Any], run_dir: str | Path, recipes_dir: st
     """Every stage of ``preset`` (skipping finished ones), then ``report.md``."""
     run_dir = shown_path(run_dir)
     stages = pipeline_stages(preset, run_dir)
-    records = run_stages(stages, run_dir, recipes_dir, "pipeline")
+    records = run_stages(stages, run_dir, recipes_dir, "pipeline", preset["jobs"])
     score_dirs = [run_dir / s.directory for s in stages
                   if s.recipe == "evaluate" and s.name.startswith("score_")]
     probes = {s.name.removeprefix("probe_"): probe_cells(run_dir / s.directory / "results.json")
@@ -309,5 +426,6 @@ __all__ = [
     "run_pipeline",
     "run_stage",
     "run_stages",
-    "seed_stages",
+    "seed_probes",
+    "seed_trainings",
 ]

@@ -18,7 +18,14 @@ from cirl_trl.benchmark.report import ordering_findings
 from cirl_trl.benchmark.tables import ablation_tables
 from cirl_trl.errors import ConfigError
 from cirl_trl.evaluation.infractions import INFRACTION_KINDS
-from cirl_trl.pipeline import ABLATIONS, Stage, StageError, ablation_stages, run_stage
+from cirl_trl.pipeline import (
+    ABLATIONS,
+    Stage,
+    StageError,
+    ablation_stages,
+    run_stage,
+    run_stages,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
@@ -122,6 +129,101 @@ def test_a_failed_stage_is_named_and_the_finished_ones_stay(tmp_path):
     assert results.read_bytes() == before
     again = run_stage(first, tmp_path, RECIPES, echo=False)
     assert again["skipped"] and again["wall_s"] == record["wall_s"]
+
+
+_TIMED_RECIPE = """
+import multiprocessing, pathlib, sys, time
+
+def burn(seconds):  # CPU time in a worker process, as the recipes' env workers spend it
+    end = time.process_time() + seconds
+    while time.process_time() < end:
+        pass
+
+if __name__ == "__main__":
+    args = dict(a.split("=", 1) for a in sys.argv[1:])
+    timeline = pathlib.Path(args["timeline"])
+    with timeline.open("a") as f:
+        f.write(f"{args['name']} start {time.time()}\\n")
+    if "burn_s" in args:
+        worker = multiprocessing.get_context("spawn").Process(target=burn,
+                                                             args=(float(args["burn_s"]),))
+        worker.start()
+        worker.join()
+    time.sleep(float(args.get("sleep_s", 0.3)))
+    with timeline.open("a") as f:
+        f.write(f"{args['name']} end {time.time()}\\n")
+    sys.exit(int(args.get("code", 0)))
+"""
+
+
+def _timed_stages(tmp_path, specs):
+    """Stages of a recipe that notes when it starts and ends: ``(name, needs, alone,
+    extra args)`` each; the recipe directory."""
+    recipes = tmp_path / "recipes"
+    recipes.mkdir()
+    (recipes / "timed.py").write_text(_TIMED_RECIPE)
+    timeline = tmp_path / "timeline.txt"
+    return recipes, timeline, [
+        Stage(name, "timed", name, [f"name={name}", f"timeline={timeline}", *extra],
+              needs=needs, alone=alone) for name, needs, alone, extra in specs]
+
+
+def _spans(timeline):
+    times = {}
+    for line in timeline.read_text().splitlines():
+        name, edge, t = line.split()
+        times.setdefault(name, {})[edge] = float(t)
+    return {name: (t["start"], t.get("end")) for name, t in times.items()}
+
+
+def test_stages_run_two_at_a_time_after_what_they_need_and_alone_where_marked(tmp_path):
+    recipes, timeline, stages = _timed_stages(tmp_path, [
+        ("demos", (), False, ["burn_s=0.4"]),
+        ("imitation", ("demos",), True, []),
+        ("rl", ("imitation",), False, ["sleep_s=1.0"]),
+        ("rl_seed", ("imitation",), False, ["sleep_s=1.0"]),
+        ("perception", (), True, []),
+        ("score", ("rl",), False, [])])
+    records = run_stages(stages, tmp_path / "run", recipes, "test", jobs=2)
+    assert [r["stage"] for r in records] == [s.name for s in stages]
+    spans = _spans(timeline)
+    overlap = {(a, b) for a in spans for b in spans if a < b
+               and spans[a][0] < spans[b][1] and spans[b][0] < spans[a][1]}
+    # in list order, two at a time: the seed beside CIRL; nothing beside an alone stage
+    assert overlap == {("rl", "rl_seed")}
+    for stage in stages:
+        assert all(spans[stage.name][0] >= spans[n][1] for n in stage.needs), stage.name
+    assert spans["perception"][0] >= max(spans["rl"][1], spans["rl_seed"][1])
+    # the CPU time of the stage's worker process is counted with its own
+    demos = json.loads((tmp_path / "run" / "demos" / "stage.json").read_text())
+    assert demos["cpu_s"] >= 0.35 and demos["wall_s"] >= 0.7
+    assert (tmp_path / "run" / "logs" / "rl.log").is_file()
+    again = run_stages(stages, tmp_path / "run", recipes, "test", jobs=2)
+    assert all(r["skipped"] for r in again) and _spans(timeline) == spans
+
+
+def test_after_a_failed_stage_the_running_ones_finish_and_no_other_starts(tmp_path):
+    recipes, timeline, stages = _timed_stages(tmp_path, [
+        ("slow", (), False, ["sleep_s=1.5"]),
+        ("broken", (), False, ["sleep_s=0.1", "code=3"]),
+        ("after", (), False, [])])
+    with pytest.raises(StageError, match=r"stage 'broken' failed \(exit code 3\)"):
+        run_stages(stages, tmp_path / "run", recipes, "test", jobs=2)
+    spans = _spans(timeline)
+    assert set(spans) == {"slow", "broken"} and spans["slow"][1] is not None
+    assert (tmp_path / "run" / "slow" / "stage.json").is_file()
+    assert not (tmp_path / "run" / "broken" / "stage.json").exists()
+
+
+def test_a_stage_listed_before_what_it_needs_or_no_jobs_is_refused(tmp_path):
+    recipes, _, stages = _timed_stages(tmp_path, [("rl", ("imitation",), False, []),
+                                                  ("imitation", (), True, [])])
+    with pytest.raises(ValueError, match=r"stage 'rl' needs \['imitation'\], which must "
+                                         r"come before it"):
+        run_stages(stages, tmp_path / "run", recipes, "test", jobs=2)
+    with pytest.raises(ValueError, match=r"jobs=0: the stages run at once must be >= 1"):
+        run_stages(stages[1:], tmp_path / "run", recipes, "test", jobs=0)
+    assert not (tmp_path / "run").exists()
 
 
 def _results(rates):
@@ -257,21 +359,29 @@ def test_every_stage_of_every_preset_composes_with_its_recipe(preset, tmp_path):
             if preset in ("paper", "forward") and stage.recipe in ("train_il", "train_rl",
                                                                    "train_a2c"):
                 assert cfg.model.image_shape == [3, 88, 200]
+    names = [s.name for s in stages]
+    # each stage comes after those it needs (run_stages refuses the list otherwise); the
+    # multi-threaded trainings run alone
+    assert [s.name for s in stages if s.alone] == ["train_il", "train_perception"]
+    assert {s.name: s.needs for s in stages if s.name.startswith("score_")}["score_cirl"] == (
+        "train_cirl",)
     if preset == "forward":  # only the stages of its four methods
-        assert [s.name for s in stages] == [
-            "collect_demos", "train_il", "train_cirl", "train_perception", "score_autopilot",
-            "score_mp", "score_il", "score_cirl"]
+        assert names == ["collect_demos", "train_il", "train_cirl", "score_autopilot",
+                         "train_perception", "score_mp", "score_il", "score_cirl"]
         return
-    assert [s.name for s in stages][:6] == ["collect_demos", "train_il", "train_cirl",
-                                            "train_scratch", "train_a2c", "train_perception"]
-    assert ("score_cirl_extras" in [s.name for s in stages]) == (preset == "paper")
-    seeds = [s for s in stages if s.name.startswith(("train_cirl_seed", "probe_"))]
-    if preset == "default":  # CIRL's RL stage with two more seeds, then the probes
-        assert [s.name for s in seeds] == ["train_cirl_seed1", "train_cirl_seed2", "probe_il",
-                                           "probe_cirl", "probe_cirl_seed1", "probe_cirl_seed2"]
-        assert seeds[0].overrides[-1] == "rl.seed=1" and "scope=probe" in seeds[-1].overrides
+    seeds = ["train_cirl_seed1", "train_cirl_seed2"] if preset == "default" else []
+    assert names[:9 + len(seeds)] == [
+        "collect_demos", "train_il", "train_cirl", "train_scratch", *seeds, "score_autopilot",
+        "train_perception", "train_a2c", "score_mp", "score_il"]
+    assert ("score_cirl_extras" in names) == (preset == "paper")
+    probes = [s for s in stages if s.name.startswith("probe_")]
+    if preset == "default":  # CIRL's RL stage with two more seeds, and the probes
+        assert [s.name for s in probes] == ["probe_il", "probe_cirl", "probe_cirl_seed1",
+                                            "probe_cirl_seed2"]
+        assert stages[4].overrides[-1] == "rl.seed=1" and "scope=probe" in probes[-1].overrides
+        assert probes[-1].needs == ("train_cirl_seed2",)
     else:
-        assert seeds == []
+        assert probes == []
 
 
 def test_a_preset_on_the_forward_camera_puts_every_stage_on_it(tmp_path):
@@ -313,7 +423,7 @@ def test_a_preset_trains_and_scores_only_its_methods(tmp_path):
         seeds = compose("pipeline", overrides=["preset.methods=[il]"])  # rl_seeds [1, 2]
         empty = compose("pipeline", overrides=["preset.methods=[]"])
         unknown = compose("pipeline", overrides=["preset.methods=[il,pid]"])
-    assert [s.name for s in stages] == ["train_a2c", "train_perception", "score_mp",
+    assert [s.name for s in stages] == ["train_perception", "train_a2c", "score_mp",
                                         "score_rl_a3c"]
     assert [s.name for s in cirl] == ["collect_demos", "train_il", "train_cirl", "score_cirl"]
     with pytest.raises(ConfigError, match=r"preset\.rl_seeds=\[1, 2\]: .* needs cirl in "

@@ -5,6 +5,7 @@ Every statement about the paper's ordering is computed from the results it print
 
 from __future__ import annotations
 
+import datetime
 import os
 import platform
 from collections.abc import Mapping, Sequence
@@ -112,6 +113,10 @@ def ordering_findings(results: Results) -> list[str]:
     return findings
 
 
+def _finished_at(stage: Mapping[str, Any]) -> datetime.datetime:
+    return datetime.datetime.fromisoformat(stage["finished"])
+
+
 def _duration(seconds: float) -> str:
     minutes, secs = divmod(round(seconds), 60)
     return f"{minutes} min {secs:02d} s" if minutes else f"{secs} s"
@@ -128,6 +133,8 @@ def write_report(run_dir: str | Path, preset: Mapping[str, Any], command: str,
     run_dir = Path(run_dir)
     bars = plot_success_bars(results, run_dir / "success_bars.png")
     total_s = sum(s["wall_s"] for s in stages)
+    starts = [_finished_at(s) - datetime.timedelta(seconds=s["wall_s"]) for s in stages]
+    span_s = (max(map(_finished_at, stages)) - min(starts)).total_seconds() if stages else 0.0
     lines = [f"# TownBench results: preset `{preset['name']}`", ""]
     if preset.get("note"):
         lines += [f"> **{preset['note']}**", ""]
@@ -136,7 +143,9 @@ def write_report(run_dir: str | Path, preset: Mapping[str, Any], command: str,
         f"- camera: {preset['camera']}",
         f"- machine: {platform.machine()}, {os.cpu_count()} CPU cores, "
         f"{platform.system()} {platform.release()}, Python {platform.python_version()}",
-        f"- wall time, all stages: {_duration(total_s)}", "",
+        f"- wall time, the first stage's start to the last one's end: {_duration(span_s)} "
+        f"(a resumed run's pauses included); the stages' own times add up to "
+        f"{_duration(total_s)}, up to {preset.get('jobs', 1)} running at once", "",
         "| stage | wall time | finished | commit | command |", "|---|---:|---|---|---|",
         *(f"| {s['stage']} | {_duration(s['wall_s'])} | {s['finished']} | {s['commit']} | "
           f"`{s['command']}`{' (' + s['note'] + ')' if s.get('note') else ''} |"
