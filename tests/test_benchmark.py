@@ -200,14 +200,27 @@ def test_results_md_renders_a_hand_made_results_file():
 
 def test_the_report_shows_route_completion_and_driving_score_beside_success(tmp_path):
     results = {"il": {c: {"straight": _cell(0.95)} for c in ("training", "new_town")}}
-    stage = {"stage": "score_il", "wall_s": 60.0, "finished": "now", "commit": "abc",
-             "command": "python recipes/evaluate.py"}
+    stage = {"stage": "score_il", "wall_s": 60.0, "finished": "2026-12-23T12:00:00",
+             "commit": "abc", "command": "python recipes/evaluate.py"}
     report = write_report(tmp_path, {"name": "tiny", "camera": "top_down"}, "pipeline", [stage],
                           results)
     text = report.read_text()
     success = text.index("| Straight | 95 | 95 |")
     completion = text.index("| Straight | 50 / 25 | 50 / 25 |")
     assert success < completion < text.index("Against the paper's ordering")
+
+
+def test_the_report_gives_the_runs_span_beside_the_sum_of_its_stages(tmp_path):
+    results = {"il": {c: {"straight": _cell(0.95)} for c in ("training", "new_town")}}
+    stages = [{"stage": name, "wall_s": 600.0, "finished": finished, "commit": "abc",
+               "command": "python recipes/evaluate.py"}
+              for name, finished in (("score_il", "2026-12-23T12:10:00"),
+                                     ("score_cirl", "2026-12-23T12:15:00"))]
+    report = write_report(tmp_path, {"name": "tiny", "camera": "top_down", "jobs": 2},
+                          "pipeline", stages, results)
+    assert ("the first stage's start to the last one's end: 15 min 00 s (a resumed run's "
+            "pauses included); the stages' own times add up to 20 min 00 s, up to 2 running "
+            "at once") in report.read_text()
 
 
 def test_the_report_puts_the_rl_seeds_probe_beside_imitation(tmp_path):
