@@ -421,6 +421,9 @@ class EvaluateSchema:
     # null: all of them; N: the first N of each condition's set
     weathers_per_condition: int | None = key(None, optional(POSITIVE))
     nocrash: bool = key(False)  # true: any collision fails the episode (the NoCrash protocol)
+    # true: every failure drives its whole time budget (CoRL2017's literal rule); false: it
+    # ends once the goal is out of reach at full throttle (the same success rates, sooner)
+    full_budget: bool = key(False)
     # processes driving episodes, each with its own copy of the policy
     workers: int = key(2, POSITIVE)
     envs_per_worker: int = key(25, POSITIVE)  # towns one process drives together

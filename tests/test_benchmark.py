@@ -99,6 +99,27 @@ def test_infractions_are_counted_once_each_as_carlas_metrics_count_them():
     assert result["driving_score"] == pytest.approx(0.65 * result["route_completion"])
 
 
+def test_out_of_reach_episodes_end_early_with_the_full_budgets_successes():
+    """The scoring's default ends a failure once its goal is out of reach: the autopilot's
+    results are those of the full budget, a car against the sidewalk stops sooner."""
+    routes = [{"task": "straight", "pose_index": SHORT_STRAIGHT},
+              {"task": "one_turn", "pose_index": 3}]
+    steer_right = TensorDictModule(_SteerRight(), in_keys=["speed"], out_keys=["action"])
+    for policy, expert in ((autopilot_policy(), True), (steer_right, False)):
+        full, early = (run_episodes(policy, {}, routes, workers=1, expert=expert,
+                                    progress=False, full_budget=full_budget)
+                       for full_budget in (True, False))
+        assert [r["success"] for r in early] == [r["success"] for r in full] == [expert] * 2
+        assert not any(r["out_of_reach"] for r in full)
+        if expert:
+            assert early == full
+            continue
+        for e, f in zip(early, full, strict=True):
+            assert e["out_of_reach"] and e["steps"] < f["steps"]
+            assert e["distance_km"] <= f["distance_km"]
+            assert e["collision_static"] == f["collision_static"] == 1
+
+
 def test_a_collision_in_a_static_task_counts_nothing_in_corl2017s_table():
     policy = TensorDictModule(_SteerRight(), in_keys=["speed"], out_keys=["action"])
     results = evaluate(policy, {}, ["training"], ["straight", "navigation_dynamic"], poses=1,
@@ -318,6 +339,10 @@ def test_a_killed_scoring_goes_on_from_its_journal_to_the_same_results(tmp_path)
                            capture_output=True, text=True, timeout=300)
     assert other.returncode != 0 and "Traceback" not in other.stderr
     assert "holds the episodes of another scoring: seed=0 there, 7 now" in other.stderr
+    literal = subprocess.run([*SCORING, "full_budget=true", f"hydra.run.dir={killed}"],
+                             cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert literal.returncode != 0
+    assert "another scoring: full_budget=False there, True now" in literal.stderr
 
 
 def test_the_scoring_throughput_refuses_more_steps_than_an_episode_lasts():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 from _conf import option
+from _routes import SHORT_STRAIGHT
 from gymnasium.utils.env_checker import check_env
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
@@ -18,9 +20,10 @@ from torchrl.envs.utils import check_env_specs, step_mdp
 from cirl_trl.envs import ENV_ID, register_envs
 from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.torchrl_env import TownBatchEnv, is_town
-from cirl_trl.envs.town_env import INFO_KEYS, TownEnv
+from cirl_trl.envs.town_env import INFO_KEYS, TownEnv, reach_m
 from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.weathers import WEATHERS
+from cirl_trl.expert.autopilot import Autopilot
 
 # the forward camera on fewer cases: it draws the same towns and tasks
 CAMERA_CASES = [(town, task, "top_down") for town in TOWN_NAMES for task in TASK_NAMES] + [
@@ -200,3 +203,61 @@ def test_towns_stepped_as_a_batch_move_as_each_town_alone():
         collisions += int(seen["collision_vehicle"].sum() + seen["collision_pedestrian"].sum())
         td = step_mdp(out)
     assert collisions > 0 and ended.any() and not ended.all()
+
+
+def test_reach_is_what_a_car_at_full_throttle_drives():
+    """The farthest a car can get (what ends a hopeless episode) is no bound on paper but
+    the distance the car itself covers at full throttle: from standstill, and from a speed
+    it reaches on the way."""
+    env = TownEnv({"task": "straight", "pose_index": 0})
+    env.reset(seed=0)
+    driven_m, speeds = [0.0], [0.0]
+    for _ in range(300):
+        before = env.ego.position.copy()
+        env.move(np.array([0.0, 1.0, 0.0]))  # no settle: nothing stops it
+        driven_m.append(driven_m[-1] + float(np.linalg.norm(env.ego.position - before)))
+        speeds.append(env.ego.speed)
+    for steps in (1, 10, 60, 300):
+        assert reach_m(0.0, steps, env.dt, env.substeps) == pytest.approx(driven_m[steps],
+                                                                          abs=1e-6)
+    # from the speed of step 20 on: what it drove next, and no more
+    assert reach_m(speeds[20], 100, env.dt, env.substeps) == pytest.approx(
+        driven_m[120] - driven_m[20], abs=1e-6)
+    assert reach_m(speeds[20] * 0.99, 100, env.dt, env.substeps) >= driven_m[120] - driven_m[20]
+    # no car passes the top speed: the reach of a car faster than any is at that speed
+    top = reach_m(1e3, 10, env.dt, env.substeps) / 10 / env.dt
+    assert max(speeds) < top < max(speeds) + 1e-3
+
+
+def test_an_episode_ends_once_its_goal_is_out_of_reach_and_no_success_is_lost():
+    """A car that waits and then drives at full throttle succeeds up to some wait, the
+    longest on the budget's last step. Ending out-of-reach episodes keeps every such success
+    on its step, and ends the longer waits before their budget."""
+    def drive(wait_steps: int, end_out_of_reach: bool) -> tuple[bool, int]:
+        env = TownEnv({"task": "straight", "pose_index": SHORT_STRAIGHT,
+                       "terminate_on_collision": False, "end_out_of_reach": end_out_of_reach})
+        env.reset(seed=0)
+        pilot = Autopilot(env)
+        for step in range(1, 10_000):
+            action = ([0.0, 0.0, 1.0] if step <= wait_steps else [pilot.steer(), 1.0, 0.0])
+            _, terminated, truncated = env.advance(np.array(action))
+            if terminated or truncated:
+                assert terminated == env._success
+                return env._success, step
+
+    _, fastest = drive(0, end_out_of_reach=False)
+    env = TownEnv({"task": "straight", "pose_index": SHORT_STRAIGHT})
+    env.reset(seed=0)
+    budget_steps = math.ceil(env.budget_s * env.config["policy_frequency"])  # its last step
+    # about the longest wait that still makes it (the goal's 2 m take a step or two more)
+    edge = budget_steps - fastest
+    full = {w: drive(w, False) for w in range(edge - 1, edge + 6)}
+    early = {w: drive(w, True) for w in full}
+    longest = max(w for w, (success, _) in full.items() if success)
+    assert full[longest] == (True, budget_steps) and longest < edge + 4
+    for w in full:
+        if full[w][0]:
+            assert early[w] == full[w]
+        else:
+            assert not early[w][0] and early[w][1] <= full[w][1] == budget_steps
+    assert early[edge + 5][1] < budget_steps

@@ -77,7 +77,7 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
              workers: int = 2, envs_per_worker: int = 25, seed: int = 0,
              progress: bool = True, weathers: Sequence[str] | None = None,
              journal: str | Path | None = None, identity: Mapping[str, Any] | None = None,
-             weathers_per_condition: int | None = None
+             weathers_per_condition: int | None = None, full_budget: bool = False
              ) -> dict[str, dict[str, dict[str, Any]]]:
     """Success rates and infractions of ``policy`` per condition and task.
 
@@ -89,7 +89,10 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
     ``driving_score`` are means over the cell's episodes (the driving score counts
     collisions in every task, as the CARLA Leaderboard does).
     ``journal`` and ``identity``: see ``run_episodes`` (a stopped scoring goes on);
-    ``weathers`` and ``weathers_per_condition``: see ``suite_episodes``.
+    ``weathers`` and ``weathers_per_condition``: see ``suite_episodes``. Unless
+    ``full_budget``, a failed episode ends once its goal is out of reach
+    (``out_of_reach_episodes`` counts them): the same success rates, and the distance and
+    infractions of what it drove until then.
     """
     cells = suite_episodes(conditions, tasks, poses, weathers, weathers_per_condition)
     logger.info("scoring %d episodes (conditions %s, tasks %s, %d pose pairs): workers=%d, "
@@ -97,12 +100,13 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
                 poses, workers, seed, journal)
     outcomes = run_episodes(policy, config, [e for _, _, e in cells], transforms,
                             envs_per_worker, workers, expert, seed, progress, journal,
-                            identity)
+                            identity, full_budget)
     results: dict[str, dict[str, dict[str, Any]]] = {}
     for (condition, task, episode), outcome in zip(cells, outcomes, strict=True):
         cell = results.setdefault(condition, {}).setdefault(task, {
             "episodes": 0, "corl2017_successes": 0, "nocrash_successes": 0,
-            "distance_km": 0.0, "steps": 0, **dict.fromkeys(EPISODE_MEANS, 0.0),
+            "distance_km": 0.0, "steps": 0, "out_of_reach_episodes": 0,
+            **dict.fromkeys(EPISODE_MEANS, 0.0),
             "infractions": dict.fromkeys(INFRACTION_KINDS, 0),
             "by_weather": {}})
         collided = outcome["collided"]
@@ -114,6 +118,7 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
         cell["nocrash_successes"] += outcome["success"] and not collided
         cell["distance_km"] += outcome["distance_km"]
         cell["steps"] += outcome["steps"]
+        cell["out_of_reach_episodes"] += outcome["out_of_reach"]
         for key in EPISODE_MEANS:
             cell[key] += outcome[key]  # a sum until every episode is in
         weather["episodes"] += 1

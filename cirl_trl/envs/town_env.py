@@ -18,6 +18,7 @@ The env's own reward is the route progress of the step [m]; the paper's reward i
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -96,6 +97,45 @@ def throttle_accel_ms2(throttle: float, speed_ms: float) -> float:
 def resistance_ms2(speed_ms: float) -> float:
     """Deceleration [m/s^2] of rolling resistance and drag; none once stopped."""
     return ROLLING_DECEL_MS2 + DRAG_DECEL_PER_MS2 * speed_ms**2 if speed_ms > 0 else 0.0
+
+
+@functools.cache
+def _full_throttle_run(dt: float, substeps: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """A car driven from standstill at full throttle, a row per policy step until its speed
+    stops rising: its speed [m/s] and the distance it has covered [m]; and a speed no car
+    passes [m/s] (where the throttle's acceleration meets the resistance)."""
+    speeds, distances = [0.0], [0.0]
+    v = d = 0.0
+    while True:
+        a = throttle_accel_ms2(1.0, v) - resistance_ms2(v)
+        for _ in range(substeps):  # as highway-env's ``Vehicle.step``
+            d += v * dt
+            v = max(v + a * dt, 0.0)
+        if v - speeds[-1] < 1e-9:
+            break
+        speeds.append(v)
+        distances.append(d)
+    b = MAX_ACCEL_MS2 / TOP_SPEED_MS
+    top = (-b + math.sqrt(b * b + 4 * DRAG_DECEL_PER_MS2 * (MAX_ACCEL_MS2 - ROLLING_DECEL_MS2))
+           ) / (2 * DRAG_DECEL_PER_MS2)
+    return np.array(speeds), np.array(distances), max(top, v)
+
+
+def reach_m(speed_ms: float, steps: int, dt: float, substeps: int) -> float:
+    """The farthest a car at ``speed_ms`` can drive in ``steps`` policy steps: at full
+    throttle, as the car of ``_full_throttle_run`` from where it is as fast (at 10 Hz a
+    faster car accelerates less but never falls behind a slower one, so no car goes
+    farther)."""
+    speeds, distances, top = _full_throttle_run(dt, substeps)
+    k = int(np.searchsorted(speeds, speed_ms))  # the first as fast
+    if k == len(speeds):
+        return top * steps * substeps * dt
+    last = len(speeds) - 1
+
+    def covered(j: int) -> float:  # past the run's end, at a speed no car passes
+        return distances[min(j, last)] + max(j - last, 0) * substeps * dt * top
+
+    return covered(k + steps) - covered(k)
 
 
 def _length(vector: np.ndarray) -> float:
@@ -315,7 +355,8 @@ class TownEnv(gym.Env):
         self._success = bool(_length(ego.position - self.route.goal_position)
                              <= self.config["success_distance_m"])
         terminated = self._success or (m.collided and self.config["terminate_on_collision"])
-        truncated = not terminated and self.time_s >= self.budget_s
+        truncated = not terminated and (self.time_s >= self.budget_s or (
+            self.config["end_out_of_reach"] and self._goal_out_of_reach()))
         return float(previous - self.distance_to_goal_m), terminated, truncated
 
     # -- simulation pieces --------------------------------------------------------------------
@@ -347,6 +388,16 @@ class TownEnv(gym.Env):
         goal = self.route.goal
         self.route = Route(town, Pose(self.lane, self._clipped_lane_s()), goal)
         self.route_index = 0
+
+    def _goal_out_of_reach(self) -> bool:
+        """Whether the car can no longer be within ``success_distance_m`` of the goal by
+        the last step of its time budget, at full throttle the whole way there."""
+        hz = self.config["policy_frequency"]
+        # one step more than the budget holds: a float's rounding never cuts a success
+        steps_left = math.ceil((self.budget_s - self.time_s) * hz) + 1
+        gap_m = _length(self.ego.position - self.route.goal_position) - (
+            self.config["success_distance_m"])
+        return gap_m > reach_m(self.ego.speed, steps_left, self.dt, self.substeps) + 1e-6
 
     def _on_route_next(self, lane: int) -> bool:
         k = self.route_index + 1

@@ -65,6 +65,9 @@ class TownSchema:
     # 0..24: a benchmark pose pair; null: random routes (training)
     pose_index: int | None = key(None, optional(POSE))
     terminate_on_collision: bool = key(True)  # the paper's training; CoRL2017 scoring: false
+    # true: an episode also ends (truncated) once the goal is out of reach in its time left
+    # (scoring: the success rates of the full budget, in less time)
+    end_out_of_reach: bool = key(False)
     # null: the task's traffic (Nav. dynamic: 20 in town1, 15 in town2)
     vehicles: int | None = key(None, optional(COUNT))
     pedestrians: int | None = key(None, optional(COUNT))  # null: the task's (Nav. dynamic: 50)

@@ -1,7 +1,11 @@
 """Closed-loop episodes of a policy on benchmark pose pairs, in parallel over the cores.
 
 Every env of a batch drives exactly one episode (a pose pair under a weather) with
-CoRL2017's rules: collisions do not end it, the time budget does. The episodes are cut
+CoRL2017's rules: collisions do not end it, the time budget does. Unless ``full_budget``, an
+episode also ends once its car can no longer reach the goal in the time left (at full
+throttle the whole way), so a failure stops driving early and the success rates are those
+of the full budget; what the car would have driven after that is not in its distance,
+infractions or route completion. The episodes are cut
 into batches of ``envs_per_worker``; each worker process drives whole batches with its
 own copy of the policy (a ``TownBatchEnv`` stepped in the process, the policy on the
 towns still driving), so the workers never wait for each other.
@@ -57,11 +61,13 @@ def autopilot_policy() -> TensorDictModule:
 
 
 def make_episode_env(config: Mapping[str, Any], episodes: Sequence[Mapping[str, Any]],
-                     transforms: Sequence[Transform] = (), expert: bool = False) -> EnvBase:
-    """One town per episode of ``episodes``, under CoRL2017's rules, with ``transforms``."""
+                     transforms: Sequence[Transform] = (), expert: bool = False,
+                     full_budget: bool = False) -> EnvBase:
+    """One town per episode of ``episodes``, under CoRL2017's rules, with ``transforms``;
+    unless ``full_budget``, an episode ends once its goal is out of reach."""
     cls = ExpertTownEnv if expert else TownBatchEnv
-    base = cls({**config, "terminate_on_collision": False}, num_envs=len(episodes),
-               variations=[dict(e) for e in episodes])
+    base = cls({**config, "terminate_on_collision": False, "end_out_of_reach": not full_budget},
+               num_envs=len(episodes), variations=[dict(e) for e in episodes])
     # fresh copies: a torchrl transform belongs to one env
     return TransformedEnv(base, Compose(*[t.clone() for t in transforms])) if transforms else base
 
@@ -71,8 +77,9 @@ _WORKER: dict[str, Any] = {}
 
 
 def _set_worker(policy: TensorDictModuleBase, config: Mapping[str, Any],
-                transforms: Sequence[Transform], expert: bool) -> None:
-    _WORKER.update(policy=policy, config=config, transforms=transforms, expert=expert)
+                transforms: Sequence[Transform], expert: bool, full_budget: bool) -> None:
+    _WORKER.update(policy=policy, config=config, transforms=transforms, expert=expert,
+                   full_budget=full_budget)
 
 
 def _init_worker(*args: Any) -> None:
@@ -82,7 +89,7 @@ def _init_worker(*args: Any) -> None:
 
 def _drive_batch(episodes: Sequence[Mapping[str, Any]], seed: int) -> list[dict[str, Any]]:
     env = make_episode_env(_WORKER["config"], episodes, _WORKER["transforms"],
-                           _WORKER["expert"])
+                           _WORKER["expert"], _WORKER["full_budget"])
     env.set_seed(seed)
     try:
         return drive_episodes(env, _WORKER["policy"])
@@ -91,10 +98,12 @@ def _drive_batch(episodes: Sequence[Mapping[str, Any]], seed: int) -> list[dict[
 
 
 def _journal_signature(episodes: Sequence[Mapping[str, Any]], seed: int, envs_per_worker: int,
-                       expert: bool, identity: Mapping[str, Any]) -> dict[str, Any]:
+                       expert: bool, full_budget: bool, identity: Mapping[str, Any]
+                       ) -> dict[str, Any]:
     listed = json.dumps([dict(e) for e in episodes], sort_keys=True).encode()
     return {"identity": dict(identity), "episodes": hashlib.sha256(listed).hexdigest(),
             "seed": seed, "envs_per_worker": envs_per_worker, "expert": expert,
+            "full_budget": full_budget,
             # the results of another counting rule are not these
             "infraction_rules": {k: asdict(r) for k, r in INFRACTION_RULES.items()}}
 
@@ -132,7 +141,8 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
                  episodes: Sequence[Mapping[str, Any]], transforms: Sequence[Transform] = (),
                  envs_per_worker: int = 8, workers: int = 2, expert: bool = False,
                  seed: int = 0, progress: bool = True, journal: str | Path | None = None,
-                 identity: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+                 identity: Mapping[str, Any] | None = None, full_budget: bool = False
+                 ) -> list[dict[str, Any]]:
     """Drive each of ``episodes`` (config overrides: town, weather, task, pose_index) once.
 
     Episode ``i`` is seeded with ``seed + i`` whatever the batching, so the results do
@@ -140,11 +150,13 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
     A batch drives at most ``envs_per_worker`` towns, fewer where that gives every worker one.
     With ``journal`` (a file), each finished batch is appended to it, and a rerun with the
     same episodes, seed, batching and ``identity`` (the policy, the env config) drives only
-    the batches not there yet.
+    the batches not there yet. ``full_budget``: every failure drives its whole time budget
+    (CoRL2017's literal rule) instead of ending once its goal is out of reach.
 
     Returns one result per episode, in order: ``success``, ``steps``, ``distance_km``,
     ``route_completion``, ``average_speed_kmh``, ``driving_score``, ``collided`` (the car
-    touched something: NoCrash's failure) and the number of infractions of each of
+    touched something: NoCrash's failure), ``out_of_reach`` (it ended before its budget,
+    the goal out of reach) and the number of infractions of each of
     ``infractions.INFRACTION_KINDS``, counted as CARLA's metrics module counts them, in
     every task (``infractions.corl2017_infractions`` leaves the collisions of the static
     tasks out, as CoRL2017's tables do).
@@ -159,7 +171,8 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
     log = None
     if journal is not None:
         journal = Path(journal)
-        signature = _journal_signature(episodes, seed, envs_per_worker, expert, identity or {})
+        signature = _journal_signature(episodes, seed, envs_per_worker, expert, full_budget,
+                                       identity or {})
         results = {s: r for s, r in _read_journal(journal, signature).items() if s in batches}
         if not results:
             journal.write_text(json.dumps({"signature": signature}) + "\n")
@@ -184,7 +197,7 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
                         sum(map(len, results.values())), len(episodes), journal)
         bar.update(len(batches[start]))
 
-    init = (policy, dict(config), list(transforms), expert)
+    init = (policy, dict(config), list(transforms), expert, full_budget)
     try:
         if workers == 1 or len(todo) <= 1:
             _set_worker(*init)
@@ -280,4 +293,6 @@ def _outcome(frames: TensorDictBase, success: bool) -> dict[str, Any]:
             "average_speed_kmh": distance_km / hours if hours > 0 else 0.0,
             "driving_score": driving_score(completion, counts),
             "collided": any(frames.get(key).any().item() for key in CONTACT_KEYS),
+            # a failure that stopped with time left: its goal went out of reach
+            "out_of_reach": not success and time_left_s[-1].item() > 0,
             **counts}
