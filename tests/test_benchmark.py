@@ -125,6 +125,10 @@ def test_a_collision_in_a_static_task_counts_nothing_in_corl2017s_table():
     results = evaluate(policy, {}, ["training"], ["straight", "navigation_dynamic"], poses=1,
                        workers=1, envs_per_worker=2, progress=False, weathers=["ClearNoon"])
     static, dynamic = results["training"]["straight"], results["training"]["navigation_dynamic"]
+    # both fail, pinned against the sidewalk, and end once their goals are out of reach
+    assert static["out_of_reach_episodes"] == dynamic["out_of_reach_episodes"] == 1
+    assert ("2 failed episodes ended once the goal was out of reach"
+            in results_markdown({"steer_right": results}))
     assert static["infractions"]["collision_static"] == 0
     assert static["km_per_infraction"]["collision_static"] is None
     assert dynamic["infractions"]["collision_static"] == 1

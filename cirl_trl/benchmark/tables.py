@@ -140,9 +140,14 @@ def results_markdown(results: Results, nocrash: bool = False) -> str:
     for method, by_condition in results.items():
         episodes = sorted({cell["episodes"] for cells in by_condition.values()
                            for cell in cells.values()})
+        # results scored before the out-of-reach end have no count: every failure drove on
+        cut = sum(cell.get("out_of_reach_episodes", 0) for cells in by_condition.values()
+                  for cell in cells.values())
+        ended = (f" {cut} failed episode{'s' * (cut != 1)} ended once the goal was out of "
+                 "reach: their km and infractions are those driven until then." if cut else "")
         parts += [f"## {method_title(method)}: km driven per infraction",
-                  f"Episodes per cell: {', '.join(map(str, episodes))}. {INFRACTIONS_NOTE}",
-                  infractions_table(by_condition)]
+                  f"Episodes per cell: {', '.join(map(str, episodes))}. {INFRACTIONS_NOTE}"
+                  f"{ended}", infractions_table(by_condition)]
     return "\n\n".join(parts) + "\n"
 
 
