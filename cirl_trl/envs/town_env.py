@@ -127,9 +127,7 @@ def reach_m(speed_ms: float, steps: int, dt: float, substeps: int) -> float:
     faster car accelerates less but never falls behind a slower one, so no car goes
     farther)."""
     speeds, distances, top = _full_throttle_run(dt, substeps)
-    k = int(np.searchsorted(speeds, speed_ms))  # the first as fast
-    if k == len(speeds):
-        return top * steps * substeps * dt
+    k = int(np.searchsorted(speeds, speed_ms))  # the first as fast (past the run: at top)
     last = len(speeds) - 1
 
     def covered(j: int) -> float:  # past the run's end, at a speed no car passes
@@ -352,11 +350,13 @@ class TownEnv(gym.Env):
         self._track_route()
         previous = self.distance_to_goal_m
         self.distance_to_goal_m = self._route_remaining()
-        self._success = bool(_length(ego.position - self.route.goal_position)
-                             <= self.config["success_distance_m"])
+        # the goal's gap beyond the distance that counts as arrived [m]
+        gap_m = _length(ego.position - self.route.goal_position) - (
+            self.config["success_distance_m"])
+        self._success = gap_m <= 0.0
         terminated = self._success or (m.collided and self.config["terminate_on_collision"])
         truncated = not terminated and (self.time_s >= self.budget_s or (
-            self.config["end_out_of_reach"] and self._goal_out_of_reach()))
+            self.config["end_out_of_reach"] and self._out_of_reach(gap_m)))
         return float(previous - self.distance_to_goal_m), terminated, truncated
 
     # -- simulation pieces --------------------------------------------------------------------
@@ -389,14 +389,12 @@ class TownEnv(gym.Env):
         self.route = Route(town, Pose(self.lane, self._clipped_lane_s()), goal)
         self.route_index = 0
 
-    def _goal_out_of_reach(self) -> bool:
-        """Whether the car can no longer be within ``success_distance_m`` of the goal by
-        the last step of its time budget, at full throttle the whole way there."""
+    def _out_of_reach(self, gap_m: float) -> bool:
+        """Whether the car cannot close ``gap_m`` (to within ``success_distance_m`` of the
+        goal) by the last step of its time budget, at full throttle the whole way there."""
         hz = self.config["policy_frequency"]
         # one step more than the budget holds: a float's rounding never cuts a success
         steps_left = math.ceil((self.budget_s - self.time_s) * hz) + 1
-        gap_m = _length(self.ego.position - self.route.goal_position) - (
-            self.config["success_distance_m"])
         return gap_m > reach_m(self.ego.speed, steps_left, self.dt, self.substeps) + 1e-6
 
     def _on_route_next(self, lane: int) -> bool:
