@@ -88,6 +88,26 @@ def test_gating_trains_only_the_commands_branch(command: Command) -> None:
     assert _all_zero(net.speed_head)
 
 
+def test_each_sample_gets_its_own_commands_branch() -> None:
+    torch.manual_seed(0)
+    net = _tiny_net().eval()
+    features = torch.randn(9, net.feature_dim)
+    command = torch.tensor([3, 0, 3, 1, 0, 0, 3, 1, 0])  # no TurnLeft: its branch gets no rows
+    action = net.branches(features, command)
+    for row, c in enumerate(command.tolist()):
+        raw = net.branches[c](features[row:row + 1])[0]
+        torch.testing.assert_close(action[row], torch.cat([raw[:1].tanh(), raw[1:].sigmoid()]))
+    assert net.branches(features[:0], command[:0]).shape == (0, 3)
+
+
+@pytest.mark.parametrize("bad", [4, -1])
+def test_a_command_outside_the_four_raises(bad: int) -> None:
+    net = _tiny_net()
+    with pytest.raises(ValueError, match=re.escape(f"commands {sorted([0, bad])}: each must "
+                                                   "be one of 0..3")):
+        net.branches(torch.zeros(2, net.feature_dim), torch.tensor([0, bad]))
+
+
 def test_speed_head_and_branches_learn_from_their_own_loss() -> None:
     torch.manual_seed(0)
     net = _tiny_net()

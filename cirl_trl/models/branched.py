@@ -264,10 +264,16 @@ class CommandBranches(nn.ModuleList):
         lead = features.shape[:-1]
         features = features.reshape(-1, features.shape[-1])
         command = _flat_per_sample("command", command, lead).long()
-        # Every branch runs; G picks the command's branch by gather, whose backward sends
-        # zero gradient to the branches the sample's command did not select.
-        raw = torch.stack([branch(features) for branch in self], dim=1)
-        raw = raw.gather(1, command.view(-1, 1, 1).expand(-1, 1, ACTION_DIM)).squeeze(1)
+        if command.numel() and not 0 <= int(command.min()) <= int(command.max()) < len(self):
+            raise ValueError(f"commands {sorted(set(command.tolist()))}: each must be one of "
+                             f"0..{len(self) - 1} (Follow, Straight, TurnLeft, TurnRight)")
+        # G: each branch runs on its own command's samples only (a quarter of the work of
+        # every branch on every sample), so no other branch gets gradient from a sample
+        order = torch.argsort(command, stable=True)
+        counts = torch.bincount(command, minlength=len(self)).tolist()
+        parts = features.index_select(0, order).split(counts)
+        raw = torch.cat([branch(part) for branch, part in zip(self, parts, strict=True)])
+        raw = raw.new_empty(raw.shape).index_copy(0, order, raw)  # back in the samples' order
         action = torch.cat([raw[:, :1].tanh(), raw[:, 1:].sigmoid()], dim=-1)
         return action.reshape(*lead, ACTION_DIM)
 
