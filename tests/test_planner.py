@@ -161,3 +161,23 @@ def test_town2s_pairs_are_what_its_recipe_draws():
     header = {k: v for k, v in json.loads(path.read_text()).items() if k not in POSE_SETS}
     drawn = draw_town_pairs("town2", header["seed"], header["path2_seed"])
     assert pairs_text(header, drawn) == path.read_text()
+
+
+@pytest.mark.parametrize("town_name", TOWN_NAMES)
+def test_nearest_lane_is_the_whole_tables_best_fit(town_name):
+    """The grid's shortcut gives the lane a search of every sample gives: on the roads,
+    beside them, off them and outside the town, where no cell has samples near it."""
+    town = load_town(town_name)
+    rng = np.random.default_rng(0)
+    beside = (town.sample_points[rng.integers(len(town.sample_points), size=300)]
+              + rng.normal(0.0, 4.0, (300, 2)))
+    anywhere = rng.uniform(town.bounds_min - 40.0, town.bounds_max + 40.0, (300, 2))
+    # a sample's own point, exactly on a cell's corner (NEAREST_CELL_M divides it)
+    on_corner = np.array([[16.0, 8.0], [0.0, 0.0], [-4.0, 12.0]])
+    for position in np.concatenate([beside, anywhere, on_corner]):
+        heading = rng.uniform(-np.pi, np.pi)
+        score = (np.sum((town.sample_points - position) ** 2, axis=1)
+                 + 4.0 * (1.0 - np.cos(town.sample_headings - heading)))
+        lane = int(town.sample_lane[np.argmin(score)])
+        s, lat = town.lanes[lane].local_coordinates(position)
+        assert town.nearest_lane(position, heading) == (lane, s, lat), position

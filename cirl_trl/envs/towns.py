@@ -17,6 +17,7 @@ and the ego's lane tracking are array look-ups instead of per-lane Python calls.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +35,11 @@ VERGE_WIDTH_M = 2.5
 SAMPLE_STEP_M = 0.25
 """Spacing of the polyline samples of every lane [m]."""
 SPEED_LIMIT_MS = 30 / 3.6
+NEAREST_CELL_M = 4.0
+"""Side of the grid cells by which ``Town.nearest_lane`` looks up the samples near a car [m]."""
+NEAREST_REACH_M = 12.0
+"""How far from a cell ``Town.nearest_lane`` keeps samples: past the lane, the sidewalk and
+the verge; a car farther from every lane searches them all [m]."""
 
 
 @dataclass(frozen=True)
@@ -197,6 +203,19 @@ class Town:
         self.sample_headings = np.concatenate(headings)
         self.sample_lane = np.repeat(np.arange(len(self.lanes)), counts)
         self.is_connector = np.array([n is not None for n in self.lane_node])
+        self._all_rows = np.arange(len(self.sample_points))
+        # nearest_lane's samples near each grid cell it was asked about: (rows, points,
+        # headings), filled as cars go
+        self._near_samples: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
+
+    def _samples_near_cell(self, cell: tuple[int, int]) -> tuple[np.ndarray, ...]:
+        """The samples within NEAREST_REACH_M of grid cell ``cell``, with a centimetre to
+        spare for rounding: every sample nearer than that to any point of the cell."""
+        low = np.array(cell, dtype=float) * NEAREST_CELL_M
+        outside = np.maximum(np.maximum(low - self.sample_points,
+                                        self.sample_points - (low + NEAREST_CELL_M)), 0.0)
+        rows = np.flatnonzero(np.sum(outside ** 2, axis=1) <= (NEAREST_REACH_M + 0.01) ** 2)
+        return rows, self.sample_points[rows], self.sample_headings[rows]
 
     # -- queries --------------------------------------------------------------------------
     def pose_on_lane(self, lane: int, s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
@@ -216,14 +235,33 @@ class Town:
 
     def nearest_lane(self, position: np.ndarray, heading: float) -> tuple[int, float, float]:
         """The lane nearest to a pose (ties broken by heading), its s [m] and lateral [m]."""
-        d2 = np.sum((self.sample_points - position) ** 2, axis=1)
-        # prefer lanes pointing the same way: a car in the opposite lane belongs to it only
-        # if it is clearly inside it
-        misalign = 1.0 - np.cos(self.sample_headings - heading)
-        row = int(np.argmin(d2 + 4.0 * misalign))
+        cell = (math.floor(position[0] / NEAREST_CELL_M),
+                math.floor(position[1] / NEAREST_CELL_M))
+        near = self._near_samples.get(cell)
+        if near is None:
+            near = self._near_samples[cell] = self._samples_near_cell(cell)
+        row, score = _best_sample(*near, position, heading)
+        # a sample farther than NEAREST_REACH_M scores more than that squared: where the
+        # best near one scores less, no other can beat it (nor tie: near rows keep the
+        # table's order, so argmin's first-of-equals is the whole table's)
+        if score > NEAREST_REACH_M ** 2:
+            row, _ = _best_sample(self._all_rows, self.sample_points, self.sample_headings,
+                                  position, heading)
         lane = int(self.sample_lane[row])
         s, lat = self.lanes[lane].local_coordinates(position)
         return lane, s, lat
+
+
+def _best_sample(rows: np.ndarray, points: np.ndarray, headings: np.ndarray,
+                 position: np.ndarray, heading: float) -> tuple[int, float]:
+    """The row (of ``rows``, whose ``points`` and ``headings`` are given) that best fits a
+    pose, and its score: the squared distance [m^2] plus a penalty for pointing another way,
+    so that a car in the opposite lane belongs to it only if it is clearly inside it."""
+    if not rows.size:
+        return -1, math.inf
+    score = np.sum((points - position) ** 2, axis=1) + 4.0 * (1.0 - np.cos(headings - heading))
+    best = int(np.argmin(score))
+    return int(rows[best]), float(score[best])
 
 
 def _command_for(turn: float, options: int) -> Command:
