@@ -23,6 +23,7 @@ from cirl_trl.envs.conditions import ALL_CONDITIONS
 from cirl_trl.envs.overview import write_gif
 from cirl_trl.envs.town_env import TownEnv
 from cirl_trl.evaluation import autopilot_policy, run_episodes
+from cirl_trl.evaluation.episodes import drive_episodes, make_episode_env
 from cirl_trl.evaluation.infractions import INFRACTION_KINDS
 from cirl_trl.evaluation.videos import (
     MAX_FRAME_EVERY,
@@ -146,6 +147,24 @@ def test_episode_results_do_not_depend_on_the_batching():
     split = run_episodes(autopilot_policy(), {}, routes, envs_per_worker=1, workers=2,
                          expert=True, seed=5, progress=False)
     assert one == split
+
+
+def test_an_ended_episodes_autopilot_is_not_asked_again_while_its_batch_drives():
+    # a straight route and a longer one in one batch: the first ends and stands frozen
+    routes = [{"task": "straight", "pose_index": SHORT_STRAIGHT},
+              {"task": "navigation_dynamic", "pose_index": SHORT_DYNAMIC[0]}]
+    env = make_episode_env({}, routes, expert=True)
+    env.set_seed(0)
+    asked = [0, 0]
+    for k, autopilot in enumerate(env.autopilots):
+        def counted(k: int = k, act=autopilot.act) -> np.ndarray:
+            asked[k] += 1
+            return act()
+        autopilot.act = counted
+    results = drive_episodes(env, autopilot_policy())
+    steps = [r["steps"] for r in results]
+    assert steps[0] < steps[1]
+    assert asked == [s + 1 for s in steps]  # at the reset, then once per step it drove
 
 
 def test_suite_episode_counts_per_cell():

@@ -103,22 +103,24 @@ class TownBatchEnv(EnvBase):
         self._ended = [(False, False)] * n
         """(terminated, truncated) of each env's episode since its last reset."""
 
-    def extra_observations(self) -> dict[str, np.ndarray]:
+    def extra_observations(self, moved: Sequence[int]) -> dict[str, np.ndarray]:
         """More observation entries, computed after every reset and step; none here.
+        ``moved``: the towns that were reset or stepped (the others' episodes have ended
+        and stand frozen, so their entries may be kept).
 
         A subclass that adds entries (the expert's action, say) also adds their specs.
         """
         return {}
 
-    def _batch(self, results: list[tuple[dict, dict]], extra: dict[str, np.ndarray]
-               ) -> TensorDictBase:
+    def _batch(self, results: list[tuple[dict, dict]], extra: dict[str, np.ndarray],
+               moved: Sequence[int]) -> TensorDictBase:
         obs = {
             "image": np.stack([o["image"] for o, _ in results]),
             "speed": np.stack([o["speed"] for o, _ in results]),
             "command": np.array([o["command"] for o, _ in results], dtype=np.int64),
             # copies: torchrl may write into the tensors of a tensordict in place
             **{k: v.copy() for k, v in self._conditions.items()},
-            **self.extra_observations(),
+            **self.extra_observations(moved),
         }
         if self.config["labels"]:
             obs["labels"] = np.stack([o["labels"] for o, _ in results])
@@ -140,7 +142,8 @@ class TownBatchEnv(EnvBase):
                 self._seeds[k] = None  # seeded once; later episodes follow its generator
                 self._ended[k] = (False, False)
         done = np.zeros((len(self.towns), 1), dtype=bool)
-        return self._batch(self._last, {"done": done, "terminated": done, "truncated": done})
+        return self._batch(self._last, {"done": done, "terminated": done, "truncated": done},
+                           range(len(self.towns)))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get("action").detach().cpu().numpy()
@@ -159,7 +162,7 @@ class TownBatchEnv(EnvBase):
         term = np.array([[t] for t, _ in self._ended])
         trunc = np.array([[t] for _, t in self._ended])
         return self._batch(self._last, {"reward": rewards, "terminated": term,
-                                        "truncated": trunc, "done": term | trunc})
+                                        "truncated": trunc, "done": term | trunc}, driven)
 
     def _set_seed(self, seed: int | None) -> None:
         """Seed env ``k`` with ``seed + k``; it takes effect at each env's next reset."""

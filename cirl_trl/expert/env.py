@@ -41,6 +41,7 @@ class ExpertTownEnv(TownBatchEnv):
         self.observation_spec["expert_action"] = self.action_spec.clone()
         self.observation_spec["expert_draws"] = Bounded(0.0, 1.0, (num_envs, DRAWS), device=device)
         self._draw_rngs = [np.random.default_rng() for _ in self.towns]
+        self._expert_actions = np.zeros((num_envs, self.action_spec.shape[-1]), dtype=np.float32)
 
     def _set_seed(self, seed: int | None) -> None:
         super()._set_seed(seed)
@@ -48,9 +49,13 @@ class ExpertTownEnv(TownBatchEnv):
             self._draw_rngs = [np.random.default_rng((seed + k, DRAWS))
                                for k in range(len(self.towns))]
 
-    def extra_observations(self) -> dict[str, np.ndarray]:
+    def extra_observations(self, moved: Sequence[int]) -> dict[str, np.ndarray]:
+        # a frozen town's car stands where its episode ended: its last action is kept (a
+        # scoring batch waits for its longest episode, a third of its town steps)
+        for k in moved:
+            self._expert_actions[k] = self.autopilots[k].act()
         return {
-            "expert_action": np.stack([a.act() for a in self.autopilots]),
+            "expert_action": self._expert_actions.copy(),
             "expert_draws": np.stack([r.random(DRAWS) for r in self._draw_rngs]).astype(
                 np.float32),
         }
