@@ -86,6 +86,23 @@ def test_a_knock_on_a_pole_adds_the_momentum_the_car_loses_and_pinning_adds_none
     assert info["collision_intensity_static"] == 0
 
 
+def test_a_pinned_car_is_measured_where_each_hit_put_it_back():
+    """Held against a pole, the car is put back after every hit: what it overlaps there is
+    kept from the hit before while it is put back to the same place, and measured anew when
+    a turn of the wheel puts it back elsewhere."""
+    env = TownEnv({"task": "straight", "pose_index": 0, "terminate_on_collision": False})
+    env.reset(seed=0)
+    _before_a_pole(env, 6.0)
+    hits, places = 0, set()
+    for action in [[0.0, 1.0, 0.0]] * 60 + [[0.6, 1.0, 0.0]] * 20 + [[-0.6, 1.0, 0.0]] * 20:
+        _, _, _, _, info = env.step(np.array(action))
+        hits += bool(info["collision_static"])
+        places.add(env.ego.position.tobytes())
+        fresh = env.footprint.overlaps(env.raster, env.ego.position, env.ego.heading)
+        assert (info["offroad_fraction"], info["opposite_lane_fraction"]) == fresh[:2]
+    assert hits > 30 and len(places) > 3
+
+
 def test_a_car_that_drives_away_and_knocks_again_adds_a_second_knock():
     env = TownEnv({"task": "straight", "pose_index": 0, "terminate_on_collision": False})
     env.reset(seed=0)

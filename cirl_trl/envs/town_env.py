@@ -243,8 +243,10 @@ class TownEnv(gym.Env):
         self.action_space = spaces.Box(np.array([-1.0, 0.0, 0.0], np.float32),
                                        np.array([1.0, 1.0, 1.0], np.float32))
         self.ego: EgoCar | None = None
-        # the pose last measured (position and heading bytes) and its overlaps of the town
+        # the pose last measured (position and heading bytes) and its overlaps of the town;
+        # the same for the pose a hit last put the car back to (a pinned car's, every step)
         self._overlaps: tuple[bytes, tuple[float, float, bool]] | None = None
+        self._put_back_overlaps: tuple[bytes, tuple[float, float, bool]] | None = None
         self.collision_intensity = CollisionIntensity()
 
     @classmethod
@@ -287,6 +289,7 @@ class TownEnv(gym.Env):
         self.traffic.reset(self.np_random, keep_clear=position[None, :])
         self._agents = self.traffic.vehicle_boxes(), self.traffic.pedestrian_dots()
         self.measurements = Measurements()
+        self._overlaps = self._put_back_overlaps = None  # a reconfigured env may be elsewhere
         self.collision_intensity.reset()
         self._action = np.zeros(3)
         self._distance_driven = 0.0
@@ -340,9 +343,11 @@ class TownEnv(gym.Env):
         if m.collided:
             # the car is stopped where it was, as a real car stops at what it hits
             ego.position, ego.heading, ego.speed = before[0], before[1], 0.0
-            offroad, opposite, _ = self.footprint.overlaps(self.raster, ego.position,
-                                                           ego.heading)
-            m.offroad_fraction, m.opposite_lane_fraction = offroad, opposite
+            pose = ego.position.tobytes() + np.float64(ego.heading).tobytes()
+            if self._put_back_overlaps is None or self._put_back_overlaps[0] != pose:
+                self._put_back_overlaps = pose, self.footprint.overlaps(
+                    self.raster, ego.position, ego.heading)
+            m.offroad_fraction, m.opposite_lane_fraction, _ = self._put_back_overlaps[1]
         self.measurements = m
         self.collision_intensity.update(ego.position, _length(displacement_m),
                                         m.closing_speed_ms)
