@@ -150,9 +150,9 @@ def test_episode_results_do_not_depend_on_the_batching():
 
 
 def test_an_ended_episodes_autopilot_is_not_asked_again_while_its_batch_drives():
-    # a straight route and a longer one in one batch: the first ends and stands frozen
+    # the shortest straight route and a longer one in one batch: the first ends and stands
     routes = [{"task": "straight", "pose_index": SHORT_STRAIGHT},
-              {"task": "navigation_dynamic", "pose_index": SHORT_DYNAMIC[0]}]
+              {"task": "straight", "pose_index": 0}]
     env = make_episode_env({}, routes, expert=True)
     env.set_seed(0)
     asked = [0, 0]
