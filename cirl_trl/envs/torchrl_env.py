@@ -112,15 +112,14 @@ class TownBatchEnv(EnvBase):
         """
         return {}
 
-    def _batch(self, results: list[tuple[dict, dict]], extra: dict[str, np.ndarray],
-               moved: Sequence[int]) -> TensorDictBase:
+    def _batch(self, results: list[tuple[dict, dict]], extra: dict[str, np.ndarray]
+               ) -> TensorDictBase:
         obs = {
             "image": np.stack([o["image"] for o, _ in results]),
             "speed": np.stack([o["speed"] for o, _ in results]),
             "command": np.array([o["command"] for o, _ in results], dtype=np.int64),
             # copies: torchrl may write into the tensors of a tensordict in place
             **{k: v.copy() for k, v in self._conditions.items()},
-            **self.extra_observations(moved),
         }
         if self.config["labels"]:
             obs["labels"] = np.stack([o["labels"] for o, _ in results])
@@ -142,8 +141,8 @@ class TownBatchEnv(EnvBase):
                 self._seeds[k] = None  # seeded once; later episodes follow its generator
                 self._ended[k] = (False, False)
         done = np.zeros((len(self.towns), 1), dtype=bool)
-        return self._batch(self._last, {"done": done, "terminated": done, "truncated": done},
-                           range(len(self.towns)))
+        return self._batch(self._last, {"done": done, "terminated": done, "truncated": done,
+                                        **self.extra_observations(range(len(self.towns)))})
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get("action").detach().cpu().numpy()
@@ -162,7 +161,8 @@ class TownBatchEnv(EnvBase):
         term = np.array([[t] for t, _ in self._ended])
         trunc = np.array([[t] for _, t in self._ended])
         return self._batch(self._last, {"reward": rewards, "terminated": term,
-                                        "truncated": trunc, "done": term | trunc}, driven)
+                                        "truncated": trunc, "done": term | trunc,
+                                        **self.extra_observations(driven)})
 
     def _set_seed(self, seed: int | None) -> None:
         """Seed env ``k`` with ``seed + k``; it takes effect at each env's next reset."""

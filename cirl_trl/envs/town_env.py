@@ -142,6 +142,11 @@ def _length(vector: np.ndarray) -> float:
     return math.sqrt(vector.dot(vector))
 
 
+def _pose_key(position: np.ndarray, heading: float) -> bytes:
+    """A pose as the bytes of its position and heading: the key of the overlaps memos."""
+    return position.tobytes() + np.float64(heading).tobytes()
+
+
 def _near(objects: np.ndarray, position: np.ndarray, radius_m: float) -> np.ndarray:
     """Which rows of ``objects`` (..., x, y, ...) lie within a square of half-side
     ``radius_m`` around ``position`` (broadcast against them)."""
@@ -343,7 +348,7 @@ class TownEnv(gym.Env):
         if m.collided:
             # the car is stopped where it was, as a real car stops at what it hits
             ego.position, ego.heading, ego.speed = before[0], before[1], 0.0
-            pose = ego.position.tobytes() + np.float64(ego.heading).tobytes()
+            pose = _pose_key(ego.position, ego.heading)
             if self._put_back_overlaps is None or self._put_back_overlaps[0] != pose:
                 self._put_back_overlaps = pose, self.footprint.overlaps(
                     self.raster, ego.position, ego.heading)
@@ -507,7 +512,7 @@ def measure_towns(towns: Sequence[TownEnv]) -> list[Measurements]:
     # a car standing where it stood overlaps the town as it did: only the others are tested
     by_model: dict[str, list[tuple[int, bytes]]] = {}
     for k, town in enumerate(towns):
-        pose = positions[k].tobytes() + headings[k].tobytes()
+        pose = _pose_key(positions[k], headings[k])
         if town._overlaps is not None and town._overlaps[0] == pose:
             offroad[k], opposite[k], static[k] = town._overlaps[1]
         else:

@@ -203,7 +203,8 @@ class Town:
         self.sample_headings = np.concatenate(headings)
         self.sample_lane = np.repeat(np.arange(len(self.lanes)), counts)
         self.is_connector = np.array([n is not None for n in self.lane_node])
-        self._all_rows = np.arange(len(self.sample_points))
+        self._all_samples = (np.arange(len(self.sample_points)), self.sample_points,
+                             self.sample_headings)
         # nearest_lane's samples near each grid cell it was asked about: (rows, points,
         # headings), filled as cars go
         self._near_samples: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
@@ -245,8 +246,7 @@ class Town:
         # best near one scores less, no other can beat it (nor tie: near rows keep the
         # table's order, so argmin's first-of-equals is the whole table's)
         if score > NEAREST_REACH_M ** 2:
-            row, _ = _best_sample(self._all_rows, self.sample_points, self.sample_headings,
-                                  position, heading)
+            row, _ = _best_sample(*self._all_samples, position, heading)
         lane = int(self.sample_lane[row])
         s, lat = self.lanes[lane].local_coordinates(position)
         return lane, s, lat
