@@ -62,10 +62,14 @@ def test_bench_env_prints_the_table_and_writes_json(tmp_path):
 def test_bench_rl_times_the_stages_update_beside_plain_pytorch(tmp_path):
     out = _run("bench_rl.py", "updates=4", "rounds=2", "buffer_frames=600",
                "train_rl=['rl.replay_buffer.batch_size=32']", f"hydra.run.dir={tmp_path}")
-    assert "stage / plain =" in out
+    assert "stage / plain =" in out and "stage / plain with the stage's Adam =" in out
     figures = json.loads((tmp_path / "bench_rl.json").read_text())
-    assert [len(v) for v in figures["updates_per_s"].values()] == [2, 2]
+    # the stage's fused Adam differs from the reference's foreach: a second reference has it
+    assert figures["stage_adam"] == {"fused": True}
+    assert {k: len(v) for k, v in figures["updates_per_s"].items()} == {
+        "stage": 2, "plain": 2, "plain_stage_adam": 2}
     assert figures["batch_size"] == 32 and figures["ratio"] > 0
+    assert figures["ratio_stage_adam"] > 0
 
 
 def test_render_sheets_writes_the_pngs(tmp_path):

@@ -208,6 +208,32 @@ def test_the_writer_needs_room_beside_the_demonstrations():
         buffer.extend(TensorDict({"x": torch.zeros(4)}, [4]))
 
 
+def test_the_gather_storage_reads_what_torchrls_storage_reads():
+    from cirl_trl.reinforcement.replay import GatherTensorStorage
+
+    def filled(storage_class: type) -> TensorDictReplayBuffer:
+        buffer = TensorDictReplayBuffer(storage=storage_class(50), batch_size=8)
+        for start in (0, 30):  # part-filled, then wrapped round
+            buffer.extend(TensorDict({"x": torch.arange(start, start + 30).float(),
+                                      "next": {"y": torch.arange(30)[:, None].expand(30, 2)}},
+                                     [30]))
+        return buffer
+
+    torchrls, gather = filled(LazyTensorStorage), filled(GatherTensorStorage)
+    for index in (torch.tensor([0, 49, 7, 7]), torch.arange(50), slice(3, 9), 5):
+        expected, got = torchrls._storage.get(index), gather._storage.get(index)
+        assert (expected == got).all() and expected.batch_size == got.batch_size
+    torch.manual_seed(0)
+    expected = torchrls.sample()
+    torch.manual_seed(0)
+    got = gather.sample()
+    assert (expected == got).all() and set(got.keys(True, True)) == set(expected.keys(True, True))
+    half = TensorDictReplayBuffer(storage=GatherTensorStorage(50))
+    half.extend(TensorDict({"x": torch.arange(10).float()}, [10]))
+    with pytest.raises(IndexError):  # beyond what was written, as torchrl's refuses it
+        half._storage.get(torch.tensor([3, 12]))
+
+
 PENDULUM = ("env=gymnasium", "env.id=Pendulum-v1", "model=mlp", "init=scratch", "rl.workers=1",
             "rl.steps_per_batch=50", "rl.updates_per_frame=1", "rl.replay_buffer.batch_size=128",
             "rl.actor_optimizer.lr=1e-3", "rl.critic_warmup_frames=0", "rl.loss.gamma=0.98",

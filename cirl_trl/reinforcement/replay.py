@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
-from torchrl.data.replay_buffers import RoundRobinWriter, Sampler, Storage
+from tensordict import TensorDict, TensorDictBase, is_tensor_collection
+from torchrl.data.replay_buffers import LazyTensorStorage, RoundRobinWriter, Sampler, Storage
 from torchrl.envs import Transform
 
 from cirl_trl.data import load_demos
@@ -27,6 +27,39 @@ DEMO_KEY = "demo"
 """Bool entry of every stored transition: True for a demonstration."""
 OUTCOME_KEYS = ("reward", "done", "terminated")
 """Entries of ``"next"`` that belong to the transition itself, not to the next frame."""
+
+
+class GatherTensorStorage(LazyTensorStorage):
+    """torchrl's ``LazyTensorStorage``, reading a sampled batch (a 1-D tensor of indices
+    into the filled part) with one ``index_select`` per entry: the same batch in about
+    0.4 ms against the 1.0 ms of torchrl's slice of the filled part then tensordict index
+    (BENCHMARKS.md). Any other index reads as torchrl's does."""
+
+    def get(self, index: Any) -> Any:
+        if (isinstance(index, torch.Tensor) and index.ndim == 1 and len(index)
+                and index.dtype in (torch.int64, torch.int32) and self.initialized
+                and is_tensor_collection(self._storage)):
+            low, high = torch.aminmax(index)
+            if low >= 0 and high < self._len_along_dim0:
+                gathered = _gathered(self._storage, index)
+                if gathered is not None:
+                    return gathered
+        return super().get(index)
+
+
+def _gathered(data: TensorDictBase, index: torch.Tensor) -> TensorDict | None:
+    """``data[index]`` for a plain (nested) ``TensorDict`` of tensors, each entry by
+    ``index_select``; None for anything else."""
+    if type(data) is not TensorDict:
+        return None
+    out = {}
+    for key, entry in data.items():
+        out[key] = (entry.index_select(0, index) if isinstance(entry, torch.Tensor)
+                    else _gathered(entry, index))
+        if out[key] is None:
+            return None
+    # the entries are the storage's own, checked when they were written
+    return TensorDict._new_unsafe(out, batch_size=torch.Size([len(index)]), device=data.device)
 
 
 class DemoKeepingWriter(RoundRobinWriter):

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import copy
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 import torch
 from tensordict import TensorDict
@@ -47,10 +47,11 @@ def random_transitions(feature_dim: int, size: int, seed: int = 0) -> TensorDict
 class PlainDDPG:
     """The stage's update on copies of the same networks, in plain PyTorch: ``gamma`` and
     ``tau`` as the stage's loss and soft update, the learning rates and anchor as its
-    ``learner``."""
+    ``learner``; ``adam``: the options of both Adams (``foreach`` unless given)."""
 
     def __init__(self, nets: DDPGNetworks, learner: DDPGLearner, transitions: TensorDict,
-                 batch_size: int, gamma: float, tau: float) -> None:
+                 batch_size: int, gamma: float, tau: float,
+                 adam: Mapping[str, bool] | None = None) -> None:
         self.actor = copy.deepcopy(nets.actor.module)  # the command branches
         self.critic = copy.deepcopy(nets.critic.module)  # the MLP on (features, one-hot, action)
         self.target_actor = copy.deepcopy(self.actor).requires_grad_(False)
@@ -62,8 +63,9 @@ class PlainDDPG:
                                else torch.ones(ACTION_DIM))
         self.gamma, self.tau = gamma, tau
         lr = (learner.actor_opt.param_groups[0]["lr"], learner.critic_opt.param_groups[0]["lr"])
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr[0], foreach=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr[1], foreach=True)
+        adam = {"foreach": True} if adam is None else dict(adam)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr[0], **adam)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr[1], **adam)
         self.schedulers = [torch.optim.lr_scheduler.LambdaLR(o, lambda _: 1.0)
                            for o in (self.actor_opt, self.critic_opt)]
         self.data = transitions.to_dict()

@@ -21,9 +21,11 @@ target_net_updater:
   _target_: cirl_trl.reinforcement.learner.FlatSoftUpdate  # torchrl's SoftUpdate in one
                               # foreach step (the same update; BENCHMARKS.md)
 actor_optimizer:
-  foreach: true               # one fused step over all tensors: ~30 % faster on a CPU
-critic_optimizer:
-  foreach: true
+  fused: true                 # one kernel over all tensors: 1.2 ms a step against foreach's
+critic_optimizer:             # 3.1 on a CPU, the same update to rounding (BENCHMARKS.md)
+  fused: true
 replay_buffer:
+  storage:                    # torchrl's, a sampled batch read by index_select (BENCHMARKS.md)
+    _target_: cirl_trl.reinforcement.replay.GatherTensorStorage
   sampler:                    # uniform; +ablation=demo_replay: prioritised
     _target_: torchrl.data.replay_buffers.RandomSampler
