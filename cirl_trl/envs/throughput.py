@@ -33,15 +33,17 @@ from cirl_trl.envs.town_env import TownEnv, make_camera
 
 
 def _random_drive(env: gym.Env, steps: int, seed: int) -> Iterator[bool]:
-    """``env`` reset and seeded now; then, as iterated, ``steps`` steps on random actions,
-    resetting as its episodes end, each yielding whether it ended one (the env already
-    reset then)."""
+    """``env`` reset and seeded now, and its ``steps`` random actions drawn, so that a
+    timed drive counts the env's steps and not gymnasium's ``Box.sample`` (7 % of a lone
+    forward-camera step); then, as iterated, those steps, resetting as its episodes end,
+    each yielding whether it ended one (the env already reset then)."""
     env.reset(seed=seed)
     env.action_space.seed(seed)
+    actions = [env.action_space.sample() for _ in range(steps)]
 
     def drive() -> Iterator[bool]:
-        for _ in range(steps):
-            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        for action in actions:
+            _, _, terminated, truncated, _ = env.step(action)
             if terminated or truncated:
                 env.reset()
             yield terminated or truncated
