@@ -551,16 +551,14 @@ def _agent_hits(towns: Sequence[TownEnv], boxes: np.ndarray, which: int, radius_
     sizes = [len(a) for a in agents]
     if not sum(sizes):  # no traffic of this kind (a static task)
         return _NO_HITS, _NO_HITS
-    if len(towns) == 1:  # a lone town's car broadcasts over its agents: no owners to build
-        owner, agents, cars = None, agents[0], boxes[0, :2]
+    if len(towns) == 1:  # a lone town's car broadcasts over its agents: nothing to gather
+        owner, agents, cars = np.zeros(sizes[0], dtype=np.intp), agents[0], boxes[0, :2]
     else:
         owner = np.repeat(np.arange(len(towns)), sizes)
         agents, cars = np.concatenate(agents), boxes[owner, :2]
     near = np.flatnonzero(_near(agents, cars, radius_m))
     if not near.size:  # nothing within reach, the usual case
         return _NO_HITS, _NO_HITS
-    if owner is None:
-        owner = np.zeros(len(agents), dtype=np.intp)
     hit = near[test(boxes[owner[near]], agents[near])]
     return owner[hit], hit - np.cumsum([0, *sizes])[owner[hit]]
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase, is_tensor_collection
+from tensordict import TensorDict, TensorDictBase
 from torchrl.data.replay_buffers import LazyTensorStorage, RoundRobinWriter, Sampler, Storage
 from torchrl.envs import Transform
 
@@ -31,14 +31,14 @@ OUTCOME_KEYS = ("reward", "done", "terminated")
 
 class GatherTensorStorage(LazyTensorStorage):
     """torchrl's ``LazyTensorStorage``, reading a sampled batch (a 1-D tensor of indices
-    into the filled part) with one ``index_select`` per entry: the same batch in about
-    0.4 ms against the 1.0 ms of torchrl's slice of the filled part then tensordict index
-    (BENCHMARKS.md). Any other index reads as torchrl's does."""
+    into the filled part) with one ``index_select`` per entry instead of torchrl's slice of
+    the filled part and then tensordict index: a replay sample of 256 in 0.63 ms against
+    1.18 (BENCHMARKS.md). Any other index, or storage that is not a plain tensordict of
+    tensors, reads as torchrl's does."""
 
     def get(self, index: Any) -> Any:
         if (isinstance(index, torch.Tensor) and index.ndim == 1 and len(index)
-                and index.dtype in (torch.int64, torch.int32) and self.initialized
-                and is_tensor_collection(self._storage)):
+                and index.dtype in (torch.int64, torch.int32) and self.initialized):
             low, high = torch.aminmax(index)
             if low >= 0 and high < self._len_along_dim0:
                 gathered = _gathered(self._storage, index)
