@@ -284,6 +284,10 @@ class RLSchema:
     workers: int = key(2, POSITIVE)  # env processes (one per core)
     envs_per_worker: int = key(8, POSITIVE)  # towns stepped together in each process
     steps_per_batch: int = key(5, POSITIVE)  # env steps per env between two rounds of updates
+    # true: the next batch is collected while this one's updates run, by the actor's weights
+    # from before them (one batch behind, the same ones whatever the timing; its speed-up and
+    # result not settled: BENCHMARKS.md, EXPERIMENTS.md E46) | false: collect, then update
+    collect_during_updates: bool = key(False)
     seed: int = key(0)
     # a NaN/Inf loss or gradient: stop naming the update | skip it
     nonfinite: str = key("stop", one_of(("stop", "skip")))

@@ -22,6 +22,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import GymEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.errors import CheckpointError
@@ -37,6 +38,7 @@ from cirl_trl.reinforcement import (
 )
 from cirl_trl.reinforcement.envs import make_parallel_env, make_training_env, town_overrides
 from cirl_trl.reinforcement.networks import check_continuous
+from cirl_trl.reinforcement.stage import PolicyCopy
 from cirl_trl.reinforcement.train import STATE_KIND
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,6 +98,19 @@ def test_the_noise_starts_at_x0_each_episode_and_its_rate_falls_linearly_to_zero
     td = TensorDict({"action": torch.full((n, 3), 0.3), "is_init": torch.zeros(n, 1, dtype=bool)},
                     [n])
     assert torch.allclose(noise(td).get("action"), torch.full((n, 3), 0.3), atol=1e-5)
+
+
+def test_the_noise_is_added_whatever_the_exploration_type():
+    """The type is process-wide, and a DDPGLoss forward in the learner's thread sets it to
+    deterministic while the collector's thread drives the noisy policy."""
+    n = 64
+    td = TensorDict({"action": torch.zeros(n, 3), "is_init": torch.ones(n, 1, dtype=torch.bool)},
+                    [n])
+    for exploration in (ExplorationType.DETERMINISTIC, ExplorationType.RANDOM):
+        torch.manual_seed(0)
+        with set_exploration_type(exploration):
+            noisy = ou_exploration(_action_spec(n), 1000, sigma=0.3)(td.clone())
+        assert noisy.get("action")[:, 0].abs().min() > 0, exploration  # steer: unclamped
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -305,6 +320,41 @@ def test_a_run_writes_eval_json_a_checkpoint_that_reloads_and_resumes(tmp_path):
         train_ddpg(_cfg(*PENDULUM, "rl.total_frames=900"), tmp_path, progress=False)
 
 
+def test_collecting_during_updates_is_one_run_per_seed_and_not_the_serial_one(tmp_path):
+    """The next batch is collected in a thread while this one's updates run, by the weights
+    from before them: two runs of a seed end with the same weights and scores whatever the
+    threads' timing, and not with those of a run that collects, then updates (so the
+    collector did drive weights one batch behind)."""
+    args = (*PENDULUM, "rl.total_frames=400", "rl.warmup_frames=100", "rl.eval.every_frames=200",
+            "rl.eval.episodes=1")
+    runs = {}
+    for name, during in (("first", "true"), ("again", "true"), ("serial", "false")):
+        summary = train_ddpg(_cfg(*args, f"rl.collect_during_updates={during}"),
+                             tmp_path / name, progress=False)
+        state = read_checkpoint(tmp_path / name / "checkpoints" / "last.pt", STATE_KIND)
+        runs[name] = summary["history"], state["loss"]
+    (first, first_loss), (again, again_loss), (serial, serial_loss) = runs.values()
+    assert first == again and first_loss.keys() == again_loss.keys()
+    assert all(torch.equal(first_loss[k], again_loss[k]) for k in first_loss)
+    assert [h["updates"] for h in first] == [h["updates"] for h in serial] == [100, 300]
+    assert not all(torch.equal(first_loss[k], serial_loss[k]) for k in first_loss)
+
+
+def test_the_collecting_copy_keeps_its_weights_until_synced():
+    actor = build_actor(SMALL)
+    policy_copy = PolicyCopy(actor)
+    before = {k: v.clone() for k, v in actor.state_dict().items()}
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.add_(1.0)
+    copied = policy_copy.actor.state_dict()
+    assert all(torch.equal(copied[k], before[k]) for k in before)
+    assert not any(p.requires_grad for p in policy_copy.actor.parameters())
+    policy_copy.sync()
+    copied = policy_copy.actor.state_dict()
+    assert all(torch.equal(copied[k], v) for k, v in actor.state_dict().items())
+
+
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     from cirl_trl.data.collect import collect_demos
@@ -388,12 +438,15 @@ def _replay_length(path) -> int:
 
 
 @pytest.mark.slow
-def test_a_run_killed_with_sigkill_ends_like_one_never_killed(tmp_path):
+@pytest.mark.parametrize("during", ["false", "true"])
+def test_a_run_killed_with_sigkill_ends_like_one_never_killed(tmp_path, during):
     """A subprocess killed after its first checkpoint, rerun in its directory: the frames,
     evaluations, updates and replay buffer of a run never killed (fixed by the budget:
-    600 frames, evaluations at 200/400/600, one update per frame after 100)."""
+    600 frames, evaluations at 200/400/600, one update per frame after 100), collecting
+    during the updates or not."""
     args = [sys.executable, "recipes/train_rl.py", *PENDULUM, "rl.total_frames=600",
-            "rl.warmup_frames=100", "rl.eval.every_frames=200", "rl.eval.episodes=1"]
+            "rl.warmup_frames=100", "rl.eval.every_frames=200", "rl.eval.episodes=1",
+            f"rl.collect_during_updates={during}"]
     run = tmp_path / "run"
     last = run / "checkpoints" / "last.pt"
     kill_when([*args, f"hydra.run.dir={run}"], last.exists, "checkpoint")

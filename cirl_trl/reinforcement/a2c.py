@@ -261,8 +261,10 @@ class A2CLearner:
         decay = linear_to_zero(total_updates) if a2c.lr_decay == "linear" else (lambda _: 1.0)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimiser, decay)
 
-    def learn(self, batch: TensorDictBase, run: StageProgress) -> dict[str, float]:
+    def collected(self, batch: TensorDictBase, run: StageProgress) -> None:
         self.finite_actions.frames = run.frames
+
+    def learn(self, batch: TensorDictBase, run: StageProgress) -> dict[str, float]:
         batch = batch.to(self.device)
         with torch.no_grad():
             self.advantage(batch)

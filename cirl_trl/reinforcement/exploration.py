@@ -20,6 +20,7 @@ import math
 from collections.abc import Sequence
 
 import torch
+from tensordict import TensorDictBase
 from torchrl.data import TensorSpec
 from torchrl.modules import OrnsteinUhlenbeckProcessModule
 
@@ -42,10 +43,21 @@ def _per_dimension(name: str, value: float | Sequence[float], dims: int,
     return torch.tensor(values, dtype=torch.float32)
 
 
+class CollectingOU(OrnsteinUhlenbeckProcessModule):
+    """torchrl's OU module, adding its noise whatever the exploration type. It is on the
+    collecting policy only (evaluations drive the actor alone), and the exploration type is
+    process-wide: a ``DDPGLoss`` forward, which sets it to deterministic while it runs,
+    would otherwise switch off the noise of a collection running in another thread."""
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.ou.add_sample(tensordict, self.eps,
+                                  is_init=tensordict.get(self.is_init_key, None))
+
+
 def ou_exploration(action_spec: TensorSpec, annealing_frames: int,
                    mu: float | Sequence[float] = PAPER_OU_MU,
                    sigma: float | Sequence[float] = PAPER_OU_SIGMA, theta: float = 0.15,
-                   x0: float | Sequence[float] = 0.0) -> OrnsteinUhlenbeckProcessModule:
+                   x0: float | Sequence[float] = 0.0) -> CollectingOU:
     """The paper's exploration noise as a torchrl module to put after the actor.
 
     Args:
@@ -61,7 +73,7 @@ def ou_exploration(action_spec: TensorSpec, annealing_frames: int,
         raise ValueError(f"theta must be in (0, 1] (the pull towards mu per step), got {theta!r}")
     if not isinstance(annealing_frames, int) or annealing_frames < 1:
         raise ValueError(f"annealing_frames must be a positive int, got {annealing_frames!r}")
-    return OrnsteinUhlenbeckProcessModule(
+    return CollectingOU(
         spec=action_spec.clone(), eps_init=1.0, eps_end=0.0,
         annealing_num_steps=annealing_frames, theta=theta,
         mu=_per_dimension("mu", mu, dims), sigma=_per_dimension("sigma", sigma, dims, 0.0),

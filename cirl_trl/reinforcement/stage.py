@@ -1,8 +1,9 @@
 """What the two RL stages (imitative DDPG and the A2C baseline) share: their set-up, the
 evaluator of the deterministic policy, the bookkeeping of frames, updates and time with its
 evaluation step, the resume check, the saved actor, the summary in ``eval.json``, and the
-loop itself (``train_stage``): resume, collect, learn, evaluate and checkpoint. What each
-stage learns from a batch is its ``BatchLearner``."""
+loop itself (``train_stage``): resume, collect, learn, evaluate and checkpoint, and for an
+off-policy stage the next batch collected while this one's updates run (``PolicyCopy``).
+What each stage learns from a batch is its ``BatchLearner``."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -20,8 +22,9 @@ from typing import Any, Protocol
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torch import nn
 from torchrl.envs import Compose, Transform, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.record import VideoRecorder
@@ -330,6 +333,10 @@ def save_policy(run_dir: Path, nets: DDPGNetworks, cfg: DictConfig, frames: int,
 class BatchLearner(Protocol):
     """What a stage learns from each collected batch, and the state it resumes from."""
 
+    def collected(self, batch: TensorDictBase, run: StageProgress) -> None:
+        """What the collecting policy keeps of ``batch`` (its frames already counted in
+        ``run``; the exploration's schedule, say), before the next batch is collected."""
+
     def learn(self, batch: TensorDictBase, run: StageProgress) -> dict[str, float]:
         """Learn from ``batch`` (its frames already counted in ``run``), counting the
         updates in ``run``; the figures to log at this step."""
@@ -360,15 +367,38 @@ class StagePlan:
     evaluate_first: bool = False
 
 
+class PolicyCopy:
+    """The collecting policy's own copy of the learner's ``actor``, so that the next batch
+    can be collected (in a thread) while this one's updates run: ``sync()``, called while
+    the learner is idle, gives the copy the learner's weights. The collector then drives
+    weights one batch behind the learner's, always the same ones, so a seed's run is the
+    same run whatever the threads' timing."""
+
+    def __init__(self, actor: nn.Module) -> None:
+        self.actor = copy.deepcopy(actor).requires_grad_(False)
+        self._learned = TensorDict.from_module(actor)
+        self._copied = TensorDict.from_module(self.actor)
+
+    @torch.no_grad()
+    def sync(self) -> None:
+        self._copied.update_(self._learned)
+
+
 def train_stage(cfg: DictConfig, setup: StageSetup, run_dir: Path, plan: StagePlan,
                 learner: BatchLearner, policy: TensorDictModuleBase,
                 extra_transforms: Sequence[Transform], evaluator: Evaluator,
-                scoring: DDPGNetworks, progress: bool = True) -> dict[str, Any]:
+                scoring: DDPGNetworks, progress: bool = True,
+                policy_copy: PolicyCopy | None = None) -> dict[str, Any]:
     """The RL stages' loop: resume from ``run_dir/checkpoints/last.pt`` if it is there;
     collect with ``policy`` through torchrl's collectors (``extra_transforms`` after each
     env's own), hand each batch to ``learner``; every ``eval.every_frames`` and at the end
     score with ``evaluator``, write the checkpoint and ``scoring``'s actor. Returns the
-    summary also written to ``run_dir/eval.json``."""
+    summary also written to ``run_dir/eval.json``.
+
+    With ``policy_copy`` (``policy`` drives its actor) the next batch is collected while
+    this one's updates run, by the weights from before them; after an evaluation (and so
+    after a resume) the first batch is collected by the weights just evaluated. The
+    summary's ``collect_s`` is then the time spent waiting for a batch."""
     settings, env_cfg, total = setup.settings, setup.env_cfg, plan.total_frames
     state_path = run_dir / "checkpoints" / "last.pt"
     logger.info("%s for %s in %s: %d frames, workers=%d, device=%s", plan.name, plan.method,
@@ -399,19 +429,32 @@ def train_stage(cfg: DictConfig, setup: StageSetup, run_dir: Path, plan: StagePl
                    desc=f"{plan.name} ({plan.method})", disable=not progress)
         every = settings["eval"]["every_frames"]
         next_eval = (run.frames // every + 1) * every
+        batches = iter(collector)
+        # the collector steps in a thread of its own, so that with policy_copy a batch is
+        # collected while the last one's updates run; else the loop waits for each batch
+        pool = ThreadPoolExecutor(1, thread_name_prefix="collector")
+        if policy_copy:
+            policy_copy.sync()  # a resume loaded the learner's weights
+        pending: Future | None = pool.submit(next, batches, None)
         tick = time.perf_counter()
         try:
-            for batch in collector:
+            while (batch := pending.result()) is not None:
                 run.timings["collect_s"] += time.perf_counter() - tick
                 run.collected(batch.numel())
+                learner.collected(batch, run)
+                due = run.frames >= next_eval or run.frames >= total
+                pending = None
+                if policy_copy and not due:
+                    policy_copy.sync()
+                    collector.update_policy_weights_()
+                    pending = pool.submit(next, batches, None)
                 tick = time.perf_counter()
                 metrics = learner.learn(batch, run)
                 run.timings["update_s"] += time.perf_counter() - tick
                 for key, value in {**metrics, **batch_metrics(batch)}.items():
                     metrics_logger.log_scalar(key, value, step=run.frames)
-                collector.update_policy_weights_()
                 bar.update(batch.numel())
-                if run.frames >= next_eval or run.frames >= total:
+                if due:
                     run.evaluate(evaluator, metrics_logger, settings, bar)
                     next_eval += every
                     state = learner.checkpoint_state(state_path.parent, run.frames)
@@ -422,8 +465,14 @@ def train_stage(cfg: DictConfig, setup: StageSetup, run_dir: Path, plan: StagePl
                     logger.info("checkpoint at %d frames: %s", run.frames, state_path)
                 if run.frames >= total:
                     break
+                if pending is None:
+                    if policy_copy:
+                        policy_copy.sync()
+                    collector.update_policy_weights_()
+                    pending = pool.submit(next, batches, None)
                 tick = time.perf_counter()
         finally:
             bar.close()
+            pool.shutdown(wait=True)  # a batch being collected ends before its envs do
             collector.shutdown()
     return run.write_summary(run_dir, plan.method, is_town(env_cfg))

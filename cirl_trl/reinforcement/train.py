@@ -52,6 +52,7 @@ from cirl_trl.reinforcement.replay import (
 )
 from cirl_trl.reinforcement.stage import (
     Evaluator,
+    PolicyCopy,
     StagePlan,
     StageProgress,
     eval_transforms,
@@ -130,7 +131,9 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
     # scratch actor's speed head is never trained, so it drives bare
     control = method_control(method, rl["control"]) if is_town(env_cfg) else "raw"
     rules = [CILControl()] if control == "cil" else []
-    policy = TensorDictSequential(nets.actor, noise, *rules, finite_actions)
+    policy_copy = PolicyCopy(nets.actor) if rl["collect_during_updates"] else None
+    policy = TensorDictSequential(policy_copy.actor if policy_copy else nets.actor, noise,
+                                  *rules, finite_actions)
 
     keys = _replay_keys(nets)
     demos = None
@@ -143,33 +146,44 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
         demos = demo_transitions(Path(rl["demo_replay"]["data_path"]).expanduser(), transforms,
                                  keys)
         writer = DemoKeepingWriter(len(demos))
-    buffer = instantiate(cfg.rl.replay_buffer, **({"writer": writer} if writer else {}))
+    # collecting during updates, the updates draw their samples from a generator of their own:
+    # sharing torch's with the exploration noise (drawn in the collector's thread), they would
+    # draw in the order the threads' timing gave
+    sampling = (torch.Generator().manual_seed(int(torch.randint(2**62, ())))
+                if policy_copy else None)
+    buffer = instantiate(cfg.rl.replay_buffer, generator=sampling,
+                         **({"writer": writer} if writer else {}))
     if demos is not None:
         buffer.extend(demos)
     plan = StagePlan("ddpg", method, STATE_KIND, _resume_signature(cfg), total)
-    replay = ReplayLearning(learner, buffer, noise, finite_actions, keys, rl)
+    replay = ReplayLearning(learner, buffer, sampling, noise, finite_actions, keys, rl)
     return train_stage(cfg, setup, run_dir, plan, replay, policy,
                        [nets.encoder] if nets.encoder else [],
-                       Evaluator(env_cfg, nets, rl, control), nets, progress)
+                       Evaluator(env_cfg, nets, rl, control), nets, progress, policy_copy)
 
 
 class ReplayLearning:
-    """DDPG's share of the loop (a ``BatchLearner``): each batch into the replay buffer,
-    then the updates it makes due (``updates_per_frame`` per frame collected after
-    ``warmup_frames``; the actor's too once the critic warm-up is over), the exploration
-    noise stepped on; its checkpoint holds the learner and the noise and, with
-    ``checkpoint_replay``, names the buffer's dump beside it."""
+    """DDPG's share of the loop (a ``BatchLearner``): the exploration noise stepped on by
+    each batch, the batch into the replay buffer, then the updates it makes due
+    (``updates_per_frame`` per frame collected after ``warmup_frames``; the actor's too once
+    the critic warm-up is over), their samples drawn by ``sampling`` (``None``: torch's
+    generator); its checkpoint holds the learner, the noise and ``sampling``'s state and,
+    with ``checkpoint_replay``, names the buffer's dump beside it."""
 
-    def __init__(self, learner: DDPGLearner, buffer: ReplayBuffer, noise: TensorDictModuleBase,
-                 finite_actions: FiniteActions, keys: Sequence, rl: Mapping[str, Any]) -> None:
-        self.learner, self.buffer, self.noise = learner, buffer, noise
+    def __init__(self, learner: DDPGLearner, buffer: ReplayBuffer,
+                 sampling: torch.Generator | None,
+                 noise: TensorDictModuleBase, finite_actions: FiniteActions, keys: Sequence,
+                 rl: Mapping[str, Any]) -> None:
+        self.learner, self.buffer, self.sampling, self.noise = learner, buffer, sampling, noise
         self.finite_actions, self.keys, self.rl = finite_actions, keys, rl
         self.owed = 0.0  # updates due but not yet done (updates_per_frame may be fractional)
 
+    def collected(self, batch: TensorDictBase, run: StageProgress) -> None:
+        self.noise.step(batch.numel())
+        self.finite_actions.frames = run.frames
+
     def learn(self, batch: TensorDictBase, run: StageProgress) -> dict[str, float]:
         n = batch.numel()
-        self.noise.step(n)
-        self.finite_actions.frames = run.frames
         flat = batch.reshape(-1).select(*self.keys)
         flat.set(DEMO_KEY, torch.zeros(n, dtype=torch.bool))
         self.buffer.extend(flat)
@@ -190,7 +204,8 @@ class ReplayLearning:
         replay = (_save_replay(checkpoints, self.buffer, frames)
                   if self.rl["checkpoint_replay"] else None)
         return {"replay": replay, **self.learner.state_dict(),
-                "exploration": self.noise.state_dict()}
+                "exploration": self.noise.state_dict(),
+                "sampling": self.sampling.get_state() if self.sampling else None}
 
     def checkpoint_written(self, checkpoints: Path, state: Mapping[str, Any]) -> None:
         _drop_old_replays(checkpoints, keep=state["replay"])
@@ -200,6 +215,10 @@ class ReplayLearning:
         self.noise.load_state_dict(state["exploration"])
         if state.get("replay"):
             self.buffer.loads(checkpoints / state["replay"])
+        if self.sampling:  # a checkpoint of a run without one leaves it as seeded
+            if state.get("sampling") is not None:
+                self.sampling.set_state(state["sampling"])
+            self.buffer.set_rng(self.sampling)  # a dump's load gives the buffer one of its own
 
 
 def _resume_signature(cfg: DictConfig) -> dict[str, Any]:
