@@ -433,9 +433,17 @@ def train_stage(cfg: DictConfig, setup: StageSetup, run_dir: Path, plan: StagePl
         # the collector steps in a thread of its own, so that with policy_copy a batch is
         # collected while the last one's updates run; else the loop waits for each batch
         pool = ThreadPoolExecutor(1, thread_name_prefix="collector")
-        if policy_copy:
-            policy_copy.sync()  # a resume loaded the learner's weights
-        pending: Future | None = pool.submit(next, batches, None)
+
+        def collect_next() -> Future:
+            """The next batch, collected in the pool's thread by the learner's weights now
+            (torchrl's remote collectors take weights from the first batch on)."""
+            if policy_copy:
+                policy_copy.sync()
+            if run.frames_this_run:
+                collector.update_policy_weights_()
+            return pool.submit(next, batches, None)
+
+        pending: Future | None = collect_next()
         tick = time.perf_counter()
         try:
             while (batch := pending.result()) is not None:
@@ -445,9 +453,7 @@ def train_stage(cfg: DictConfig, setup: StageSetup, run_dir: Path, plan: StagePl
                 due = run.frames >= next_eval or run.frames >= total
                 pending = None
                 if policy_copy and not due:
-                    policy_copy.sync()
-                    collector.update_policy_weights_()
-                    pending = pool.submit(next, batches, None)
+                    pending = collect_next()
                 tick = time.perf_counter()
                 metrics = learner.learn(batch, run)
                 run.timings["update_s"] += time.perf_counter() - tick
@@ -466,10 +472,7 @@ def train_stage(cfg: DictConfig, setup: StageSetup, run_dir: Path, plan: StagePl
                 if run.frames >= total:
                     break
                 if pending is None:
-                    if policy_copy:
-                        policy_copy.sync()
-                    collector.update_policy_weights_()
-                    pending = pool.submit(next, batches, None)
+                    pending = collect_next()
                 tick = time.perf_counter()
         finally:
             bar.close()
