@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,7 @@ from cirl_trl.evaluation.videos import (
     record_episodes,
     video_episodes,
 )
+from cirl_trl.processes import PRELOADED, worker_context
 
 ROUTES = [
     {"town": "town1", "task": "one_turn", "pose_index": 3},
@@ -148,6 +150,15 @@ def test_episode_results_do_not_depend_on_the_batching():
                          expert=True, seed=5, progress=False)
     assert one == split
 
+
+
+def test_a_worker_starts_with_the_project_imported():
+    """The pools' workers are forked from a server that imported the project once; a
+    spawned worker would start bare and import it all again (5-8 s of a core each)."""
+    # builtins only: unpickling the task imports nothing, so what is loaded was preloaded
+    probe = f"[m in __import__('sys').modules for m in {list(PRELOADED)!r} + ['torchrl']]"
+    with ProcessPoolExecutor(2, worker_context()) as pool:
+        assert list(pool.map(eval, [probe] * 2)) == [[True] * (len(PRELOADED) + 1)] * 2
 
 def test_an_ended_episodes_autopilot_is_not_asked_again_while_its_batch_drives():
     # the shortest straight route and a longer one in one batch: the first ends and stands

@@ -10,7 +10,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "cirl_trl"
 
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("shared", ("cirl_trl.errors", "cirl_trl.schema", "cirl_trl.files", "cirl_trl.checkpoints",
-                "cirl_trl.guards", "cirl_trl.loggers")),
+                "cirl_trl.guards", "cirl_trl.loggers", "cirl_trl.processes")),
     ("envs", ("cirl_trl.envs",)),
     ("transforms", ("cirl_trl.transforms",)),
     ("expert", ("cirl_trl.expert",)),

@@ -17,7 +17,6 @@ import hashlib
 import json
 import logging
 import math
-import multiprocessing
 import os
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -43,6 +42,7 @@ from cirl_trl.evaluation.infractions import (
 )
 from cirl_trl.expert.env import ExpertTownEnv
 from cirl_trl.models.branched import ACTION_DIM
+from cirl_trl.processes import worker_context
 
 CONTACT_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static")
 """Whether the car touches a vehicle, a pedestrian, something static in a step."""
@@ -204,7 +204,7 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
             for start, batch in todo.items():
                 finished(start, _drive_batch(batch, seed + start))
         else:
-            context = multiprocessing.get_context("spawn")
+            context = worker_context()
             with ProcessPoolExecutor(min(workers, len(todo)), context, _init_worker,
                                      init) as pool:
                 futures = {pool.submit(_drive_batch, batch, seed + start): start

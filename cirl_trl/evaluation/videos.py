@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import multiprocessing
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -17,6 +16,7 @@ from cirl_trl.envs.conditions import ALL_CONDITIONS
 from cirl_trl.envs.overview import GIF_MAX_FRAME_S, render_frame, write_gif
 from cirl_trl.envs.town_env import POLICY_HZ
 from cirl_trl.evaluation.episodes import drive_episodes, make_episode_env
+from cirl_trl.processes import worker_context
 
 MAX_FRAME_EVERY = int(GIF_MAX_FRAME_S * POLICY_HZ)
 """The most steps one video frame can stand for: a GIF frame lasts at most 655.35 s."""
@@ -91,7 +91,7 @@ def record_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
                for start in range(0, len(jobs), size)]
     if len(batches) == 1:
         return record_batch(policy, config, jobs, transforms, expert, seed, frame_every)
-    with ProcessPoolExecutor(len(batches), multiprocessing.get_context("spawn"),
+    with ProcessPoolExecutor(len(batches), worker_context(),
                              _one_thread) as pool:
         done = pool.map(record_batch, *zip(*[
             (policy, config, batch, transforms, expert, first, frame_every)

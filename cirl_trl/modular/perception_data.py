@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import multiprocessing
 import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -25,6 +24,7 @@ from cirl_trl.data.collect import make_collection_env
 from cirl_trl.errors import DatasetError
 from cirl_trl.expert.noise import SteeringPerturbation
 from cirl_trl.files import atomic_path
+from cirl_trl.processes import worker_context
 
 FRAME_KEYS = ("image", "labels")
 
@@ -79,7 +79,7 @@ def collect_frames(town: str, weathers: Sequence[str], frames: int, seed: int = 
     if workers == 1:
         parts = [_collect_part(*jobs[0])]
     else:
-        with ProcessPoolExecutor(workers, multiprocessing.get_context("spawn")) as pool:
+        with ProcessPoolExecutor(workers, worker_context()) as pool:
             parts = list(pool.map(_collect_part, *zip(*jobs, strict=True)))
     return {k: np.concatenate([p[k] for p in parts]) for k in FRAME_KEYS}
 
