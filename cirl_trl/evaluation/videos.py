@@ -91,8 +91,7 @@ def record_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
                for start in range(0, len(jobs), size)]
     if len(batches) == 1:
         return record_batch(policy, config, jobs, transforms, expert, seed, frame_every)
-    with ProcessPoolExecutor(len(batches), worker_context(),
-                             _one_thread) as pool:
+    with ProcessPoolExecutor(len(batches), worker_context(), _one_thread) as pool:
         done = pool.map(record_batch, *zip(*[
             (policy, config, batch, transforms, expert, first, frame_every)
             for batch, first in batches], strict=True))

@@ -205,7 +205,7 @@ class ReplayLearning:
                   if self.rl["checkpoint_replay"] else None)
         return {"replay": replay, **self.learner.state_dict(),
                 "exploration": self.noise.state_dict(),
-                "sampling": self.sampling.get_state() if self.sampling else None}
+                "sampling": self.sampling.get_state() if self.sampling is not None else None}
 
     def checkpoint_written(self, checkpoints: Path, state: Mapping[str, Any]) -> None:
         _drop_old_replays(checkpoints, keep=state["replay"])
@@ -215,7 +215,7 @@ class ReplayLearning:
         self.noise.load_state_dict(state["exploration"])
         if state.get("replay"):
             self.buffer.loads(checkpoints / state["replay"])
-        if self.sampling:  # a checkpoint of a run without one leaves it as seeded
+        if self.sampling is not None:  # a checkpoint of a run without one leaves it as seeded
             if state.get("sampling") is not None:
                 self.sampling.set_state(state["sampling"])
             self.buffer.set_rng(self.sampling)  # a dump's load gives the buffer one of its own
