@@ -29,7 +29,7 @@ from cirl_trl.envs.commands import COMMAND_NAMES, NUM_COMMANDS
 from cirl_trl.envs.town_env import camera_view
 from cirl_trl.errors import DatasetError
 from cirl_trl.guards import FiniteGuard, gradient_norm
-from cirl_trl.imitation.augment import photometric_augment
+from cirl_trl.imitation.augment import PhotometricAugment
 from cirl_trl.loggers import make_logger
 from cirl_trl.models import BranchedActorNet, build_actor
 from cirl_trl.models.checkpoint import describe_transform, load_actor
@@ -229,11 +229,12 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
     draw = batch_sampler(frames.get("command")[train_index].reshape(-1), il["sampling"],
                          expert_brake > 0, il.get("brake_share"))
 
+    augment = PhotometricAugment(il["augment"], generator, il["seed"])
+
     def next_batch() -> TensorDictBase:
         batch = _preprocess(frames, train_index[draw(rng, il["batch_size"])], preprocess)
         if il["augment"]["enabled"]:
-            batch.set("image", photometric_augment(batch.get("image"), il["augment"],
-                                                   generator))
+            batch.set("image", augment(batch.get("image")))
         return batch
 
     for batch in _prefetched(next_batch, total - step):

@@ -31,7 +31,7 @@ from cirl_trl.envs.conditions import CONDITIONS
 from cirl_trl.envs.town_env import camera_view
 from cirl_trl.errors import CheckpointError
 from cirl_trl.guards import FiniteGuard, gradient_norm
-from cirl_trl.imitation.augment import photometric_augment
+from cirl_trl.imitation.augment import PhotometricAugment
 from cirl_trl.loggers import make_logger
 from cirl_trl.modular.perception_data import load_or_collect
 from cirl_trl.modular.segmentation import (
@@ -166,6 +166,7 @@ def train_perception(cfg: Mapping[str, Any] | DictConfig, run_dir: str | Path,
         save_perception(last, net, {"step": step, "optimizer": optimizer.state_dict(),
                                     "generator": generator.get_state()})
 
+    augment = PhotometricAugment(cfg["augment"], generator, cfg["seed"])
     net.train()
     while step < total:
         start = time.perf_counter()
@@ -174,7 +175,7 @@ def train_perception(cfg: Mapping[str, Any] | DictConfig, run_dir: str | Path,
         index = torch.randint(len(images), (batch_size,), generator=generator)
         x = images_to_input(images[index])
         if cfg["augment"]["enabled"]:
-            x = photometric_augment(x, cfg["augment"], generator)
+            x = augment(x)
         x = x.to(device).contiguous(memory_format=torch.channels_last)
         loss = F.cross_entropy(net(x), labels[index].to(device).long(), weight=weights)
         optimizer.zero_grad()
