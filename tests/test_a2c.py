@@ -94,9 +94,10 @@ def test_a2c_learns_to_drive_for_the_speed_reward(tmp_path):
     # It checks the update's direction on that run, not that A2C learns this in general: at
     # a2c.seed=1 and 2 the trained run drove 4.1 and 1.7 km/h slower than its control
     # (2026-12-18; before the seeding, nine unseeded runs gained 0.1-2.9). So they run in a
-    # fresh process: in a test process after other files they started elsewhere (a first
-    # batch of 2.517 km/h against 2.467; which earlier test moves it is not found yet) and
-    # gained 0.9 km/h.
+    # fresh process, where they are those documented runs: in a test process after an RL
+    # stage that collected during its updates, they started under the exploration type that
+    # stage's threads left set (a first batch of 2.517 km/h against 2.467) and gained 0.9
+    # km/h; the stage now puts the type back (test_reinforcement's determinism test).
     code = ("import json, sys, torch; torch.set_num_threads(1); sys.path.insert(0, 'tests'); "
             "from test_a2c import _late_speeds; print(json.dumps(_late_speeds(sys.argv[1])))")
     result = subprocess.run([sys.executable, "-c", code, str(tmp_path)], cwd=ROOT,

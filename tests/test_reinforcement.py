@@ -22,7 +22,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import GymEnv
-from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.envs.utils import ExplorationType, exploration_type, set_exploration_type
 
 from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.errors import CheckpointError
@@ -328,11 +328,15 @@ def test_collecting_during_updates_is_one_run_per_seed_and_not_the_serial_one(tm
     args = (*PENDULUM, "rl.total_frames=400", "rl.warmup_frames=100", "rl.eval.every_frames=200",
             "rl.eval.episodes=1")
     runs = {}
-    for name, during in (("first", "true"), ("again", "true"), ("serial", "false")):
-        summary = train_ddpg(_cfg(*args, f"rl.collect_during_updates={during}"),
-                             tmp_path / name, progress=False)
-        state = read_checkpoint(tmp_path / name / "checkpoints" / "last.pt", STATE_KIND)
-        runs[name] = summary["history"], state["loss"]
+    # under a type neither the collector nor DDPGLoss sets: the stage must leave the
+    # process-wide exploration type as it found it, though its two threads each set it
+    with set_exploration_type(ExplorationType.MEAN):
+        for name, during in (("first", "true"), ("again", "true"), ("serial", "false")):
+            summary = train_ddpg(_cfg(*args, f"rl.collect_during_updates={during}"),
+                                 tmp_path / name, progress=False)
+            state = read_checkpoint(tmp_path / name / "checkpoints" / "last.pt", STATE_KIND)
+            runs[name] = summary["history"], state["loss"]
+            assert exploration_type() == ExplorationType.MEAN, name
     (first, first_loss), (again, again_loss), (serial, serial_loss) = runs.values()
     assert first == again and first_loss.keys() == again_loss.keys()
     assert all(torch.equal(first_loss[k], again_loss[k]) for k in first_loss)

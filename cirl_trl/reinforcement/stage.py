@@ -26,7 +26,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.envs import Compose, Transform, TransformedEnv
-from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.envs.utils import ExplorationType, exploration_type, set_exploration_type
 from torchrl.record import VideoRecorder
 from torchrl.record.loggers import Logger
 from tqdm import tqdm
@@ -443,39 +443,44 @@ def train_stage(cfg: DictConfig, setup: StageSetup, run_dir: Path, plan: StagePl
                 collector.update_policy_weights_()
             return pool.submit(next, batches, None)
 
-        pending: Future | None = collect_next()
-        tick = time.perf_counter()
-        try:
-            while (batch := pending.result()) is not None:
-                run.timings["collect_s"] += time.perf_counter() - tick
-                run.collected(batch.numel())
-                learner.collected(batch, run)
-                due = run.frames >= next_eval or run.frames >= total
-                pending = None
-                if policy_copy and not due:
-                    pending = collect_next()
-                tick = time.perf_counter()
-                metrics = learner.learn(batch, run)
-                run.timings["update_s"] += time.perf_counter() - tick
-                for key, value in {**metrics, **batch_metrics(batch)}.items():
-                    metrics_logger.log_scalar(key, value, step=run.frames)
-                bar.update(batch.numel())
-                if due:
-                    run.evaluate(evaluator, metrics_logger, settings, bar)
-                    next_eval += every
-                    state = learner.checkpoint_state(state_path.parent, run.frames)
-                    save_checkpoint(state_path, {**state, **run.state(),
-                                                 "signature": plan.signature}, kind=plan.kind)
-                    learner.checkpoint_written(state_path.parent, state)
-                    save_policy(run_dir, scoring, cfg, run.frames, plan.method)
-                    logger.info("checkpoint at %d frames: %s", run.frames, state_path)
-                if run.frames >= total:
-                    break
-                if pending is None:
-                    pending = collect_next()
-                tick = time.perf_counter()
-        finally:
-            bar.close()
-            pool.shutdown(wait=True)  # a batch being collected ends before its envs do
-            collector.shutdown()
+        # the collector's rollouts and DDPGLoss each set torchrl's process-wide exploration
+        # type while they run; from two threads their saves and restores interleave, so
+        # the type this stage found is put back when it ends (else the next run in this
+        # process, A2C's for one, would start under another)
+        with set_exploration_type(exploration_type()):
+            pending: Future | None = collect_next()
+            tick = time.perf_counter()
+            try:
+                while (batch := pending.result()) is not None:
+                    run.timings["collect_s"] += time.perf_counter() - tick
+                    run.collected(batch.numel())
+                    learner.collected(batch, run)
+                    due = run.frames >= next_eval or run.frames >= total
+                    pending = None
+                    if policy_copy and not due:
+                        pending = collect_next()
+                    tick = time.perf_counter()
+                    metrics = learner.learn(batch, run)
+                    run.timings["update_s"] += time.perf_counter() - tick
+                    for key, value in {**metrics, **batch_metrics(batch)}.items():
+                        metrics_logger.log_scalar(key, value, step=run.frames)
+                    bar.update(batch.numel())
+                    if due:
+                        run.evaluate(evaluator, metrics_logger, settings, bar)
+                        next_eval += every
+                        state = learner.checkpoint_state(state_path.parent, run.frames)
+                        save_checkpoint(state_path, {**state, **run.state(),
+                                                     "signature": plan.signature}, kind=plan.kind)
+                        learner.checkpoint_written(state_path.parent, state)
+                        save_policy(run_dir, scoring, cfg, run.frames, plan.method)
+                        logger.info("checkpoint at %d frames: %s", run.frames, state_path)
+                    if run.frames >= total:
+                        break
+                    if pending is None:
+                        pending = collect_next()
+                    tick = time.perf_counter()
+            finally:
+                bar.close()
+                pool.shutdown(wait=True)  # a batch being collected ends before its envs do
+                collector.shutdown()
     return run.write_summary(run_dir, plan.method, is_town(env_cfg))
