@@ -151,7 +151,6 @@ def test_episode_results_do_not_depend_on_the_batching():
     assert one == split
 
 
-
 def test_a_worker_starts_with_the_project_imported():
     """The pools' workers are forked from a server that imported the project once; a
     spawned worker would start bare and import it all again (5-8 s of a core each)."""
@@ -159,6 +158,7 @@ def test_a_worker_starts_with_the_project_imported():
     probe = f"[m in __import__('sys').modules for m in {list(PRELOADED)!r} + ['torchrl']]"
     with ProcessPoolExecutor(2, worker_context()) as pool:
         assert list(pool.map(eval, [probe] * 2)) == [[True] * (len(PRELOADED) + 1)] * 2
+
 
 def test_an_ended_episodes_autopilot_is_not_asked_again_while_its_batch_drives():
     # the shortest straight route and a longer one in one batch: the first ends and stands
