@@ -67,43 +67,27 @@ def test_two_runs_of_one_seed_drive_alike(tmp_path):
     assert len(rewards[0]) == 2 and rewards[0] == rewards[1]
 
 
-def _late_speeds(out_dir: str) -> dict[str, tuple[float, list[float]]]:
-    """Two A2C runs on CIRL's speed term alone, at lr 3e-4 and at 1e-9 (the control): for
-    each, its mean reward over the second half of its batches (km/h) and every batch's."""
+@pytest.mark.slow
+def test_a2c_learns_to_drive_for_the_speed_reward(tmp_path):
+    """With CIRL's speed term as the only reward, A2C must drive faster than the same run
+    whose optimiser barely moves the policy (a fresh actor already rolls: its brake starts
+    released, so what is learnt is measured against that control, not against 0)."""
     only_speed = [f"env.transforms.reward.enabled.{t}=false"
                   for t in ("steer", "offroad", "opposite_lane", "collision")]
+    # The runs are reproducible (the collector's towns seeded before its first reset), and
+    # this is one run of each, a2c.seed=0: the trained run gains 2.8 km/h over its control.
+    # It checks the update's direction on that run, not that A2C learns this in general: at
+    # a2c.seed=1 and 2 the trained run drove 4.1 and 1.7 km/h slower than its control
+    # (2026-12-18; before the seeding, nine unseeded runs gained 0.1-2.9)
     late = {}
     for lr in ("3e-4", "1e-9"):
-        run = Path(out_dir) / lr
+        run = tmp_path / lr
         cfg = _cfg(*TINY_TOWN, "a2c.envs_per_worker=8", *only_speed, f"a2c.optimizer.lr={lr}",
                    "a2c.lr_decay=none", "a2c.total_frames=6144", "a2c.eval.every_frames=6144")
         summary = train_a2c(cfg, run, progress=False)
         assert summary["frames"] == 6144 and summary["updates"] == 48
         rewards = [r for _, r in _logged(run, "reward")]  # km/h, up to 25 (Follow)
         late[lr] = (sum(rewards[24:]) / len(rewards[24:]), rewards)
-    return late
-
-
-@pytest.mark.slow
-def test_a2c_learns_to_drive_for_the_speed_reward(tmp_path):
-    """With CIRL's speed term as the only reward, A2C must drive faster than the same run
-    whose optimiser barely moves the policy (a fresh actor already rolls: its brake starts
-    released, so what is learnt is measured against that control, not against 0)."""
-    # The runs are reproducible (the collector's towns seeded before its first reset), and
-    # this is one run of each, a2c.seed=0: the trained run gains 2.8 km/h over its control.
-    # It checks the update's direction on that run, not that A2C learns this in general: at
-    # a2c.seed=1 and 2 the trained run drove 4.1 and 1.7 km/h slower than its control
-    # (2026-12-18; before the seeding, nine unseeded runs gained 0.1-2.9). So they run in a
-    # fresh process, where they are those documented runs: in a test process after an RL
-    # stage that collected during its updates, they started under the exploration type that
-    # stage's threads left set (a first batch of 2.517 km/h against 2.467) and gained 0.9
-    # km/h; the stage now puts the type back (test_reinforcement's determinism test).
-    code = ("import json, sys, torch; torch.set_num_threads(1); sys.path.insert(0, 'tests'); "
-            "from test_a2c import _late_speeds; print(json.dumps(_late_speeds(sys.argv[1])))")
-    result = subprocess.run([sys.executable, "-c", code, str(tmp_path)], cwd=ROOT,
-                            capture_output=True, text=True, timeout=900)
-    assert result.returncode == 0, result.stderr[-3000:]
-    late = json.loads(result.stdout.strip().splitlines()[-1])
     assert late["3e-4"][0] > late["1e-9"][0] + 1.0, late
 
 
