@@ -16,6 +16,7 @@ the errors.
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field, fields
@@ -133,7 +134,14 @@ def group(schema: type, **changed: Any) -> Any:
 
 def defaults(schema: type) -> dict[str, Any]:
     """The schema's keys and defaults as a plain node (no types: the checks run when a recipe
-    starts, where they fail in one line, not in Hydra's multi-line composition error)."""
+    starts, where they fail in one line, not in Hydra's multi-line composition error); a
+    fresh copy each call."""
+    return copy.deepcopy(_defaults(schema))
+
+
+@functools.cache
+def _defaults(schema: type) -> dict[str, Any]:
+    # built once: OmegaConf's structured node took about 20 ms of a town's 50 ms set-up
     return OmegaConf.to_container(OmegaConf.structured(schema))
 
 

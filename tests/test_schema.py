@@ -12,6 +12,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from cirl_trl.config import SCHEMAS, check_config
+from cirl_trl.envs.town_schema import TownSchema
 from cirl_trl.errors import ConfigError
 from cirl_trl.schema import defaults
 
@@ -69,3 +70,12 @@ def test_a_key_taken_out_of_the_config_is_named_as_missing():
         cfg = compose("train_il", overrides=["~il.augment.colour"])
     with pytest.raises(ConfigError, match=r"^il\.augment\.colour is missing$"):
         check_config(cfg, "train_il")
+
+
+def test_each_call_of_defaults_gives_its_own_copy():
+    first = defaults(TownSchema)
+    first["camera"]["kind"] = "changed"
+    first["weather"] = "changed"
+    second = defaults(TownSchema)
+    assert second["camera"]["kind"] != "changed" and second["weather"] != "changed"
+    assert second == OmegaConf.to_container(OmegaConf.structured(TownSchema))

@@ -67,6 +67,15 @@ def _distance_to_segments(points: np.ndarray, segments: np.ndarray) -> np.ndarra
     return np.linalg.norm(points[:, None] - nearest, axis=-1).min(axis=1)
 
 
+def test_the_traffics_of_a_town_share_its_tables_read_only() -> None:
+    town = load_town("town1")
+    a, b = Traffic(town, 20, 50), Traffic(town, 3, 0)
+    assert a._conflict is b._conflict and a._edge_succ is b._edge_succ
+    with pytest.raises(ValueError, match="read-only"):
+        a._lane_len[0] = 0.0
+    assert Traffic(load_town("town2"), 15, 50)._conflict.shape != a._conflict.shape
+
+
 def test_negative_counts_raise() -> None:
     town = load_town("town1")
     with pytest.raises(ValueError, match=">= 0"):

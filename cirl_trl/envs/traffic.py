@@ -38,9 +38,11 @@ Pedestrians
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -162,22 +164,8 @@ class Traffic:
         self.n_pedestrians = int(n_pedestrians)
         self.rng: np.random.Generator | None = None
         self.time_s = 0.0
-        self._sample_z = town.sample_points[:, 0] + 1j * town.sample_points[:, 1]
-        self._sample_u = np.exp(1j * town.sample_headings)
-        # a car's path is its lane, next and next-but-one lanes back to back, as rows of
-        # the sample table (a lane's last sample is the next one's first)
-        self._lane_rows = [np.arange(o, o + k - 1)
-                           for o, k in zip(town.sample_offset, town.sample_count, strict=True)]
-        self._longest_path = max(
-            len(self._lane_rows[a]) + len(self._lane_rows[b]) + len(self._lane_rows[c])
-            for a in range(len(town.lanes)) for b in town.successors[a]
-            for c in town.successors[b])
-        # sample steps from a car's centre to the points where it looks for the ego
-        self._lookahead_k = np.rint((self.VEHICLE_LENGTH_M / 2 + EGO_LOOKAHEAD_STEP_M
-                                     * np.arange(EGO_LOOKAHEAD_SAMPLES)) / SAMPLE_STEP_M
-                                    ).astype(int)
-        self._build_lane_tables()
-        self._build_sidewalks()
+        # the lane and sidewalk tables depend on the town alone: built once per town
+        self.__dict__.update(_town_tables(town))
         self.batch: TrafficBatch
         """The batch whose arrays hold this traffic's state (its own until another
         adopts it); ``batch_row`` is its row there."""
@@ -718,6 +706,37 @@ class Traffic:
     def vehicle_lanes(self) -> np.ndarray:
         """(n,) lane number (``Town`` numbering) of every car, a copy."""
         return self._lane.copy() if self.n_vehicles else np.zeros(0, dtype=int)
+
+
+
+@functools.cache
+def _town_tables(town: Town) -> dict[str, Any]:
+    """The lane graph, spawn slot and sidewalk tables of every ``Traffic`` in ``town``, as
+    its attributes, built once per process and shared: their arrays are read-only."""
+    tables = Traffic.__new__(Traffic)
+    tables.town = town
+    tables._sample_z = town.sample_points[:, 0] + 1j * town.sample_points[:, 1]
+    tables._sample_u = np.exp(1j * town.sample_headings)
+    # a car's path is its lane, next and next-but-one lanes back to back, as rows of
+    # the sample table (a lane's last sample is the next one's first)
+    tables._lane_rows = [np.arange(o, o + k - 1)
+                         for o, k in zip(town.sample_offset, town.sample_count, strict=True)]
+    tables._longest_path = max(
+        len(tables._lane_rows[a]) + len(tables._lane_rows[b]) + len(tables._lane_rows[c])
+        for a in range(len(town.lanes)) for b in town.successors[a]
+        for c in town.successors[b])
+    # sample steps from a car's centre to the points where it looks for the ego
+    tables._lookahead_k = np.rint((Traffic.VEHICLE_LENGTH_M / 2 + EGO_LOOKAHEAD_STEP_M
+                                   * np.arange(EGO_LOOKAHEAD_SAMPLES)) / SAMPLE_STEP_M
+                                  ).astype(int)
+    tables._build_lane_tables()
+    tables._build_sidewalks()
+    shared = {k: v for k, v in vars(tables).items() if k != "town"}
+    for value in shared.values():
+        for array in value if isinstance(value, list) else [value]:
+            if isinstance(array, np.ndarray):
+                array.flags.writeable = False
+    return shared
 
 
 def ego_state(position: np.ndarray, heading: float, speed_ms: float) -> Ego:
