@@ -431,6 +431,10 @@ class EvaluateSchema:
     # processes driving episodes, each with its own copy of the policy
     workers: int = key(2, POSITIVE)
     envs_per_worker: int = key(25, POSITIVE)  # towns one process drives together
+    # a worker's job, in batches of envs_per_worker episodes, through envs_per_worker towns
+    # refilled as episodes end: the more, the shorter the tail where towns wait; a stopped
+    # scoring goes on from its last finished job
+    job_batches: int = key(6, POSITIVE)
     seed: int = key(0)  # episode i is seeded seed + i
     videos: VideosSchema = group(VideosSchema)
 

@@ -56,7 +56,7 @@ def main(cfg: DictConfig) -> None:
                        transforms, expert, cfg.nocrash, cfg.workers, cfg.envs_per_worker,
                        cfg.seed, weathers=weathers, journal=journal,
                        identity=identity, weathers_per_condition=cfg.weathers_per_condition,
-                       full_budget=cfg.full_budget)
+                       full_budget=cfg.full_budget, job_batches=cfg.job_batches)
     wall_s = time.perf_counter() - start
     (run_dir / "results.json").write_text(json.dumps({method: results}, indent=2))
     # env steps driven in this run over its wall time (a resumed scoring's journaled ones apart)

@@ -151,6 +151,23 @@ def test_episode_results_do_not_depend_on_the_batching():
     assert one == split
 
 
+def test_a_jobs_next_episode_takes_the_town_of_one_that_ended():
+    """Five episodes through two towns, each next one reset in a town whose episode has
+    ended while the other drives on, longest route first, are driven as each in a town of
+    its own from the start (the autopilot's action for a town depends on that town alone)."""
+    routes = [{"task": "straight", "pose_index": SHORT_STRAIGHT},
+              {"task": "navigation_dynamic", "pose_index": SHORT_DYNAMIC[0]},
+              {"town": "town2", "task": "one_turn", "pose_index": 9},
+              {"task": "straight", "pose_index": 0, "weather": "WetNoon"},
+              {"task": "straight", "pose_index": SHORT_STRAIGHT, "weather": "HardRainNoon"}]
+    env = make_episode_env({}, routes, expert=True)
+    env.set_seed(5)
+    apart = drive_episodes(env, autopilot_policy())
+    refilled = run_episodes(autopilot_policy(), {}, routes, envs_per_worker=2, workers=1,
+                            expert=True, seed=5, progress=False)
+    assert refilled == apart and all(r["success"] for r in apart)
+
+
 def test_a_worker_starts_with_the_project_imported():
     """The pools' workers are forked from a server that imported the project once; a
     spawned worker would start bare and import it all again (5-8 s of a core each)."""
@@ -344,7 +361,7 @@ def test_videos_recorded_over_two_workers_match_one_process(tmp_path):
 ROOT = Path(__file__).resolve().parents[1]
 SCORING = [sys.executable, "recipes/evaluate.py", "policy=autopilot", "conditions=[training]",
            "tasks=[straight]", "poses=3", "weathers=[ClearNoon]", "workers=1",
-           "envs_per_worker=1", "videos.per_condition=0"]
+           "envs_per_worker=1", "job_batches=1", "videos.per_condition=0"]
 
 
 @pytest.mark.slow

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 from _conf import option
-from _routes import SHORT_STRAIGHT
+from _routes import SHORT_STRAIGHT, shortest_poses
 from _standing_actor import standing_checkpoint
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
@@ -70,6 +70,22 @@ def test_an_actor_that_stands_drives_off_through_the_rules(tmp_path):
                                 workers=1, progress=False)
         speeds[control] = outcome["average_speed_kmh"]
     assert speeds["raw"] < 0.1 and speeds["cil"] > 3.0
+
+
+def test_a_networks_episodes_do_not_depend_on_how_they_fall_into_jobs(tmp_path):
+    """The policy acts on every town of its batch each step, the ended ones too: a
+    network's outputs for a town change in their last bits with the size of its batch, so
+    each town's are those of a batch of the same size in one job or two, in one worker or
+    two, with or without the towns refilled."""
+    loaded = load_policy(standing_checkpoint(tmp_path / "best.pt"), ENV["base_env"]["config"],
+                         [instantiate(ENV["transforms"][k]) for k in ("image", "crop")])
+    episodes = [{"task": "straight", "pose_index": p, "weather": "ClearNoon"}
+                for p in shortest_poses("straight", 4)]
+    one_job, two_jobs = (run_episodes(loaded.module, ENV["base_env"]["config"], episodes,
+                                      loaded.transforms, envs_per_worker=2, workers=workers,
+                                      seed=3, progress=False)
+                         for workers in (1, 2))
+    assert one_job == two_jobs and all(r["distance_km"] > 0.02 for r in one_job)
 
 
 def test_the_rl_baselines_from_scratch_drive_raw(tmp_path):

@@ -21,7 +21,7 @@ from cirl_trl.envs.conditions import ALL_CONDITIONS
 from cirl_trl.envs.pose_pairs import POSES_PER_TASK
 from cirl_trl.envs.tasks import TASK_NAMES
 from cirl_trl.envs.weathers import WEATHERS
-from cirl_trl.evaluation.episodes import EPISODE_MEANS, run_episodes
+from cirl_trl.evaluation.episodes import EPISODE_MEANS, JOB_BATCHES, run_episodes
 from cirl_trl.evaluation.infractions import INFRACTION_KINDS, corl2017_infractions
 
 logger = logging.getLogger(__name__)
@@ -77,8 +77,8 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
              workers: int = 2, envs_per_worker: int = 25, seed: int = 0,
              progress: bool = True, weathers: Sequence[str] | None = None,
              journal: str | Path | None = None, identity: Mapping[str, Any] | None = None,
-             weathers_per_condition: int | None = None, full_budget: bool = False
-             ) -> dict[str, dict[str, dict[str, Any]]]:
+             weathers_per_condition: int | None = None, full_budget: bool = False,
+             job_batches: int = JOB_BATCHES) -> dict[str, dict[str, dict[str, Any]]]:
     """Success rates and infractions of ``policy`` per condition and task.
 
     With ``nocrash``, an episode with any collision is a failure (``success_rate``); the
@@ -88,7 +88,8 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
     collisions only in Nav. dynamic). ``route_completion``, ``average_speed_kmh`` and
     ``driving_score`` are means over the cell's episodes (the driving score counts
     collisions in every task, as the CARLA Leaderboard does).
-    ``journal`` and ``identity``: see ``run_episodes`` (a stopped scoring goes on);
+    ``journal``, ``identity`` and ``job_batches``: see ``run_episodes`` (a stopped
+    scoring goes on);
     ``weathers`` and ``weathers_per_condition``: see ``suite_episodes``. Unless
     ``full_budget``, a failed episode ends once its goal is out of reach
     (``out_of_reach_episodes`` counts them): the same success rates, and the distance and
@@ -100,7 +101,7 @@ def evaluate(policy: TensorDictModuleBase, config: Mapping[str, Any],
                 poses, workers, seed, journal)
     outcomes = run_episodes(policy, config, [e for _, _, e in cells], transforms,
                             envs_per_worker, workers, expert, seed, progress, journal,
-                            identity, full_budget)
+                            identity, full_budget, job_batches)
     results: dict[str, dict[str, dict[str, Any]]] = {}
     for (condition, task, episode), outcome in zip(cells, outcomes, strict=True):
         cell = results.setdefault(condition, {}).setdefault(task, {

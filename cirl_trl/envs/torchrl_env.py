@@ -34,6 +34,12 @@ from cirl_trl.envs.towns import TOWN_NAMES
 from cirl_trl.envs.traffic import TrafficBatch
 
 BOOL_INFO_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static", "success")
+_CONDITIONS = {
+    "town_id": lambda town: TOWN_NAMES.index(town.config["town"]),
+    "weather_id": lambda town: town.weather.id,
+    "task_id": lambda town: TASK_NAMES.index(town.task.name),
+}
+"""The condition entries of a town's observation, as numbers."""
 
 
 class TownBatchEnv(EnvBase):
@@ -59,9 +65,9 @@ class TownBatchEnv(EnvBase):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r} must be a positive integer")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        base = plain_config(config or {})
+        self._base_config = plain_config(config or {})
         variations = [plain_config(v) for v in (variations or [{}])]
-        self.towns = [TownEnv({**base, **variations[k % len(variations)]})
+        self.towns = [TownEnv({**self._base_config, **variations[k % len(variations)]})
                       for k in range(num_envs)]
         self.config = self.towns[0].config
         TrafficBatch([town.traffic for town in self.towns])  # their traffic moves as one
@@ -70,11 +76,8 @@ class TownBatchEnv(EnvBase):
             raise ValueError(f"variations must not change the camera size, got {sorted(shapes)}")
         h, w = self.towns[0].camera.shape
         n = num_envs
-        self._conditions = {
-            "town_id": np.array([TOWN_NAMES.index(t.config["town"]) for t in self.towns]),
-            "weather_id": np.array([t.weather.id for t in self.towns]),
-            "task_id": np.array([TASK_NAMES.index(t.task.name) for t in self.towns]),
-        }
+        self._conditions = {key: np.array([of(t) for t in self.towns])
+                            for key, of in _CONDITIONS.items()}
         self.observation_spec = Composite(
             image=Bounded(0, 255, (n, h, w, 3), dtype=torch.uint8, device=device),
             speed=Bounded(0.0, MAX_SPEED_KMH, (n, 1), dtype=torch.float32, device=device),
@@ -135,14 +138,15 @@ class TownBatchEnv(EnvBase):
             mask = tensordict.get("_reset").reshape(-1).cpu().numpy()
         if not self._last:
             self._last = [None] * len(self.towns)  # type: ignore[list-item]
-        for k, town in enumerate(self.towns):
-            if mask is None or mask[k] or self._last[k] is None:
-                self._last[k] = town.reset(seed=self._seeds[k])
-                self._seeds[k] = None  # seeded once; later episodes follow its generator
-                self._ended[k] = (False, False)
+        reset = [k for k in range(len(self.towns))
+                 if mask is None or mask[k] or self._last[k] is None]
+        for k in reset:
+            self._last[k] = self.towns[k].reset(seed=self._seeds[k])
+            self._seeds[k] = None  # seeded once; later episodes follow its generator
+            self._ended[k] = (False, False)
         done = np.zeros((len(self.towns), 1), dtype=bool)
         return self._batch(self._last, {"done": done, "terminated": done, "truncated": done,
-                                        **self.extra_observations(range(len(self.towns)))})
+                                        **self.extra_observations(reset)})
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get("action").detach().cpu().numpy()
@@ -169,6 +173,28 @@ class TownBatchEnv(EnvBase):
         if seed is None:
             return
         self._seeds = [seed + k for k in range(len(self.towns))]
+
+    def seed_towns(self, seeds: Sequence[int | None]) -> None:
+        """Seed env ``k`` with ``seeds[k]``; it takes effect at each env's next reset."""
+        if len(seeds) != len(self.towns):
+            raise ValueError(f"{len(seeds)} seeds for {len(self.towns)} towns")
+        self._seeds = list(seeds)
+
+    def replace(self, k: int, variation: Mapping[str, Any], seed: int | None) -> None:
+        """Env ``k`` drives ``{**config, **variation}`` from its next reset on, seeded with
+        ``seed``: a scoring puts its next episode in a town whose episode has ended, and the
+        other towns drive on (their traffic's state carries over into the new batch)."""
+        town = TownEnv({**self._base_config, **plain_config(variation)})
+        if town.camera.shape != self.towns[k].camera.shape:
+            raise ValueError(f"variation {dict(variation)} changes the camera size "
+                             f"{self.towns[k].camera.shape} to {town.camera.shape}")
+        self.towns[k] = town
+        TrafficBatch([t.traffic for t in self.towns])
+        for key, of in _CONDITIONS.items():
+            self._conditions[key][k] = of(town)
+        self._seeds[k] = seed
+        if self._last:  # reset at the next reset call, whatever its mask
+            self._last[k] = None  # type: ignore[call-overload]
 
 
 def make_town_env(config: Mapping[str, Any] | None = None, num_envs: int = 1,

@@ -201,6 +201,16 @@ def _budget_s(path_m: float) -> float:
     return path_m / 1000.0 / 10.0 * 3600.0 + 10.0
 
 
+def route_length_m(config: Mapping[str, Any]) -> float | None:
+    """The route length [m] of the episode a ``TownEnv`` with ``config`` drives (its budget
+    is set by it), None where its route is drawn at random (no ``pose_index``)."""
+    cfg = _merged(TownEnv.default_config(), config, "")
+    if cfg["pose_index"] is None:
+        return None
+    start, goal = pose_pair(cfg["town"], cfg["task"], cfg["pose_index"], cfg["pose_set"])
+    return Route(load_town(cfg["town"]), start, goal).length_m
+
+
 class TownEnv(gym.Env):
     """A TownBench episode: drive from a start pose to a goal pose within the time budget."""
 

@@ -1,14 +1,15 @@
 """Closed-loop episodes of a policy on benchmark pose pairs, in parallel over the cores.
 
-Every env of a batch drives exactly one episode (a pose pair under a weather) with
-CoRL2017's rules: collisions do not end it, the time budget does. Unless ``full_budget``, an
-episode also ends once its car can no longer reach the goal in the time left (at full
-throttle the whole way), so a failure stops driving early and the success rates are those
-of the full budget; what the car would have driven after that is not in its distance,
-infractions or route completion. The episodes are cut
-into batches of ``envs_per_worker``; each worker process drives whole batches with its
-own copy of the policy (a ``TownBatchEnv`` stepped in the process, the policy on the
-towns still driving), so the workers never wait for each other.
+Every episode (a pose pair under a weather) is driven in a town of its own with CoRL2017's
+rules: collisions do not end it, the time budget does. Unless ``full_budget``, an episode
+also ends once its car can no longer reach the goal in the time left (at full throttle the
+whole way), so a failure stops driving early and the success rates are those of the full
+budget; what the car would have driven after that is not in its distance, infractions or
+route completion. The episodes are cut into jobs of ``job_batches`` times
+``envs_per_worker``; each worker process drives whole jobs with its own copy of the policy
+(a ``TownBatchEnv`` of ``envs_per_worker`` towns stepped in the process, the policy on the
+towns still driving), so the workers never wait for each other. A job's next episode
+takes the town of one that has ended, so its batch stays full until the job runs out.
 """
 
 from __future__ import annotations
@@ -25,14 +26,14 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torchrl.envs import Compose, EnvBase, Transform, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from tqdm import tqdm
 
 from cirl_trl.envs.torchrl_env import TownBatchEnv
-from cirl_trl.envs.town_env import POLICY_HZ
+from cirl_trl.envs.town_env import POLICY_HZ, route_length_m
 from cirl_trl.errors import ConfigError
 from cirl_trl.evaluation.infractions import (
     INFRACTION_RULES,
@@ -41,7 +42,6 @@ from cirl_trl.evaluation.infractions import (
     route_completion,
 )
 from cirl_trl.expert.env import ExpertTownEnv
-from cirl_trl.models.branched import ACTION_DIM
 from cirl_trl.processes import worker_context
 
 CONTACT_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static")
@@ -49,8 +49,15 @@ CONTACT_KEYS = ("collision_vehicle", "collision_pedestrian", "collision_static")
 MEASURED = ("distance_to_goal_m", "time_left_s", "distance_driven_m", *CONTACT_KEYS,
             *(rule.measurement for rule in INFRACTION_RULES.values()))
 """The measurements an episode's result is made of, kept every step."""
+INIT_KEY = "is_init"
+"""Whether a town's episode begins with this step (torchrl's ``InitTracker`` key)."""
 EPISODE_MEANS = ("route_completion", "average_speed_kmh", "driving_score")
 """The figures of an episode that a cell of results gives the mean of."""
+JOB_BATCHES = 6
+"""Episodes of a worker's job, in batches of its towns, by default: the more, the less of
+the job's time is its last episodes' tail (fewer towns than the batch, each step costing
+about the policy's and the env's per-step overhead); the fewer, the less a resumed scoring
+drives again."""
 
 logger = logging.getLogger(__name__)
 
@@ -87,29 +94,44 @@ def _init_worker(*args: Any) -> None:
     _set_worker(*args)
 
 
-def _drive_batch(episodes: Sequence[Mapping[str, Any]], seed: int) -> list[dict[str, Any]]:
-    env = make_episode_env(_WORKER["config"], episodes, _WORKER["transforms"],
+def _drive_job(episodes: Sequence[Mapping[str, Any]], seed: int, towns: int
+               ) -> list[dict[str, Any]]:
+    """``episodes`` driven in ``towns`` towns, episode ``i`` seeded ``seed + i``, the
+    longest routes first: the last to start are the shortest, so the towns end together."""
+    config = _WORKER["config"]
+    lengths = [route_length_m({**config, **episode}) for episode in episodes]
+    order = list(range(len(episodes)))
+    if None not in lengths:  # random routes are driven in turn
+        order.sort(key=lambda i: -lengths[i])
+    first, rest = order[:towns], order[towns:]
+    env = make_episode_env(config, [episodes[i] for i in first], _WORKER["transforms"],
                            _WORKER["expert"], _WORKER["full_budget"])
-    env.set_seed(seed)
+    base = env.base_env if isinstance(env, TransformedEnv) else env
+    base.seed_towns([seed + i for i in first])
     try:
-        return drive_episodes(env, _WORKER["policy"])
+        driven = drive_episodes(env, _WORKER["policy"],
+                                more=[(episodes[i], seed + i) for i in rest])
     finally:
         env.close()
+    outcomes: list[dict[str, Any]] = [{}] * len(episodes)
+    for i, outcome in zip(order, driven, strict=True):
+        outcomes[i] = outcome
+    return outcomes
 
 
 def _journal_signature(episodes: Sequence[Mapping[str, Any]], seed: int, envs_per_worker: int,
-                       expert: bool, full_budget: bool, identity: Mapping[str, Any]
+                       job: int, expert: bool, full_budget: bool, identity: Mapping[str, Any]
                        ) -> dict[str, Any]:
     listed = json.dumps([dict(e) for e in episodes], sort_keys=True).encode()
     return {"identity": dict(identity), "episodes": hashlib.sha256(listed).hexdigest(),
-            "seed": seed, "envs_per_worker": envs_per_worker, "expert": expert,
-            "full_budget": full_budget,
+            "seed": seed, "envs_per_worker": envs_per_worker, "episodes_per_job": job,
+            "expert": expert, "full_budget": full_budget,
             # the results of another counting rule are not these
             "infraction_rules": {k: asdict(r) for k, r in INFRACTION_RULES.items()}}
 
 
 def _read_journal(path: Path, signature: Mapping[str, Any]) -> dict[int, list[dict[str, Any]]]:
-    """The batches a stopped scoring finished, from its journal (a line per batch)."""
+    """The jobs a stopped scoring finished, from its journal (a line per job)."""
     if not path.exists():
         return {}
     lines = path.read_text().splitlines()
@@ -141,17 +163,18 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
                  episodes: Sequence[Mapping[str, Any]], transforms: Sequence[Transform] = (),
                  envs_per_worker: int = 8, workers: int = 2, expert: bool = False,
                  seed: int = 0, progress: bool = True, journal: str | Path | None = None,
-                 identity: Mapping[str, Any] | None = None, full_budget: bool = False
-                 ) -> list[dict[str, Any]]:
+                 identity: Mapping[str, Any] | None = None, full_budget: bool = False,
+                 job_batches: int = JOB_BATCHES) -> list[dict[str, Any]]:
     """Drive each of ``episodes`` (config overrides: town, weather, task, pose_index) once.
 
     Episode ``i`` is seeded with ``seed + i`` whatever the batching, so the results do
     not depend on ``workers`` or ``envs_per_worker``. ``workers=1`` drives in this process.
-    A batch drives at most ``envs_per_worker`` towns, fewer where that gives every worker one.
-    With ``journal`` (a file), each finished batch is appended to it, and a rerun with the
-    same episodes, seed, batching and ``identity`` (the policy, the env config) drives only
-    the batches not there yet. ``full_budget``: every failure drives its whole time budget
-    (CoRL2017's literal rule) instead of ending once its goal is out of reach.
+    A job drives ``job_batches * envs_per_worker`` episodes in at most ``envs_per_worker``
+    towns, fewer where that gives every worker one. With ``journal`` (a file), each
+    finished job is appended to it, and a rerun with the same episodes, seed, batching and
+    ``identity`` (the policy, the env config) drives only the jobs not there yet.
+    ``full_budget``: every failure drives its whole time budget (CoRL2017's literal rule)
+    instead of ending once its goal is out of reach.
 
     Returns one result per episode, in order: ``success``, ``steps``, ``distance_km``,
     ``route_completion``, ``average_speed_kmh``, ``driving_score``, ``collided`` (the car
@@ -161,18 +184,21 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
     every task (``infractions.corl2017_infractions`` leaves the collisions of the static
     tasks out, as CoRL2017's tables do).
     """
-    if workers < 1 or envs_per_worker < 1:
-        raise ValueError(f"workers={workers} and envs_per_worker={envs_per_worker} must be >= 1")
-    # a few episodes are spread over the workers rather than batched in one of them
-    envs_per_worker = min(envs_per_worker, max(1, math.ceil(len(episodes) / workers)))
-    starts = range(0, len(episodes), envs_per_worker)
-    batches = {start: list(episodes[start:start + envs_per_worker]) for start in starts}
+    if workers < 1 or envs_per_worker < 1 or job_batches < 1:
+        raise ValueError(f"workers={workers}, envs_per_worker={envs_per_worker} and "
+                         f"job_batches={job_batches} must be >= 1")
+    # a few episodes are spread over the workers rather than driven in one of them
+    share = max(1, math.ceil(len(episodes) / workers))
+    envs_per_worker = min(envs_per_worker, share)
+    job = min(job_batches * envs_per_worker, max(envs_per_worker, share))
+    batches = {start: list(episodes[start:start + job])
+               for start in range(0, len(episodes), job)}
     results: dict[int, list[dict[str, Any]]] = {}
     log = None
     if journal is not None:
         journal = Path(journal)
-        signature = _journal_signature(episodes, seed, envs_per_worker, expert, full_budget,
-                                       identity or {})
+        signature = _journal_signature(episodes, seed, envs_per_worker, job, expert,
+                                       full_budget, identity or {})
         results = {s: r for s, r in _read_journal(journal, signature).items() if s in batches}
         if not results:
             journal.write_text(json.dumps({"signature": signature}) + "\n")
@@ -202,12 +228,12 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
         if workers == 1 or len(todo) <= 1:
             _set_worker(*init)
             for start, batch in todo.items():
-                finished(start, _drive_batch(batch, seed + start))
+                finished(start, _drive_job(batch, seed + start, envs_per_worker))
         else:
             context = worker_context()
             with ProcessPoolExecutor(min(workers, len(todo)), context, _init_worker,
                                      init) as pool:
-                futures = {pool.submit(_drive_batch, batch, seed + start): start
+                futures = {pool.submit(_drive_job, batch, seed + start, envs_per_worker): start
                            for start, batch in todo.items()}
                 for future in as_completed(futures):
                     finished(futures[future], future.result())
@@ -218,64 +244,122 @@ def run_episodes(policy: TensorDictModuleBase, config: Mapping[str, Any],
     return [r for start in sorted(results) for r in results[start]]
 
 
-def _act(policy: TensorDictModuleBase, td: TensorDictBase, running: torch.Tensor
+def _act(policy: TensorDictModuleBase, td: TensorDictBase, fresh: torch.Tensor
          ) -> TensorDictBase:
-    """The policy's outputs for the envs still driving; ended episodes are frozen and
-    ignore theirs, so the network skips them (a batch waits for its longest episode).
-    Every output is written back (a stateful policy's state as well as the action)."""
-    if running.all():
-        return policy(td)
-    index = running.nonzero(as_tuple=True)
-    td.set("action", torch.zeros((*td.batch_size, ACTION_DIM)))
-    if index[0].numel():
-        out = policy(td[index])
-        for key in policy.out_keys:
-            value = out.get(key)
-            full = (td.get(key) if key in td.keys(include_nested=True)
-                    else value.new_zeros((*td.batch_size, *value.shape[1:])))
-            full[index] = value
-            td.set(key, full)
-    return td
+    """The policy's outputs, written into ``td``. It acts on every town, the frozen ones
+    too (their actions are ignored), because a network's outputs for one town change in
+    their last bits with the size of its batch, and a scene's chaos carries that into
+    another episode: so each town's are those of a batch of the same size always. The
+    ``fresh`` towns' episodes have just begun in them (``is_init``, torchrl's key for it):
+    a stateful policy starts their state anew."""
+    td.set(INIT_KEY, fresh.unsqueeze(-1))
+    return policy(td)
 
 
 def episode_steps(reset: TensorDictBase) -> int:
     """Steps that outlast the longest time budget of a batch just reset."""
-    return math.ceil(reset.get("time_left_s").max().item() * POLICY_HZ) + 1
+    return int(_budget_steps(reset).max())
+
+
+def _budget_steps(reset: TensorDictBase) -> torch.Tensor:
+    """Steps that outlast the time budget of each env just reset."""
+    return (reset.get("time_left_s").double() * POLICY_HZ).ceil().long() + 1
+
+
+class _Frames:
+    """The measurements of every step and reset, a row each, in tensors that double as
+    they fill. A list of each step's own tensors would keep thousands of small ones alive
+    among the steps' freed large buffers, and the allocator then gives every step fresh
+    memory: 9 GB, and four times slower image transforms, over one job of 48 episodes."""
+
+    def __init__(self, first: TensorDictBase) -> None:
+        self._rows = first.select(*MEASURED).unsqueeze(0).expand(
+            256, *first.batch_size).clone()
+        self._count = 0
+        self.append(first)
+
+    def append(self, td: TensorDictBase) -> int:
+        """Its measurements as the next row; the row's index."""
+        if self._count == self._rows.shape[0]:
+            self._rows = torch.cat([self._rows, torch.zeros_like(self._rows)])
+        self._rows[self._count] = td.select(*MEASURED)
+        self._count += 1
+        return self._count - 1
+
+    def episode(self, rows: list[int], town: int) -> TensorDictBase:
+        """The rows of one town's episode, in order: (frames,)."""
+        return self._rows[torch.tensor(rows), town]
 
 
 def drive_episodes(env: EnvBase, policy: TensorDictModuleBase,
-                   on_step: Callable[[int, torch.Tensor], None] | None = None
+                   on_step: Callable[[int, torch.Tensor], None] | None = None,
+                   more: Sequence[tuple[Mapping[str, Any], int]] = ()
                    ) -> list[dict[str, Any]]:
-    """Drive every town of ``env`` (just built and seeded) to the end of its episode; the
-    result of each (``_outcome``). ``on_step(step, moved)``, after the reset (step 0) and
+    """Drive every town of ``env`` (a ``TownBatchEnv``, maybe transformed; just built and
+    seeded) to the end of its episode, and each of ``more`` (env overrides and seed) in a
+    town whose episode has ended, in turn; the result of each (``_outcome``), the towns'
+    first episodes then ``more``'s. ``on_step(step, moved)``, after the reset (step 0) and
     each step: which towns it moved (the others' episodes have ended)."""
+    base = env.base_env if isinstance(env, TransformedEnv) else env
     td = env.reset()
     shape = td.batch_size
-    max_steps = episode_steps(td)
-    frames = [td.select(*MEASURED)]  # from the reset on, as CARLA's metrics read them
+    frames = _Frames(td)  # from the reset on, as CARLA's metrics read them
+    rows = [[0] for _ in range(shape[0])]  # the frames of each town's episode
+    episode = list(range(shape[0]))  # the episode each town drives
+    limit = _budget_steps(td)
     finished = torch.zeros(shape, dtype=torch.bool)
+    fresh = torch.ones(shape, dtype=torch.bool)  # whose episode begins with the next step
     steps = torch.zeros(shape, dtype=torch.int64)
     success = torch.zeros(shape, dtype=torch.bool)
+    ended: list[tuple[int, list[int], int, bool]] = []  # episode, frames, town, success
+    taken = 0  # of more
     if on_step is not None:
         on_step(0, ~finished)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        for _ in range(max_steps):
+        while not finished.all():
             running = ~finished
-            td = env.step(_act(policy, td, running))
+            td = env.step(_act(policy, td, fresh))
+            fresh.zero_()
             nxt = td.get("next")
-            frames.append(nxt.select(*MEASURED))
+            frame = frames.append(nxt)
             steps += running
             if on_step is not None:
-                on_step(len(frames) - 1, running)
+                on_step(frame, running)
             done = nxt.get("done").reshape(shape)
             success |= nxt.get("success") & running & done
-            finished |= done
-            if finished.all():
-                break
+            # an episode past its budget ends too, done or not
+            now_ended = running & (done | (steps >= limit))
+            for k in running.nonzero().flatten().tolist():
+                rows[k].append(frame)
+            finished |= now_ended
             td = step_mdp(td)
-    measured = torch.stack(frames)  # (frames, envs)
-    return [_outcome(measured[:int(steps[k]) + 1, k], bool(success[k]))
-            for k in range(shape[0])]
+            refill = []
+            for k in now_ended.nonzero().flatten().tolist():
+                ended.append((episode[k], rows[k], k, bool(success[k])))
+                if taken < len(more):
+                    base.replace(k, *more[taken])
+                    episode[k] = shape[0] + taken
+                    taken += 1
+                    refill.append(k)
+            if refill:
+                mask = torch.zeros(shape, dtype=torch.bool)
+                mask[refill] = True
+                reset = env.reset(TensorDict({"_reset": mask.unsqueeze(-1)}, batch_size=shape))
+                # a partial reset's other rows are blank; out of place, as the frames
+                # hold the step's tensors
+                td.update(torch.where(mask, reset, td.select(*reset.keys(True, True))))
+                frame = frames.append(reset)
+                limit[refill] = _budget_steps(reset)[refill]
+                for k in refill:
+                    rows[k] = [frame]
+                fresh[refill] = True
+                finished[refill] = False
+                steps[refill] = 0
+                success[refill] = False
+    outcomes: list[dict[str, Any]] = [{}] * (shape[0] + len(more))
+    for index, frame_rows, k, won in ended:
+        outcomes[index] = _outcome(frames.episode(frame_rows, k), won)
+    return outcomes
 
 
 def _outcome(frames: TensorDictBase, success: bool) -> dict[str, Any]:

@@ -37,7 +37,8 @@ class ExpertTownEnv(TownBatchEnv):
                  variations: Sequence[Mapping[str, Any]] | None = None,
                  autopilot: Mapping[str, Any] | None = None) -> None:
         super().__init__(config, num_envs, device, variations)
-        self.autopilots = [Autopilot(town, **plain_config(autopilot or {})) for town in self.towns]
+        self._autopilot_config = plain_config(autopilot or {})
+        self.autopilots = [Autopilot(town, **self._autopilot_config) for town in self.towns]
         self.observation_spec["expert_action"] = self.action_spec.clone()
         self.observation_spec["expert_draws"] = Bounded(0.0, 1.0, (num_envs, DRAWS), device=device)
         self._draw_rngs = [np.random.default_rng() for _ in self.towns]
@@ -49,9 +50,18 @@ class ExpertTownEnv(TownBatchEnv):
             self._draw_rngs = [np.random.default_rng((seed + k, DRAWS))
                                for k in range(len(self.towns))]
 
+    def seed_towns(self, seeds: Sequence[int | None]) -> None:
+        super().seed_towns(seeds)
+        self._draw_rngs = [np.random.default_rng(None if s is None else (s, DRAWS))
+                           for s in seeds]
+
+    def replace(self, k: int, variation: Mapping[str, Any], seed: int | None) -> None:
+        super().replace(k, variation, seed)
+        self.autopilots[k] = Autopilot(self.towns[k], **self._autopilot_config)
+        self._draw_rngs[k] = np.random.default_rng(None if seed is None else (seed, DRAWS))
+
     def extra_observations(self, moved: Sequence[int]) -> dict[str, np.ndarray]:
-        # a frozen town's car stands where its episode ended: its last action is kept (a
-        # scoring batch waits for its longest episode, a third of its town steps)
+        # a frozen town's car stands where its episode ended: its last action is kept
         for k in moved:
             self._expert_actions[k] = self.autopilots[k].act()
         return {

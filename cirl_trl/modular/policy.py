@@ -2,11 +2,12 @@
 
 ``ModularPolicy`` reads what the other policies read (the camera ``image``, ``speed`` and
 ``command``) plus ``steer``, the steering it applied last step (the car's own odometry),
-and carries the rules' state in ``mp_state`` from step to step. With a segmentation net
-the labels are predicted from the image (the MP baseline, ``method=mp``); without one it
-reads the renderer's ``labels`` (an env with ``labels: true``): the rules on perfect
-perception, which tells the rules' failures from perception's. On the forward camera the
-labels are mapped onto the ground first (``birds_eye``), so the same rules drive.
+and carries the rules' state in ``mp_state`` from step to step, anew where ``is_init``
+marks an episode's first step. With a segmentation net the labels are predicted from the
+image (the MP baseline, ``method=mp``); without one it reads the renderer's ``labels`` (an
+env with ``labels: true``): the rules on perfect perception, which tells the rules' failures
+from perception's. On the forward camera the labels are mapped onto the ground first
+(``birds_eye``), so the same rules drive.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from cirl_trl.envs.forward_camera import ForwardCamera
 from cirl_trl.envs.town_env import POLICY_HZ
+from cirl_trl.evaluation.episodes import INIT_KEY
 from cirl_trl.modular.birds_eye import BirdsEyeView, birds_eye_geometry
 from cirl_trl.modular.rules import (
     FORWARD_SETTINGS,
@@ -71,6 +73,9 @@ class ModularPolicy(TensorDictModuleBase):
         labels = self.labels(flat)
         state = (flat.get(STATE_KEY).cpu().numpy().copy() if STATE_KEY in flat
                  else initial_state(n))
+        if INIT_KEY in flat:  # a town whose episode begins drives from the rules' first state
+            begins = flat.get(INIT_KEY).reshape(n).cpu().numpy()
+            state[begins] = initial_state(int(begins.sum()))
         speed = flat.get("speed").reshape(n).cpu().numpy()
         command = flat.get("command").reshape(n).cpu().numpy()
         steer = flat.get("steer").reshape(n).cpu().numpy()
