@@ -76,7 +76,7 @@ def test_a_networks_episodes_do_not_depend_on_how_they_fall_into_jobs(tmp_path):
     """The policy acts on every town of its batch each step, the ended ones too: a
     network's outputs for a town change in their last bits with the size of its batch, so
     each town's are those of a batch of the same size in one job or two, in one worker or
-    two, with or without the towns refilled."""
+    two, with or without the towns refilled (the towns here all of one town model)."""
     loaded = load_policy(standing_checkpoint(tmp_path / "best.pt"), ENV["base_env"]["config"],
                          [instantiate(ENV["transforms"][k]) for k in ("image", "crop")])
     episodes = [{"task": "straight", "pose_index": p, "weather": "ClearNoon"}
