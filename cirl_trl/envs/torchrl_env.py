@@ -170,9 +170,8 @@ class TownBatchEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         """Seed env ``k`` with ``seed + k``; it takes effect at each env's next reset."""
-        if seed is None:
-            return
-        self._seeds = [seed + k for k in range(len(self.towns))]
+        if seed is not None:
+            self.seed_towns([seed + k for k in range(len(self.towns))])
 
     def seed_towns(self, seeds: Sequence[int | None]) -> None:
         """Seed env ``k`` with ``seeds[k]``; it takes effect at each env's next reset."""

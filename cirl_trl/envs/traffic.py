@@ -708,7 +708,6 @@ class Traffic:
         return self._lane.copy() if self.n_vehicles else np.zeros(0, dtype=int)
 
 
-
 @functools.cache
 def _town_tables(town: Town) -> dict[str, Any]:
     """The lane graph, spawn slot and sidewalk tables of every ``Traffic`` in ``town``, as

@@ -106,8 +106,7 @@ def _drive_job(episodes: Sequence[Mapping[str, Any]], seed: int, towns: int
     first, rest = order[:towns], order[towns:]
     env = make_episode_env(config, [episodes[i] for i in first], _WORKER["transforms"],
                            _WORKER["expert"], _WORKER["full_budget"])
-    base = env.base_env if isinstance(env, TransformedEnv) else env
-    base.seed_towns([seed + i for i in first])
+    _towns(env).seed_towns([seed + i for i in first])
     try:
         driven = drive_episodes(env, _WORKER["policy"],
                                 more=[(episodes[i], seed + i) for i in rest])
@@ -117,6 +116,11 @@ def _drive_job(episodes: Sequence[Mapping[str, Any]], seed: int, towns: int
     for i, outcome in zip(order, driven, strict=True):
         outcomes[i] = outcome
     return outcomes
+
+
+def _towns(env: EnvBase) -> TownBatchEnv:
+    """The ``TownBatchEnv`` under a scoring env's transforms."""
+    return env.base_env if isinstance(env, TransformedEnv) else env  # type: ignore[return-value]
 
 
 def _journal_signature(episodes: Sequence[Mapping[str, Any]], seed: int, envs_per_worker: int,
@@ -252,7 +256,7 @@ def _act(policy: TensorDictModuleBase, td: TensorDictBase, fresh: torch.Tensor
     another episode: so each town's are those of a batch of the same size always. The
     ``fresh`` towns' episodes have just begun in them (``is_init``, torchrl's key for it):
     a stateful policy starts their state anew."""
-    td.set(INIT_KEY, fresh.unsqueeze(-1))
+    td.set(INIT_KEY, fresh.unsqueeze(-1).clone())  # the loop clears ``fresh`` in place
     return policy(td)
 
 
@@ -300,7 +304,7 @@ def drive_episodes(env: EnvBase, policy: TensorDictModuleBase,
     town whose episode has ended, in turn; the result of each (``_outcome``), the towns'
     first episodes then ``more``'s. ``on_step(step, moved)``, after the reset (step 0) and
     each step: which towns it moved (the others' episodes have ended)."""
-    base = env.base_env if isinstance(env, TransformedEnv) else env
+    towns = _towns(env)
     td = env.reset()
     shape = td.batch_size
     frames = _Frames(td)  # from the reset on, as CARLA's metrics read them
@@ -337,7 +341,7 @@ def drive_episodes(env: EnvBase, policy: TensorDictModuleBase,
             for k in now_ended.nonzero().flatten().tolist():
                 ended.append((episode[k], rows[k], k, bool(success[k])))
                 if taken < len(more):
-                    base.replace(k, *more[taken])
+                    towns.replace(k, *more[taken])
                     episode[k] = shape[0] + taken
                     taken += 1
                     refill.append(k)

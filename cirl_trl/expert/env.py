@@ -44,21 +44,14 @@ class ExpertTownEnv(TownBatchEnv):
         self._draw_rngs = [np.random.default_rng() for _ in self.towns]
         self._expert_actions = np.zeros((num_envs, self.action_spec.shape[-1]), dtype=np.float32)
 
-    def _set_seed(self, seed: int | None) -> None:
-        super()._set_seed(seed)
-        if seed is not None:
-            self._draw_rngs = [np.random.default_rng((seed + k, DRAWS))
-                               for k in range(len(self.towns))]
-
     def seed_towns(self, seeds: Sequence[int | None]) -> None:
         super().seed_towns(seeds)
-        self._draw_rngs = [np.random.default_rng(None if s is None else (s, DRAWS))
-                           for s in seeds]
+        self._draw_rngs = [_draw_rng(seed) for seed in seeds]
 
     def replace(self, k: int, variation: Mapping[str, Any], seed: int | None) -> None:
         super().replace(k, variation, seed)
         self.autopilots[k] = Autopilot(self.towns[k], **self._autopilot_config)
-        self._draw_rngs[k] = np.random.default_rng(None if seed is None else (seed, DRAWS))
+        self._draw_rngs[k] = _draw_rng(seed)
 
     def extra_observations(self, moved: Sequence[int]) -> dict[str, np.ndarray]:
         # a frozen town's car stands where its episode ended: its last action is kept
@@ -69,3 +62,8 @@ class ExpertTownEnv(TownBatchEnv):
             "expert_draws": np.stack([r.random(DRAWS) for r in self._draw_rngs]).astype(
                 np.float32),
         }
+
+
+def _draw_rng(seed: int | None) -> np.random.Generator:
+    """A town's generator of the noise draws: seeded with the town, apart from its own."""
+    return np.random.default_rng(None if seed is None else (seed, DRAWS))
