@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -175,6 +176,35 @@ def test_a_worker_starts_with_the_project_imported():
     probe = f"[m in __import__('sys').modules for m in {list(PRELOADED)!r} + ['torchrl']]"
     with ProcessPoolExecutor(2, worker_context()) as pool:
         assert list(pool.map(eval, [probe] * 2)) == [[True] * (len(PRELOADED) + 1)] * 2
+
+
+_BURN_S = 1.5
+_POOL_SCRIPT = f"""
+import resource
+from concurrent.futures import ProcessPoolExecutor
+from cirl_trl.processes import worker_context
+
+BURN = "import time\\nend = time.process_time() + {_BURN_S}\\nwhile time.process_time() < end: pass"
+if __name__ == "__main__":
+    context = worker_context()
+    context.set_forkserver_preload([])  # a server that imports nothing starts in a moment
+    with ProcessPoolExecutor(1, context) as pool:
+        pool.submit(exec, BURN).result()
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    print(own.ru_utime + own.ru_stime)
+"""
+
+
+def test_a_pools_worker_time_counts_for_whoever_waits_for_the_process():
+    """A pipeline stage's ``cpu_s`` (its recipe's process and what that process waited
+    for) holds its pool workers' CPU time: they are the fork server's children, and the
+    server is waited for at exit."""
+    process = subprocess.Popen([sys.executable, "-c", _POOL_SCRIPT], stdout=subprocess.PIPE)
+    own_s = float(process.stdout.read())
+    _, status, usage = os.wait4(process.pid, 0)
+    process.returncode = os.waitstatus_to_exitcode(status)
+    assert process.returncode == 0
+    assert usage.ru_utime + usage.ru_stime - own_s >= _BURN_S
 
 
 def test_an_ended_episodes_autopilot_is_not_asked_again_while_its_batch_drives():
