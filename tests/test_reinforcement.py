@@ -416,6 +416,33 @@ def test_demo_replay_trains_on_demonstrations_beside_the_agents_transitions(demo
     assert max(fractions) > 0.0 and min(fractions) < 1.0
 
 
+def test_demonstrations_are_replayed_with_the_stages_reward_not_the_collections(demos,
+                                                                                 tmp_path):
+    from cirl_trl.data import load_demos
+
+    cfg = _cfg(*TINY_TOWN, "+ablation=demo_replay", f"rl.demo_replay.data_path={demos}",
+               "env.transforms.reward.scale=10")
+    train_ddpg(cfg, tmp_path, progress=False)
+    (dump,) = tmp_path.glob("checkpoints/replay_*")
+    storage = LazyTensorStorage(cfg.rl.replay_buffer.storage.max_size)
+    buffer = TensorDictReplayBuffer(storage=storage)
+    buffer.loads(dump)
+    stored = buffer.storage.get(torch.arange(len(buffer)))
+    replayed = stored[stored.get("demo").reshape(-1)].get(("next", "reward")).reshape(-1)
+    frames, _ = load_demos(demos)
+    episode = frames.get("episode").reshape(-1)
+    usable = torch.cat([episode[1:] == episode[:-1], torch.ones(1, dtype=torch.bool)])
+    usable |= frames.get(("next", "terminated")).reshape(-1)
+    usable[-1] = bool(frames.get(("next", "terminated")).reshape(-1)[-1])
+    collected = frames.get(("next", "reward")).reshape(-1)[usable]
+    # the collection's steer term (the paper's dead band, 0) and the stage's (0.2) differ on
+    # a slight wrong-way steer under a turn; every other frame scores 10 x the collection's
+    same_steer = frames.get(("next", "reward_terms", "steer")).reshape(-1)[usable] == 0
+    assert len(replayed) == len(collected) and same_steer.sum() > 0
+    assert collected[same_steer].abs().sum() > 0
+    assert torch.allclose(replayed[same_steer], 10 * collected[same_steer])
+
+
 @pytest.mark.parametrize("encoder", ["frozen", "finetune"])
 def test_the_encoder_mode_decides_what_ddpg_trains(tmp_path, encoder):
     from cirl_trl.models.checkpoint import load_actor

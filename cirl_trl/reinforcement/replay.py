@@ -190,7 +190,8 @@ def demo_transitions(path: str | Path, transforms: Sequence[Transform], keys: Se
     The data set stores each frame once (no next image), so o' is the next frame of the
     same episode; the last frame of an episode that was cut rather than ended has no o'
     and is left out. ``transforms`` (image, crop, command one-hot, frozen encoder) turn
-    stored frames into the agent's observations; ``keys`` are the entries kept.
+    stored frames into the agent's observations (a ``CIRLReward`` among them relabels each
+    transition's reward); ``keys`` are the entries kept.
     """
     frames, _ = load_demos(path)
     episode = frames.get("episode").reshape(-1)

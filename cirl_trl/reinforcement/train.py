@@ -142,7 +142,10 @@ def train_ddpg(cfg: DictConfig, run_dir: str | Path, progress: bool = True) -> d
         if not is_town(env_cfg):
             raise ValueError("+ablation=demo_replay loads town demonstrations; it needs the "
                              "town env")
-        transforms = eval_transforms(env_cfg, nets, ("image", "crop", "command_onehot"))
+        # the reward too: the data set stores the one its collection computed (the paper's
+        # settings), not this stage's (its dead band, weights, scale, terms switched off)
+        transforms = eval_transforms(env_cfg, nets,
+                                     ("image", "crop", "command_onehot", "reward"))
         demos = demo_transitions(Path(rl["demo_replay"]["data_path"]).expanduser(), transforms,
                                  keys)
         writer = DemoKeepingWriter(len(demos))
