@@ -244,7 +244,9 @@ class ExplorationSchema:
     """``rl.exploration``: the OU noise (``reinforcement.exploration.ou_exploration``)."""
 
     mu: Any = key([0.0, 0.15, 0.0], per_dimension(FINITE))
-    sigma: Any = key([0.02, 0.05, 0.0], per_dimension(at_least(0)))
+    # the paper's steer sigma is 0.02: too little for the critic to learn what the steer does,
+    # so its slope says "left" nearly everywhere and the actor drifts left (EXPERIMENTS E59, E61)
+    sigma: Any = key([0.06, 0.05, 0.0], per_dimension(at_least(0)))
     # pull towards mu per step
     theta: float = key(0.15, up_to(1))
     x0: Any = key(0.0, per_dimension(FINITE))  # the process's value at each episode start

@@ -1,11 +1,12 @@
 # @package _global_
 # The paper's RL stage to the letter where TownBench's defaults differ (README, "Deviations
-# from the paper"): the OU brake mean 0.5, any wrong-way steer under a turn penalised, no
-# imitation anchor, actor lr 1e-5, no critic warm-up, 0.3M frames.
+# from the paper"): the OU brake mean 0.5 and steer sigma 0.02, any wrong-way steer under a
+# turn penalised, no imitation anchor, actor lr 1e-5, no critic warm-up, 0.3M frames.
 rl:
   total_frames: 300000
   exploration:
     mu: [0.0, 0.15, 0.5]
+    sigma: [0.02, 0.05, 0.0]
   anchor_weight: 0.0
   critic_warmup_frames: 0
   actor_optimizer:
