@@ -431,9 +431,9 @@ def test_demonstrations_are_replayed_with_the_stages_reward_not_the_collections(
     replayed = stored[stored.get("demo").reshape(-1)].get(("next", "reward")).reshape(-1)
     frames, _ = load_demos(demos)
     episode = frames.get("episode").reshape(-1)
-    usable = torch.cat([episode[1:] == episode[:-1], torch.ones(1, dtype=torch.bool)])
-    usable |= frames.get(("next", "terminated")).reshape(-1)
-    usable[-1] = bool(frames.get(("next", "terminated")).reshape(-1)[-1])
+    # a transition for every frame with a next frame in its episode, and every ending one
+    same_episode_next = torch.cat([episode[1:] == episode[:-1], torch.zeros(1, dtype=torch.bool)])
+    usable = same_episode_next | frames.get(("next", "terminated")).reshape(-1)
     collected = frames.get(("next", "reward")).reshape(-1)[usable]
     # the collection's steer term (the paper's dead band, 0) and the stage's (0.2) differ on
     # a slight wrong-way steer under a turn; every other frame scores 10 x the collection's
