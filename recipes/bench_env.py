@@ -90,10 +90,14 @@ def main(cfg: DictConfig) -> None:
     print(f"| (e) a town step in a scoring worker (TownBatchEnv, CoRL2017's rules) | "
           f"{scoring['top_down']['town_step_ms']:.3f} |")
     print(f"| (f) MP's rules on the true labels | {scoring['top_down']['mp_rules_ms']:.3f} |")
+    print(f"| (i) MP's perception, its segmentation net on the camera images | "
+          f"{scoring['top_down']['mp_perception_ms']:.3f} |")
     print(f"| (e') (e) with the forward camera (88 x 200) | "
           f"{scoring['forward']['town_step_ms']:.3f} |")
     print(f"| (f') MP's rules on the forward camera's true labels | "
           f"{scoring['forward']['mp_rules_ms']:.3f} |")
+    print(f"| (i') MP's perception on the forward camera's images | "
+          f"{scoring['forward']['mp_perception_ms']:.3f} |")
     print(f"(e) target <= 0.4 ms, (f) target <= 0.2 ms; (e') as town steps/s: "
           f"{1000 / scoring['forward']['town_step_ms']:,.0f} = "
           f"{ratios['e_forward_over_a']:.1f}x (a)")

@@ -427,10 +427,10 @@ def test_a_killed_scoring_goes_on_from_its_journal_to_the_same_results(tmp_path)
 
 
 def test_the_scoring_throughput_refuses_more_steps_than_an_episode_lasts():
-    """The scoring figures (bench_env's (e) and (f)) drive the towns on MP's rules, so an
-    episode can end: more steps than the first one lasts are refused, naming the value."""
+    """The scoring figures (bench_env's (e), (f) and (i)) drive the towns on MP's rules, so
+    an episode can end: more steps than the first one lasts are refused, naming the value."""
     figures = scoring_town_steps(TownEnv.default_config(), envs=2, steps=20)
-    assert set(figures) == {"town_step_ms", "mp_rules_ms"}
+    assert set(figures) == {"town_step_ms", "mp_rules_ms", "mp_perception_ms"}
     assert all(v > 0 for v in figures.values())
     with pytest.raises(ValueError, match=r"scoring_steps=5000: an episode ended at step \d+"):
         scoring_town_steps(TownEnv.default_config(), envs=1, steps=5000)

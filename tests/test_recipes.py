@@ -41,11 +41,13 @@ def test_bench_env_prints_the_table_and_writes_json(tmp_path):
                "num_envs=2", "camera_frames=50", "scoring_envs=2", "scoring_steps=5",
                f"hydra.run.dir={tmp_path}")
     assert "(c) / (a) =" in out and "(f) MP's rules on the true labels" in out
+    assert "(i) MP's perception, its segmentation net on the camera images" in out
     assert "(h) forward camera alone, 88 x 200" in out and "(e') as town steps/s:" in out
     written = json.loads((tmp_path / "bench_env.json").read_text())
     scoring = written["scoring_ms_per_town_step"]
     assert set(scoring) == {"top_down", "forward"}
-    assert all(set(s) == {"town_step_ms", "mp_rules_ms"} for s in scoring.values())
+    assert all(set(s) == {"town_step_ms", "mp_rules_ms", "mp_perception_ms"}
+               for s in scoring.values())
     assert all(v > 0 for s in scoring.values() for v in s.values())
     figures = written["steps_per_s"]
     assert set(figures) == {"stock_intersection", "empty_town", "navigation_dynamic",

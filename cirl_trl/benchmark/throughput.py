@@ -1,4 +1,4 @@
-"""Throughput of scoring: a town step in a scoring worker, and MP's rules per town step.
+"""Throughput of scoring: a town step in a scoring worker, MP's rules and its perception.
 
 Both on the towns of one scoring batch (``envs`` episodes of the suite's Nav. dynamic cell
 in the training conditions, every weather of it in turn, 20 vehicles and 50 pedestrians
@@ -6,7 +6,8 @@ each), stepped together in one ``TownBatchEnv`` under CoRL2017's rules as a scor
 steps them. MP's rules drive every car on the true labels, as a scoring of MP with perfect
 perception would: the cars drive their routes (at about 16 km/h, standing after 2-3 % of
 their steps), so a step costs what a driving policy's does, and a few hundred steps end no
-episode.
+episode. MP's perception (its segmentation net at the default widths, untrained: the
+cost does not depend on the weights) is timed on the same towns' camera images.
 """
 
 from __future__ import annotations
@@ -20,24 +21,30 @@ from torchrl.envs.utils import step_mdp
 from cirl_trl.benchmark.suite import suite_episodes
 from cirl_trl.evaluation.episodes import make_episode_env
 from cirl_trl.modular.policy import ModularPolicy
+from cirl_trl.modular.segmentation import SegmentationNet
 
 
 def scoring_town_steps(config: Mapping[str, Any], envs: int, steps: int, seed: int = 0
                        ) -> dict[str, float]:
-    """Milliseconds per town step of the scoring env alone (``town_step_ms``) and of MP's
-    rules on the renderer's true labels (``mp_rules_ms``), each per town, over ``steps``
-    steps of ``envs`` towns of ``config`` (a town config, its camera as scored)."""
+    """Milliseconds per town step of the scoring env alone (``town_step_ms``), of MP's
+    rules on the renderer's true labels (``mp_rules_ms``) and of MP's perception on the
+    camera images (``mp_perception_ms``), each per town, over ``steps`` steps of ``envs``
+    towns of ``config`` (a town config, its camera as scored)."""
     episodes = [e for _, _, e in suite_episodes(["training"], ["navigation_dynamic"])][:envs]
     env = make_episode_env({**config, "labels": True}, episodes)
     rules = ModularPolicy(config["camera"])
+    perception = ModularPolicy(config["camera"], SegmentationNet())
     env.set_seed(seed)
     td = env.reset()
-    env_s = rules_s = 0.0
+    env_s = rules_s = perception_s = 0.0
     try:
         for step in range(steps):
             tick = time.perf_counter()
             td = rules(td)
             rules_s += time.perf_counter() - tick
+            tick = time.perf_counter()
+            perception.labels(td)
+            perception_s += time.perf_counter() - tick
             tick = time.perf_counter()
             td = env.step(td)
             env_s += time.perf_counter() - tick
@@ -48,7 +55,8 @@ def scoring_town_steps(config: Mapping[str, Any], envs: int, steps: int, seed: i
     finally:
         env.close()
     town_steps = steps * len(episodes)
-    return {"town_step_ms": 1000 * env_s / town_steps, "mp_rules_ms": 1000 * rules_s / town_steps}
+    return {"town_step_ms": 1000 * env_s / town_steps, "mp_rules_ms": 1000 * rules_s / town_steps,
+            "mp_perception_ms": 1000 * perception_s / town_steps}
 
 
 __all__ = ["scoring_town_steps"]
