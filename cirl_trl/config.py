@@ -166,7 +166,7 @@ class ILSchema:
     # within each command, this share of a batch is frames where the expert brakes (null: as
     # they come, ~1 in 10; EXPERIMENTS E23)
     brake_share: float | None = key(None, optional(PROBABILITY))
-    lr: float = key(0.0002, above(0.0))  # Adam, CIL: 0.0002
+    lr: float = key(0.0002, above(0.0))  # Adam, CIL: 0.0002 (0.0004 drives worse, E64)
     weight_decay: float = key(0.0, COUNT)
     lr_decay_steps: int = key(8000, POSITIVE)  # CIL halves the learning rate every 50,000 steps
     lr_decay_factor: float = key(0.5, up_to(1))
