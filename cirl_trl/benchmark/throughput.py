@@ -6,8 +6,9 @@ each), stepped together in one ``TownBatchEnv`` under CoRL2017's rules as a scor
 steps them. MP's rules drive every car on the true labels, as a scoring of MP with perfect
 perception would: the cars drive their routes (at about 16 km/h, standing after 2-3 % of
 their steps), so a step costs what a driving policy's does, and a few hundred steps end no
-episode. MP's perception (its segmentation net at the default widths, untrained: the
-cost does not depend on the weights) is timed on the same towns' camera images.
+episode. MP's perception, as its scoring runs it (the segmentation net at the default
+widths in eval mode, untrained: the cost does not depend on the weights; on the forward
+camera also the labels' mapping onto the ground), is timed on the same towns' images.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ def scoring_town_steps(config: Mapping[str, Any], envs: int, steps: int, seed: i
     episodes = [e for _, _, e in suite_episodes(["training"], ["navigation_dynamic"])][:envs]
     env = make_episode_env({**config, "labels": True}, episodes)
     rules = ModularPolicy(config["camera"])
-    perception = ModularPolicy(config["camera"], SegmentationNet())
+    perception = ModularPolicy(config["camera"], SegmentationNet().eval())
     env.set_seed(seed)
     td = env.reset()
     env_s = rules_s = perception_s = 0.0
