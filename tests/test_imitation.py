@@ -112,6 +112,30 @@ def test_a_rerun_resumes_from_the_last_checkpoint(demos, tmp_path):
     assert first["steps"] == 10 and second["steps"] == 30 and second["steps_this_run"] == 20
 
 
+def test_a_moving_average_of_the_weights_is_what_is_kept_and_resumed(demos, tmp_path):
+    run = tmp_path / "run"
+    _, net = train_imitation(demos, run, SMALL, _transforms(), _il(steps=10, ema_decay=0.9),
+                             progress=False)
+    last = torch.load(run / "checkpoints" / "last.pt", weights_only=False)
+    kept, trained = last["state_dict"], last["trained_state_dict"]
+    assert all(torch.equal(kept[k], v) for k, v in net.state_dict().items())
+    assert not all(torch.equal(kept[k], trained[k]) for k in kept)
+    # decay 0: the average is the last step's weights
+    train_imitation(demos, tmp_path / "zero", SMALL, _transforms(), _il(steps=10, ema_decay=0.0),
+                    progress=False)
+    zero = torch.load(tmp_path / "zero" / "checkpoints" / "last.pt", weights_only=False)
+    assert all(torch.equal(zero["state_dict"][k], zero["trained_state_dict"][k])
+               for k in zero["state_dict"])
+    second, _ = train_imitation(demos, run, SMALL, _transforms(), _il(steps=20, ema_decay=0.9),
+                                progress=False)
+    assert second["steps"] == 20 and second["steps_this_run"] == 10
+    before = (run / "checkpoints" / "last.pt").read_bytes()
+    with pytest.raises(CheckpointError, match=r"an average of the weights, so it cannot resume "
+                                              r"with il\.ema_decay=None"):
+        train_imitation(demos, run, SMALL, _transforms(), _il(steps=30), progress=False)
+    assert (run / "checkpoints" / "last.pt").read_bytes() == before
+
+
 def test_the_job_log_tells_the_start_each_checkpoint_the_resume_and_the_end(demos, tmp_path,
                                                                            caplog):
     caplog.set_level(logging.INFO, logger="cirl_trl")

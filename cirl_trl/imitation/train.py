@@ -5,7 +5,9 @@ plus the speed head's, on frames of the demonstration data set preprocessed with
 torchrl transforms as the env's camera (``ToTensorImage``, then the crop). Photometric
 augmentation makes the actor robust to weathers it never saw. Training follows whole
 episodes' split into training and validation, keeps the best checkpoint by validation
-loss, and picks up from its last checkpoint when rerun in the same run directory.
+loss, and picks up from its last checkpoint when rerun in the same run directory. With
+``il.ema_decay`` the weights validated, kept and returned are a moving average of the
+trained ones (torch's ``AveragedModel``).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from typing import Any, TypeVar
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.envs import Compose, Transform
 from tqdm import tqdm
 
@@ -27,7 +30,7 @@ from cirl_trl.checkpoints import save_checkpoint
 from cirl_trl.data.demos import episode_split, load_demos
 from cirl_trl.envs.commands import COMMAND_NAMES, NUM_COMMANDS
 from cirl_trl.envs.town_env import camera_view
-from cirl_trl.errors import DatasetError
+from cirl_trl.errors import CheckpointError, DatasetError
 from cirl_trl.guards import FiniteGuard, gradient_norm
 from cirl_trl.imitation.augment import PhotometricAugment
 from cirl_trl.loggers import make_logger
@@ -206,6 +209,10 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
                                  fused=True)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, il["lr_decay_steps"],
                                                 il["lr_decay_factor"])
+    # BatchNorm's running statistics are averaged with the weights (use_buffers)
+    averaged = AveragedModel(net, multi_avg_fn=get_ema_multi_avg_fn(il["ema_decay"]),
+                             use_buffers=True) if il.get("ema_decay") is not None else None
+    shipped = averaged.module if averaged is not None else net
     step, best = 0, float("inf")
     logger.info("imitation in %s: %d steps of batch %d, device=%s; %s: %d training frames, %d "
                 "validation frames of %d episodes", run_dir, il["steps"], il["batch_size"],
@@ -215,6 +222,14 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
         scheduler.load_state_dict(resumed["scheduler"])
         step, best = resumed["step"], resumed["best_val_loss"]
         torch.set_rng_state(resumed["torch_rng"])
+        if ("averaged" in resumed) != (averaged is not None):
+            raise CheckpointError(
+                f"{last}: saved with{'out' if averaged is not None else ''} an average of the "
+                f"weights, so it cannot resume with il.ema_decay={il.get('ema_decay')}; use a "
+                f"new run directory or the il.ema_decay it was trained with")
+        if averaged is not None:
+            net.load_state_dict(resumed["trained_state_dict"])
+            averaged.load_state_dict(resumed["averaged"])
         logger.info("resumed from %s at step %d (best validation loss %.4g)", last, step, best)
     metrics_logger = make_logger(logger_cfg, run_dir, "imitation")
     weights = dict(il["loss_weights"])
@@ -243,6 +258,8 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
         loss.backward()
         if guard.ok(step + 1, {"loss": loss, "gradient": gradient_norm(net.parameters())}):
             optimizer.step()
+            if averaged is not None:
+                averaged.update_parameters(net)
         scheduler.step()
         step += 1
         trained += il["batch_size"]
@@ -251,13 +268,13 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
             metrics_logger.log_scalar("train/loss", loss.item(), step=step)
             bar.set_postfix(loss=f"{loss.item():.4f}")
         if step % il["eval_every_steps"] == 0 or step == total:
-            metrics = _validate(net, frames, val_index, preprocess, weights,
+            metrics = _validate(shipped, frames, val_index, preprocess, weights,
                                 il["batch_size"]) if len(val_index) else {}
             metrics["time/samples_per_s"] = trained / (time.perf_counter() - start_time)
             for key, value in metrics.items():
                 metrics_logger.log_scalar(key, value, step=step)
             val_loss = metrics.get("val/loss", loss.item())
-            payload = {"model_config": net.config, "state_dict": net.state_dict(),
+            payload = {"model_config": net.config, "state_dict": shipped.state_dict(),
                        "preprocess": {k: describe_transform(t) for k, t in transforms.items()},
                        "step": step, "val_loss": val_loss, "data": str(data_path),
                        **({"camera": view} if view is not None else {})}
@@ -265,7 +282,9 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
             if improved:
                 best = val_loss
                 save_checkpoint(run_dir / "checkpoints" / "best.pt", payload)
-            save_checkpoint(last, {**payload, "best_val_loss": best,
+            trained_state = {"trained_state_dict": net.state_dict(),
+                             "averaged": averaged.state_dict()} if averaged is not None else {}
+            save_checkpoint(last, {**payload, **trained_state, "best_val_loss": best,
                                    "optimizer": optimizer.state_dict(),
                                    "scheduler": scheduler.state_dict(),
                                    "torch_rng": torch.get_rng_state()})
@@ -282,4 +301,4 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
     logger.info("imitation finished at step %d (%d this run, %.0f samples/s): best validation "
                 "loss %.4g in %s", step, summary["steps_this_run"], summary["samples_per_s"],
                 best, summary["best_checkpoint"])
-    return summary, net.cpu().eval()
+    return summary, shipped.cpu().eval()
