@@ -48,6 +48,7 @@ from cirl_trl.evaluation.videos import MAX_FRAME_EVERY
 from cirl_trl.expert.drive import DRIVERS
 from cirl_trl.models import CONTROLS, build_actor
 from cirl_trl.models.branched import ACTION_DIM
+from cirl_trl.models.precision import PRECISIONS
 from cirl_trl.schema import (
     COUNT,
     FINITE,
@@ -420,6 +421,9 @@ class EvaluateSchema:
     # EXPERIMENTS E18) | raw: as the net outputs them; the RL baselines from scratch always raw
     # (untrained speed heads)
     control: str = key("cil", one_of(CONTROLS))
+    # the number format MP's segmentation net predicts in: bfloat16 (1.6x faster on a CPU with
+    # AVX512-BF16, under 1 % of the pixels changed; BENCHMARKS.md) | float32
+    perception_precision: str = key("bfloat16", one_of(tuple(PRECISIONS)))
     # or the paper's extras: new_path, new_town_path2, new_weather2, new_town_weather2 (its
     # Table 3), weathers_town1, weathers_town2 (Table 4)
     conditions: list[str] = key(list(CONDITIONS), each_of(ALL_CONDITIONS))

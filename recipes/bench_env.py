@@ -23,6 +23,7 @@ from cirl_trl.envs.throughput import (
     still_fraction,
 )
 from cirl_trl.envs.town_env import TownEnv
+from cirl_trl.models.precision import PRECISIONS
 
 ROWS = (
     ("stock_intersection", "(a) highway-env intersection-v0, continuous, 10 Hz"),
@@ -90,14 +91,16 @@ def main(cfg: DictConfig) -> None:
     print(f"| (e) a town step in a scoring worker (TownBatchEnv, CoRL2017's rules) | "
           f"{scoring['top_down']['town_step_ms']:.3f} |")
     print(f"| (f) MP's rules on the true labels | {scoring['top_down']['mp_rules_ms']:.3f} |")
-    print(f"| (i) MP's perception, its segmentation net on the camera images | "
-          f"{scoring['top_down']['mp_perception_ms']:.3f} |")
+    for p in PRECISIONS:
+        print(f"| (i) MP's perception, its segmentation net on the camera images, {p} | "
+              f"{scoring['top_down'][f'mp_perception_{p}_ms']:.3f} |")
     print(f"| (e') (e) with the forward camera (88 x 200) | "
           f"{scoring['forward']['town_step_ms']:.3f} |")
     print(f"| (f') MP's rules on the forward camera's true labels | "
           f"{scoring['forward']['mp_rules_ms']:.3f} |")
-    print(f"| (i') MP's perception on the forward camera's images | "
-          f"{scoring['forward']['mp_perception_ms']:.3f} |")
+    for p in PRECISIONS:
+        print(f"| (i') MP's perception on the forward camera's images, {p} | "
+              f"{scoring['forward'][f'mp_perception_{p}_ms']:.3f} |")
     print(f"(e) target <= 0.4 ms, (f) target <= 0.2 ms; (e') as town steps/s: "
           f"{1000 / scoring['forward']['town_step_ms']:,.0f} = "
           f"{ratios['e_forward_over_a']:.1f}x (a)")

@@ -40,7 +40,7 @@ def main(cfg: DictConfig) -> None:
     source = policy_source(cfg.policy)  # a word, or a checkpoint file
     if isinstance(source, Path):
         source = Path(hydra.utils.to_absolute_path(str(source)))
-    loaded = load_policy(source, config, fallback, cfg.control)
+    loaded = load_policy(source, config, fallback, cfg.control, cfg.perception_precision)
     policy, transforms, method, expert = (loaded.module, loaded.transforms, loaded.method,
                                           loaded.expert)
     config.update(loaded.env_config)
@@ -48,7 +48,9 @@ def main(cfg: DictConfig) -> None:
     run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
     # a rerun in the same run directory drives only the episodes not journaled yet
     identity = {"policy": source if isinstance(source, str) else file_sha256(source),
-                "config": config}
+                "config": config,
+                **({"perception_precision": cfg.perception_precision} if method == "mp"
+                   else {})}
     journal = run_dir / "episodes.jsonl"
     resumed_steps = journaled_steps(journal)
     start = time.perf_counter()

@@ -430,7 +430,8 @@ def test_the_scoring_throughput_refuses_more_steps_than_an_episode_lasts():
     """The scoring figures (bench_env's (e), (f) and (i)) drive the towns on MP's rules, so
     an episode can end: more steps than the first one lasts are refused, naming the value."""
     figures = scoring_town_steps(TownEnv.default_config(), envs=2, steps=20)
-    assert set(figures) == {"town_step_ms", "mp_rules_ms", "mp_perception_ms"}
+    assert set(figures) == {"town_step_ms", "mp_rules_ms", "mp_perception_float32_ms",
+                            "mp_perception_bfloat16_ms"}
     assert all(v > 0 for v in figures.values())
     with pytest.raises(ValueError, match=r"scoring_steps=5000: an episode ended at step \d+"):
         scoring_town_steps(TownEnv.default_config(), envs=1, steps=5000)

@@ -38,7 +38,12 @@ from cirl_trl.modular.rules import (
     initial_state,
     manoeuvre_path,
 )
-from cirl_trl.modular.segmentation import SegmentationNet, load_perception, save_perception
+from cirl_trl.modular.segmentation import (
+    SegmentationNet,
+    load_perception,
+    predict_labels,
+    save_perception,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 CAMERA = TownEnv.default_config()["camera"]
@@ -219,10 +224,29 @@ def perception_checkpoint(tmp_path) -> Path:
     return path
 
 
+def test_the_net_predicts_in_bfloat16_nearly_as_in_float32():
+    env = TownEnv({"weather": "WetNoon"})
+    images = [env.reset(seed=seed)[0]["image"] for seed in range(4)]
+    env.close()
+    torch.manual_seed(0)
+    net = SegmentationNet().eval()
+    exact = predict_labels(net, np.stack(images))
+    fast = predict_labels(net, np.stack(images), precision="bfloat16")
+    agree = float((exact == fast).float().mean())
+    assert 0.9 < agree < 1.0, agree  # rounded, not another prediction
+    with pytest.raises(ValueError, match="precision='float16': must be one of float32, "
+                                         "bfloat16"):
+        predict_labels(net, np.stack(images), precision="float16")
+
+
 def test_a_perception_checkpoint_loads_as_the_mp_policy(perception_checkpoint):
     loaded = load_policy(perception_checkpoint, TownEnv.default_config())
     assert loaded.method == "mp" and isinstance(loaded.module, ModularPolicy)
     assert loaded.module.in_keys[0] == "image" and loaded.env_config == {}
+    assert loaded.module.precision == "float32"
+    loaded = load_policy(perception_checkpoint, TownEnv.default_config(),
+                         perception_precision="bfloat16")
+    assert loaded.module.precision == "bfloat16"
     oracle = load_policy("mp_oracle", TownEnv.default_config())
     assert oracle.module.in_keys[0] == "labels" and oracle.env_config == {"labels": True}
 

@@ -46,7 +46,8 @@ def test_bench_env_prints_the_table_and_writes_json(tmp_path):
     written = json.loads((tmp_path / "bench_env.json").read_text())
     scoring = written["scoring_ms_per_town_step"]
     assert set(scoring) == {"top_down", "forward"}
-    assert all(set(s) == {"town_step_ms", "mp_rules_ms", "mp_perception_ms"}
+    assert all(set(s) == {"town_step_ms", "mp_rules_ms", "mp_perception_float32_ms",
+                               "mp_perception_bfloat16_ms"}
                for s in scoring.values())
     assert all(v > 0 for s in scoring.values() for v in s.values())
     figures = written["steps_per_s"]

@@ -87,13 +87,15 @@ def _settings(view: Mapping[str, Any]) -> str:
 
 def load_policy(spec: str | Path, env_config: Mapping[str, Any],
                 fallback_transforms: list[Transform] | None = None,
-                control: str = "cil") -> LoadedPolicy:
+                control: str = "cil", perception_precision: str = "float32"
+                ) -> LoadedPolicy:
     """The policy ``spec`` names (see ``policy_source``), for towns of ``env_config`` (its
     camera).
 
     ``control``: how an actor's controls reach the car (``models/control.py``: ``cil``,
     through the rules of CIL's agent; ``raw``, as the net outputs them); the autopilot and
-    MP have their own.
+    MP have their own; ``perception_precision``: the number format MP's net predicts in
+    (``models.precision.PRECISIONS``).
 
     ``fallback_transforms``: for an actor checkpoint written before checkpoints recorded
     their preprocessing. Raises CheckpointError naming the file and what is valid.
@@ -114,7 +116,8 @@ def load_policy(spec: str | Path, env_config: Mapping[str, Any],
         if _kind(path) == PERCEPTION_KIND:
             net, payload = load_perception(path)
             _check_camera(spec, payload, camera)
-            return LoadedPolicy(ModularPolicy(camera, net), "mp")
+            return LoadedPolicy(ModularPolicy(camera, net, precision=perception_precision),
+                                "mp")
         net, payload = load_actor(path)
     except CheckpointError as err:
         raise CheckpointError(f"policy={spec}: {err}; {valid}") from None

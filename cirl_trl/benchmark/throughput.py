@@ -8,7 +8,8 @@ perception would: the cars drive their routes (at about 16 km/h, standing after 
 their steps), so a step costs what a driving policy's does, and a few hundred steps end no
 episode. MP's perception, as its scoring runs it (the segmentation net at the default
 widths in eval mode, untrained: the cost does not depend on the weights; on the forward
-camera also the labels' mapping onto the ground), is timed on the same towns' images.
+camera also the labels' mapping onto the ground), is timed on the same towns' images, in
+each number format its scoring allows (``evaluate``'s ``perception_precision``).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from torchrl.envs.utils import step_mdp
 
 from cirl_trl.benchmark.suite import suite_episodes
 from cirl_trl.evaluation.episodes import make_episode_env
+from cirl_trl.models.precision import PRECISIONS
 from cirl_trl.modular.policy import ModularPolicy
 from cirl_trl.modular.segmentation import SegmentationNet
 
@@ -29,23 +31,27 @@ def scoring_town_steps(config: Mapping[str, Any], envs: int, steps: int, seed: i
                        ) -> dict[str, float]:
     """Milliseconds per town step of the scoring env alone (``town_step_ms``), of MP's
     rules on the renderer's true labels (``mp_rules_ms``) and of MP's perception on the
-    camera images (``mp_perception_ms``), each per town, over ``steps`` steps of ``envs``
-    towns of ``config`` (a town config, its camera as scored)."""
+    camera images (``mp_perception_<precision>_ms``, each of ``PRECISIONS``), each per town,
+    over ``steps`` steps of ``envs`` towns of ``config`` (a town config, its camera as
+    scored)."""
     episodes = [e for _, _, e in suite_episodes(["training"], ["navigation_dynamic"])][:envs]
     env = make_episode_env({**config, "labels": True}, episodes)
     rules = ModularPolicy(config["camera"])
-    perception = ModularPolicy(config["camera"], SegmentationNet().eval())
+    net = SegmentationNet().eval()
+    perceptions = {p: ModularPolicy(config["camera"], net, precision=p) for p in PRECISIONS}
     env.set_seed(seed)
     td = env.reset()
-    env_s = rules_s = perception_s = 0.0
+    env_s = rules_s = 0.0
+    perception_s = dict.fromkeys(PRECISIONS, 0.0)
     try:
         for step in range(steps):
             tick = time.perf_counter()
             td = rules(td)
             rules_s += time.perf_counter() - tick
-            tick = time.perf_counter()
-            perception.labels(td)
-            perception_s += time.perf_counter() - tick
+            for precision, perception in perceptions.items():
+                tick = time.perf_counter()
+                perception.labels(td)
+                perception_s[precision] += time.perf_counter() - tick
             tick = time.perf_counter()
             td = env.step(td)
             env_s += time.perf_counter() - tick
@@ -57,7 +63,7 @@ def scoring_town_steps(config: Mapping[str, Any], envs: int, steps: int, seed: i
         env.close()
     town_steps = steps * len(episodes)
     return {"town_step_ms": 1000 * env_s / town_steps, "mp_rules_ms": 1000 * rules_s / town_steps,
-            "mp_perception_ms": 1000 * perception_s / town_steps}
+            **{f"mp_perception_{p}_ms": 1000 * s / town_steps for p, s in perception_s.items()}}
 
 
 __all__ = ["scoring_town_steps"]

@@ -37,10 +37,12 @@ STATE_KEY = "mp_state"
 
 
 class ModularPolicy(TensorDictModuleBase):
-    """Perception (``net``, or the renderer's labels if None) followed by ``RuleDriver``."""
+    """Perception (``net``, its convolutions in ``precision``, or the renderer's labels if
+    None) followed by ``RuleDriver``."""
 
     def __init__(self, camera: Mapping[str, Any], net: SegmentationNet | None = None,
-                 settings: RuleSettings | None = None, dt_s: float = 1 / POLICY_HZ) -> None:
+                 settings: RuleSettings | None = None, dt_s: float = 1 / POLICY_HZ,
+                 precision: str = "float32") -> None:
         super().__init__()
         # the rules read the top-down camera's map; a forward camera's is mapped onto the
         # same ground, in finer cells
@@ -55,6 +57,7 @@ class ModularPolicy(TensorDictModuleBase):
             settings = FORWARD_SETTINGS
         self.driver = RuleDriver(geometry, settings, dt_s)
         self.net = net
+        self.precision = precision
         self.in_keys = ["image" if net is not None else "labels", "speed", "command", "steer"]
         self.out_keys = ["action", STATE_KEY]
 
@@ -63,7 +66,8 @@ class ModularPolicy(TensorDictModuleBase):
         if self.net is None:
             labels = td.get("labels").cpu().numpy()
         else:
-            labels = predict_labels(self.net, td.get("image").cpu()).numpy()
+            labels = predict_labels(self.net, td.get("image").cpu(),
+                                    precision=self.precision).numpy()
         return labels if self.birds_eye is None else self.birds_eye(labels)
 
     @torch.no_grad()

@@ -22,6 +22,7 @@ from torch import nn
 from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.envs.raster import SemanticClass
 from cirl_trl.errors import CheckpointError
+from cirl_trl.models.precision import inference_autocast
 
 NUM_CLASSES = len(SemanticClass)
 CLASS_NAMES = tuple(c.name.lower() for c in SemanticClass)
@@ -76,14 +77,16 @@ def images_to_input(images: np.ndarray | torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def predict_labels(net: SegmentationNet, images: np.ndarray | torch.Tensor,
-                   batch_size: int = 256) -> torch.Tensor:
+                   batch_size: int = 256, precision: str = "float32") -> torch.Tensor:
     """The most likely class of every pixel of uint8 ``(N, H, W, 3)`` images: ``(N, H, W)``
-    int64 on the CPU, predicted in batches on the net's device."""
+    int64 on the CPU, predicted in batches on the net's device, its convolutions in
+    ``precision`` (a key of ``models.precision.PRECISIONS``)."""
     device = next(net.parameters()).device
     was_training = net.training
     net.eval()
-    out = [net(images_to_input(images[i:i + batch_size]).to(device)).argmax(1).cpu()
-           for i in range(0, len(images), batch_size)]
+    with inference_autocast(device, precision):
+        out = [net(images_to_input(images[i:i + batch_size]).to(device)).argmax(1).cpu()
+               for i in range(0, len(images), batch_size)]
     net.train(was_training)
     return torch.cat(out) if out else torch.zeros((0, *images.shape[1:3]), dtype=torch.int64)
 

@@ -1,0 +1,17 @@
+"""The number formats a network can predict in when it is scored."""
+
+from __future__ import annotations
+
+import torch
+
+# bfloat16 halves a CPU's convolution work where it has bfloat16 instructions (AVX512-BF16,
+# AMX; elsewhere it is emulated, and slower); under 1 % of MP's pixels change (BENCHMARKS.md)
+PRECISIONS: dict[str, torch.dtype] = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+
+
+def inference_autocast(device: torch.device, precision: str) -> torch.autocast:
+    """The autocast context a prediction in ``precision`` (a key of ``PRECISIONS``) runs in."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision={precision!r}: must be one of {', '.join(PRECISIONS)}")
+    return torch.autocast(device.type, dtype=PRECISIONS[precision],
+                          enabled=precision != "float32")
