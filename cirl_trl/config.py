@@ -172,8 +172,8 @@ class ILSchema:
     lr_decay_steps: int = key(8000, POSITIVE)  # CIL halves the learning rate every 50,000 steps
     lr_decay_factor: float = key(0.5, up_to(1))
     # an exponential moving average of the weights, this decay per step, is what is validated,
-    # kept as best.pt and shipped (null: the weights as trained)
-    ema_decay: float | None = key(None, optional(PROBABILITY))
+    # kept as best.pt and shipped (null: the weights as trained; CIL's); EXPERIMENTS E65
+    ema_decay: float | None = key(0.999, optional(PROBABILITY))
     # CIL's weighted L2: steer 0.5, gas 0.45, brake 0.05 (+ speed)
     loss_weights: LossWeightsSchema = group(LossWeightsSchema)
     exclude_perturbed: bool = key(True)  # leave the steps under noise injection out, as CIL

@@ -54,7 +54,7 @@ def test_a_small_data_set_can_be_overfit(demos, tmp_path):
     frames, _ = load_demos(demos)
     index = torch.arange(64)
     il = _il(steps=150, batch_size=64, lr=2e-3, validation_fraction=0.0, exclude_perturbed=False,
-             lr_decay_steps=10_000, eval_every_steps=150)
+             lr_decay_steps=10_000, eval_every_steps=150, ema_decay=None)
     il["augment"]["enabled"] = False
     model = {**SMALL, "fc_dropout": 0.0}
     # the same 64 frames every step: a data set of 64 frames
@@ -132,7 +132,8 @@ def test_a_moving_average_of_the_weights_is_what_is_kept_and_resumed(demos, tmp_
     before = (run / "checkpoints" / "last.pt").read_bytes()
     with pytest.raises(CheckpointError, match=r"an average of the weights, so it cannot resume "
                                               r"with il\.ema_decay=None"):
-        train_imitation(demos, run, SMALL, _transforms(), _il(steps=30), progress=False)
+        train_imitation(demos, run, SMALL, _transforms(), _il(steps=30, ema_decay=None),
+                        progress=False)
     assert (run / "checkpoints" / "last.pt").read_bytes() == before
 
 

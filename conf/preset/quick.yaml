@@ -10,7 +10,9 @@ note: "preset=quick: tiny budgets (8,000 demonstration frames, 1,500 imitation s
   DDPG and 2,048 A2C frames, 240 perception frames, 1 pose pair and 1 weather per cell, no
   videos); these numbers are a smoke test, not a result."
 collect_demos: [data.frames=8000]   # with 1,500 steps: IL completes Straight (EXPERIMENTS E15)
-train_il: [il.steps=1500, il.eval_every_steps=500, il.max_validation_frames=500]
+# the weights' average over the last ~100 steps of 1,500 (the default's 1,000 of 20,000)
+train_il: [il.steps=1500, il.eval_every_steps=500, il.max_validation_frames=500,
+           il.ema_decay=0.99]
 train_rl: [rl.total_frames=4000, rl.warmup_frames=1000, rl.critic_warmup_frames=2000,
            rl.eval.every_frames=4000, rl.replay_buffer.storage.max_size=4000,
            "rl.eval.poses=[0,1]"]
