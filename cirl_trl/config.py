@@ -422,7 +422,7 @@ class EvaluateSchema:
     # (untrained speed heads)
     control: str = key("cil", one_of(CONTROLS))
     # the number format MP's segmentation net predicts in: bfloat16 (1.6x faster on a CPU with
-    # AVX512-BF16, under 1 % of the pixels changed; BENCHMARKS.md) | float32
+    # AVX512-BF16, under 1 % of the pixels changed; EXPERIMENTS E67) | float32
     perception_precision: str = key("bfloat16", one_of(tuple(PRECISIONS)))
     # or the paper's extras: new_path, new_town_path2, new_weather2, new_town_weather2 (its
     # Table 3), weathers_town1, weathers_town2 (Table 4)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import torch
 
-# bfloat16 halves a CPU's convolution work where it has bfloat16 instructions (AVX512-BF16,
-# AMX; elsewhere it is emulated, and slower); under 1 % of MP's pixels change (BENCHMARKS.md)
+# bfloat16 pays on a CPU with bfloat16 instructions (AVX512-BF16, AMX; elsewhere it is
+# emulated, and slower): MP's net 1.6x faster here, under 1 % of its pixels changed (E67)
 PRECISIONS: dict[str, torch.dtype] = {"float32": torch.float32, "bfloat16": torch.bfloat16}
 
 
