@@ -1,4 +1,4 @@
-"""``python docs/results/default/stages.py STAGE...``: chosen stages of the default pipeline
+"""``python docs/results/default_1218/stages.py STAGE...``: chosen stages of the default pipeline
 (and the partial rescorings) run into runs/pipeline/default through the pipeline's own
 run_stage, so that each gets its stage.json record."""
 import sys

@@ -1,4 +1,4 @@
-"""``python docs/results/default/assemble.py``: docs/results/default for the world of
+"""``python docs/results/default_1218/assemble.py``: docs/results/default_1218 for the world of
 2026-12-18 (town2's plan and look, the traffic fix), built from the previous default run
 (docs/results/default_world1) and today's stages under runs/pipeline/default."""
 import json
@@ -13,7 +13,7 @@ from cirl_trl.reinforcement.curves import plot_learning_curves
 from cirl_trl.schema import defaults
 
 OLD = Path("docs/results/default_world1")
-OUT = Path("docs/results/default")
+OUT = Path("docs/results/default_1218")
 RUN = Path("runs/pipeline/default")
 WORLD = Path("runs/world")
 UNCHANGED = [("training", t) for t in ("straight", "one_turn", "navigation")] + [
@@ -117,7 +117,7 @@ for method, source in {"autopilot": None, "mp": RUN / "rescore/mp_town2",
 preset = {**defaults(PresetSchema), "note": (
     "The world of 2026-12-18: town2 with its own plan and look, and the traffic's junction "
     "fix. Stages kept from the previous default run where the world they saw did not "
-    "change; every cell the change touched rescored (docs/results/default/README.md).")}
+    "change; every cell the change touched rescored (docs/results/default_1218/README.md).")}
 write_report(OUT, preset, "python recipes/pipeline.py preset=default "
              "hydra.run.dir=runs/pipeline/default", stages, results, curves.name, videos, iou)
 print("written", OUT)
