@@ -174,6 +174,9 @@ class ILSchema:
     # an exponential moving average of the weights, this decay per step, is what is validated,
     # kept as best.pt and shipped (null: the weights as trained; CIL's); EXPERIMENTS E65
     ema_decay: float | None = key(0.999, optional(PROBABILITY))
+    # the training step's forward and loss under autocast in this format (bfloat16: the
+    # network step 1.3x faster on a CPU with bfloat16 instructions); validation in float32
+    precision: str = key("float32", one_of(tuple(PRECISIONS)))
     # CIL's weighted L2: steer 0.5, gas 0.45, brake 0.05 (+ speed)
     loss_weights: LossWeightsSchema = group(LossWeightsSchema)
     exclude_perturbed: bool = key(True)  # leave the steps under noise injection out, as CIL

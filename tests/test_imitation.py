@@ -240,3 +240,17 @@ def test_brake_share_sets_how_much_of_each_commands_draws_is_braking():
     # a command with no braking frames draws from the others alone
     never = batch_sampler(commands, "command", torch.zeros(1000, dtype=torch.bool), 0.5)
     assert len(never(np.random.default_rng(1), 100)) == 100
+
+
+def test_the_training_step_in_bfloat16_keeps_float32_weights_and_learns(demos, tmp_path):
+    il = _il(steps=30, precision="bfloat16", ema_decay=None)
+    summary, net = train_imitation(demos, tmp_path / "bf16", SMALL, _transforms(), il,
+                                   progress=False)
+    reference, _ = train_imitation(demos, tmp_path / "fp32", SMALL, _transforms(),
+                                   _il(steps=30, ema_decay=None), progress=False)
+    assert all(p.dtype == torch.float32 for p in net.parameters())
+    assert summary["skipped_batches"] == 0
+    # the same draws, rounded otherwise: near float32's loss, not equal to it
+    assert summary["best_val_loss"] != reference["best_val_loss"]
+    assert abs(summary["best_val_loss"] - reference["best_val_loss"]) < 0.25 * reference[
+        "best_val_loss"]

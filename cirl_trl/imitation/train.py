@@ -36,6 +36,7 @@ from cirl_trl.imitation.augment import PhotometricAugment
 from cirl_trl.loggers import make_logger
 from cirl_trl.models import BranchedActorNet, build_actor
 from cirl_trl.models.checkpoint import describe_transform, load_actor
+from cirl_trl.models.precision import precision_autocast
 
 ACTIONS = ("steer", "throttle", "brake")
 T = TypeVar("T")
@@ -253,7 +254,8 @@ def train_imitation(data_path: str | Path, run_dir: str | Path, model_cfg: Mappi
         return batch
 
     for batch in _prefetched(next_batch, total - step):
-        loss, _ = imitation_loss(net, batch.to(device), weights)
+        with precision_autocast(device, il["precision"]):
+            loss, _ = imitation_loss(net, batch.to(device), weights)
         optimizer.zero_grad()
         loss.backward()
         if guard.ok(step + 1, {"loss": loss, "gradient": gradient_norm(net.parameters())}):

@@ -1,4 +1,4 @@
-"""The number formats a network can predict in when it is scored."""
+"""The number formats a network can run in: scored (MP's net) or trained (imitation)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import torch
 PRECISIONS: dict[str, torch.dtype] = {"float32": torch.float32, "bfloat16": torch.bfloat16}
 
 
-def inference_autocast(device: torch.device, precision: str) -> torch.autocast:
-    """The autocast context a prediction in ``precision`` (a key of ``PRECISIONS``) runs in."""
+def precision_autocast(device: torch.device | str, precision: str) -> torch.autocast:
+    """The autocast context a network runs in at ``precision`` (a key of ``PRECISIONS``)."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision={precision!r}: must be one of {', '.join(PRECISIONS)}")
-    return torch.autocast(device.type, dtype=PRECISIONS[precision],
+    return torch.autocast(torch.device(device).type, dtype=PRECISIONS[precision],
                           enabled=precision != "float32")

@@ -22,7 +22,7 @@ from torch import nn
 from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.envs.raster import SemanticClass
 from cirl_trl.errors import CheckpointError
-from cirl_trl.models.precision import inference_autocast
+from cirl_trl.models.precision import precision_autocast
 
 NUM_CLASSES = len(SemanticClass)
 CLASS_NAMES = tuple(c.name.lower() for c in SemanticClass)
@@ -84,7 +84,7 @@ def predict_labels(net: SegmentationNet, images: np.ndarray | torch.Tensor,
     device = next(net.parameters()).device
     was_training = net.training
     net.eval()
-    with inference_autocast(device, precision):
+    with precision_autocast(device, precision):
         out = [net(images_to_input(images[i:i + batch_size]).to(device)).argmax(1).cpu()
                for i in range(0, len(images), batch_size)]
     net.train(was_training)
