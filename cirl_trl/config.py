@@ -174,8 +174,9 @@ class ILSchema:
     # an exponential moving average of the weights, this decay per step, is what is validated,
     # kept as best.pt and shipped (null: the weights as trained; CIL's); EXPERIMENTS E65
     ema_decay: float | None = key(0.999, optional(PROBABILITY))
-    # the training step's forward and loss under autocast in this format (bfloat16: the
-    # network step 1.3x faster on a CPU with bfloat16 instructions); validation in float32
+    # the training step's forward and loss under autocast in this format; validation in
+    # float32. bfloat16: the network step 1.3x faster here, the stage no faster, as its batch
+    # thread shares the 2 cores (EXPERIMENTS E70)
     precision: str = key("float32", one_of(tuple(PRECISIONS)))
     # CIL's weighted L2: steer 0.5, gas 0.45, brake 0.05 (+ speed)
     loss_weights: LossWeightsSchema = group(LossWeightsSchema)
