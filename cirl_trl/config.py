@@ -208,9 +208,7 @@ class TargetUpdaterSchema:
 
 @dataclass
 class OptimizerSchema:
-    # the paper: 1e-5. On TownBench 1e-5 drives the actor off the imitation policy within ~1-2k
-    # updates (success on the eval routes 58 % -> 0 %, README); 1e-6 keeps it (measured)
-    lr: float = key(1e-6, above(0.0))
+    lr: float = key(1e-3, above(0.0))
 
 
 @dataclass
@@ -306,7 +304,10 @@ class RLSchema:
     checkpoint_replay: bool = key(True)
     loss: LossSchema = group(LossSchema)
     target_net_updater: TargetUpdaterSchema = group(TargetUpdaterSchema)
-    actor_optimizer: OptimizerSchema = group(OptimizerSchema)
+    # the paper: 1e-5, which drove the actor off the imitation policy within ~2k updates
+    # before the anchor and the critic warm-up (EXPERIMENTS E0); 3e-6 gained on the suite over
+    # 1e-6 from two imitation draws, with two more RL seeds on the probe (E73)
+    actor_optimizer: OptimizerSchema = group(OptimizerSchema, lr=3.0e-6)
     critic_optimizer: OptimizerSchema = group(OptimizerSchema, lr=1.0e-3)
     # linear: learning rates fall linearly to 0 over the run | none
     lr_decay: str = key("linear", one_of(("linear", "none")))
