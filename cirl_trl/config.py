@@ -305,8 +305,8 @@ class RLSchema:
     loss: LossSchema = group(LossSchema)
     target_net_updater: TargetUpdaterSchema = group(TargetUpdaterSchema)
     # the paper: 1e-5, which drove the actor off the imitation policy within ~2k updates
-    # before the anchor and the critic warm-up (EXPERIMENTS E0); 3e-6 gained on the suite over
-    # 1e-6 from two imitation draws, with two more RL seeds on the probe (E73)
+    # before the anchor and the critic warm-up (EXPERIMENTS E0) and still costs 3.6 points with
+    # them (E74); 3e-6 gained on the suite over 1e-6 from two imitation draws (E73)
     actor_optimizer: OptimizerSchema = group(OptimizerSchema, lr=3.0e-6)
     critic_optimizer: OptimizerSchema = group(OptimizerSchema, lr=1.0e-3)
     # linear: learning rates fall linearly to 0 over the run | none
