@@ -583,6 +583,10 @@ class PresetSchema:
     collect_demos: list[str] = key([], OVERRIDES)
     train_il: list[str] = key([], OVERRIDES)
     train_rl: list[str] = key([], OVERRIDES)
+    # the RL-from-scratch stage's own, after train_rl's: it keeps the actor learning rate 1e-6
+    # it was measured at (E76: at CIRL's 3e-6, an A/B of the imitative stage only, E73, it
+    # completes nothing)
+    train_scratch: list[str] = key(["rl.actor_optimizer.lr=1.0e-6"], OVERRIDES)
     # the A2C row's budget: the recipe's default (120k frames)
     train_a2c: list[str] = key([], OVERRIDES)
     train_perception: list[str] = key([], OVERRIDES)

@@ -355,11 +355,21 @@ def test_every_stage_of_every_preset_composes_with_its_recipe(preset, tmp_path):
     with initialize_config_dir(str(CONF), version_base="1.3"):
         chosen = compose("pipeline", overrides=[f"preset={preset}"]).preset
         stages = pipeline_stages(OmegaConf.to_container(chosen), tmp_path)
+        actor_lr = {}
         for stage in stages:  # an override of a key the recipe lacks fails here
             cfg = compose(stage.recipe, overrides=list(stage.overrides))
             if preset in ("paper", "forward") and stage.recipe in ("train_il", "train_rl",
                                                                    "train_a2c"):
                 assert cfg.model.image_shape == [3, 88, 200]
+            if stage.recipe == "train_rl":
+                actor_lr[stage.name] = cfg.rl.actor_optimizer.lr
+    # the scratch baseline keeps its own actor learning rate (preset.train_scratch), except
+    # in the paper's preset, where every RL stage runs at the paper's
+    cirl_lr = {"paper": 1.0e-5}.get(preset, 3.0e-6)
+    assert actor_lr.pop("train_cirl") == cirl_lr
+    if preset != "forward":
+        assert actor_lr.pop("train_scratch") == (1.0e-5 if preset == "paper" else 1.0e-6)
+    assert set(actor_lr.values()) <= {cirl_lr}  # CIRL's other seeds
     names = [s.name for s in stages]
     # each stage comes after those it needs (run_stages refuses the list otherwise); the
     # multi-threaded trainings run alone

@@ -11,6 +11,7 @@ model: [model=cil_paper, env.transforms.crop.out_height=88, env.transforms.crop.
 collect_demos: [data.frames=504000]
 train_il: [il.steps=60000, il.lr_decay_steps=10000]
 train_rl: [rl.actor_optimizer.lr=1.0e-5]
+train_scratch: []          # the scratch baseline at the paper's rate too
 train_a2c: [a2c.total_frames=10000000]   # the CARLA paper's A3C budget
 extras: ["conditions=[new_town_path2,new_town_weather2,new_path,new_weather2,weathers_town1,weathers_town2]",
          "tasks=[navigation,navigation_dynamic]"]
