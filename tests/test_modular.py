@@ -239,14 +239,20 @@ def test_the_net_predicts_in_bfloat16_nearly_as_in_float32():
         predict_labels(net, np.stack(images), precision="float16")
 
 
-def test_a_perception_checkpoint_loads_as_the_mp_policy(perception_checkpoint):
+def test_a_perception_checkpoint_loads_as_the_mp_policy(perception_checkpoint, caplog):
+    from cirl_trl.models.precision import cpu_has_bfloat16
+
     loaded = load_policy(perception_checkpoint, TownEnv.default_config())
     assert loaded.method == "mp" and isinstance(loaded.module, ModularPolicy)
     assert loaded.module.in_keys[0] == "image" and loaded.env_config == {}
     assert loaded.module.precision == "float32"
+    assert "bfloat16" not in caplog.text
     loaded = load_policy(perception_checkpoint, TownEnv.default_config(),
                          perception_precision="bfloat16")
     assert loaded.module.precision == "bfloat16"
+    # bfloat16 on a CPU without its instructions is slower: said, with the faster setting
+    warned = "perception_precision=float32 is faster here" in caplog.text
+    assert warned == (not cpu_has_bfloat16())
     oracle = load_policy("mp_oracle", TownEnv.default_config())
     assert oracle.module.in_keys[0] == "labels" and oracle.env_config == {"labels": True}
 

@@ -7,6 +7,7 @@ A checkpoint says what it holds: an actor (imitation ``il``, or an RL stage's ``
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,8 +23,11 @@ from cirl_trl.errors import CheckpointError
 from cirl_trl.evaluation.episodes import autopilot_policy
 from cirl_trl.models import make_actor, method_control, with_control
 from cirl_trl.models.checkpoint import load_actor, preprocess_transforms
+from cirl_trl.models.precision import cpu_has_bfloat16
 from cirl_trl.modular.policy import ModularPolicy
 from cirl_trl.modular.segmentation import PERCEPTION_KIND, load_perception
+
+logger = logging.getLogger(__name__)
 
 NAMED_POLICIES = ("autopilot", "mp_oracle")
 """Policies named by a word; so are the shipped ones; any other ``policy=`` value is a
@@ -116,6 +120,11 @@ def load_policy(spec: str | Path, env_config: Mapping[str, Any],
         if _kind(path) == PERCEPTION_KIND:
             net, payload = load_perception(path)
             _check_camera(spec, payload, camera)
+            if perception_precision == "bfloat16" and not cpu_has_bfloat16():
+                logger.warning(
+                    "perception_precision=bfloat16: this CPU has no bfloat16 instructions "
+                    "(AVX512-BF16, AMX), where MP's net predicts about 10x slower than in "
+                    "float32 (EXPERIMENTS E77); perception_precision=float32 is faster here")
             return LoadedPolicy(ModularPolicy(camera, net, precision=perception_precision),
                                 "mp")
         net, payload = load_actor(path)

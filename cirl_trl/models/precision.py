@@ -5,8 +5,14 @@ from __future__ import annotations
 import torch
 
 # bfloat16 pays on a CPU with bfloat16 instructions (AVX512-BF16, AMX; elsewhere it is
-# emulated, and slower): MP's net 1.6x faster here, under 1 % of its pixels changed (E67)
+# emulated, and slower): MP's net 1.6x faster there, under 1 % of its pixels changed (E67),
+# about 10x slower on an AVX2-only CPU (E77)
 PRECISIONS: dict[str, torch.dtype] = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+
+
+def cpu_has_bfloat16() -> bool:
+    """Whether this CPU computes in bfloat16 natively (AVX512-BF16 or AMX)."""
+    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
 
 
 def precision_autocast(device: torch.device | str, precision: str) -> torch.autocast:
