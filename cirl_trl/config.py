@@ -426,9 +426,10 @@ class EvaluateSchema:
     # EXPERIMENTS E18) | raw: as the net outputs them; the RL baselines from scratch always raw
     # (untrained speed heads)
     control: str = key("cil", one_of(CONTROLS))
-    # the number format MP's segmentation net predicts in: bfloat16 (1.6x faster on a CPU with
-    # AVX512-BF16, under 1 % of the pixels changed; EXPERIMENTS E67) | float32
-    perception_precision: str = key("bfloat16", one_of(tuple(PRECISIONS)))
+    # the number format MP's segmentation net predicts in: auto, bfloat16 where the CPU has
+    # bfloat16 instructions (1.6x faster there, under 1 % of the pixels changed; EXPERIMENTS
+    # E67), float32 elsewhere (bfloat16 emulated: 10x slower, E77) | bfloat16 | float32
+    perception_precision: str = key("auto", one_of(("auto", *PRECISIONS)))
     # or the paper's extras: new_path, new_town_path2, new_weather2, new_town_weather2 (its
     # Table 3), weathers_town1, weathers_town2 (Table 4)
     conditions: list[str] = key(list(CONDITIONS), each_of(ALL_CONDITIONS))

@@ -49,8 +49,8 @@ def main(cfg: DictConfig) -> None:
     # a rerun in the same run directory drives only the episodes not journaled yet
     identity = {"policy": source if isinstance(source, str) else file_sha256(source),
                 "config": config,
-                **({"perception_precision": cfg.perception_precision} if method == "mp"
-                   else {})}
+                # auto's choice, so a resume on another CPU does not mix the two formats
+                **({"perception_precision": policy.precision} if method == "mp" else {})}
     journal = run_dir / "episodes.jsonl"
     resumed_steps = journaled_steps(journal)
     start = time.perf_counter()

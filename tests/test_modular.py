@@ -4,6 +4,7 @@ perception checkpoint and scores through the suite."""
 from __future__ import annotations
 
 import json
+import logging
 import math
 import subprocess
 import sys
@@ -22,6 +23,7 @@ from cirl_trl.envs.town_env import TownEnv, camera_view, make_camera
 from cirl_trl.errors import CheckpointError
 from cirl_trl.evaluation import run_episodes
 from cirl_trl.evaluation.episodes import make_episode_env
+from cirl_trl.models.precision import cpu_has_bfloat16, resolve_precision
 from cirl_trl.modular.birds_eye import (
     BIRDS_EYE_M_PER_PX,
     BOTTOM_ROWS_UNREAD,
@@ -237,11 +239,12 @@ def test_the_net_predicts_in_bfloat16_nearly_as_in_float32():
     with pytest.raises(ValueError, match="precision='float16': must be one of float32, "
                                          "bfloat16"):
         predict_labels(net, np.stack(images), precision="float16")
+    with pytest.raises(ValueError, match="precision='half': must be one of auto, float32, "
+                                         "bfloat16"):
+        resolve_precision("half")
 
 
 def test_a_perception_checkpoint_loads_as_the_mp_policy(perception_checkpoint, caplog):
-    from cirl_trl.models.precision import cpu_has_bfloat16
-
     loaded = load_policy(perception_checkpoint, TownEnv.default_config())
     assert loaded.method == "mp" and isinstance(loaded.module, ModularPolicy)
     assert loaded.module.in_keys[0] == "image" and loaded.env_config == {}
@@ -253,6 +256,15 @@ def test_a_perception_checkpoint_loads_as_the_mp_policy(perception_checkpoint, c
     # bfloat16 on a CPU without its instructions is slower: said, with the faster setting
     warned = "perception_precision=float32 is faster here" in caplog.text
     assert warned == (not cpu_has_bfloat16())
+    # auto: the format this CPU computes natively, said in the log
+    caplog.clear()
+    with caplog.at_level(logging.INFO):
+        loaded = load_policy(perception_checkpoint, TownEnv.default_config(),
+                             perception_precision="auto")
+    native = "bfloat16" if cpu_has_bfloat16() else "float32"
+    assert loaded.module.precision == native
+    assert f"MP's net predicts in {native} on this CPU" in caplog.text
+    assert "is faster here" not in caplog.text
     oracle = load_policy("mp_oracle", TownEnv.default_config())
     assert oracle.module.in_keys[0] == "labels" and oracle.env_config == {"labels": True}
 

@@ -23,7 +23,7 @@ from cirl_trl.errors import CheckpointError
 from cirl_trl.evaluation.episodes import autopilot_policy
 from cirl_trl.models import make_actor, method_control, with_control
 from cirl_trl.models.checkpoint import load_actor, preprocess_transforms
-from cirl_trl.models.precision import cpu_has_bfloat16
+from cirl_trl.models.precision import cpu_has_bfloat16, resolve_precision
 from cirl_trl.modular.policy import ModularPolicy
 from cirl_trl.modular.segmentation import PERCEPTION_KIND, load_perception
 
@@ -99,7 +99,7 @@ def load_policy(spec: str | Path, env_config: Mapping[str, Any],
     ``control``: how an actor's controls reach the car (``models/control.py``: ``cil``,
     through the rules of CIL's agent; ``raw``, as the net outputs them); the autopilot and
     MP have their own; ``perception_precision``: the number format MP's net predicts in
-    (``models.precision.PRECISIONS``).
+    (``auto`` or a key of ``models.precision.PRECISIONS``; ``resolve_precision``).
 
     ``fallback_transforms``: for an actor checkpoint written before checkpoints recorded
     their preprocessing. Raises CheckpointError naming the file and what is valid.
@@ -120,12 +120,16 @@ def load_policy(spec: str | Path, env_config: Mapping[str, Any],
         if _kind(path) == PERCEPTION_KIND:
             net, payload = load_perception(path)
             _check_camera(spec, payload, camera)
-            if perception_precision == "bfloat16" and not cpu_has_bfloat16():
+            precision = resolve_precision(perception_precision)
+            if perception_precision == "auto":
+                logger.info("perception_precision=auto: MP's net predicts in %s on this CPU",
+                            precision)
+            elif precision == "bfloat16" and not cpu_has_bfloat16():
                 logger.warning(
                     "perception_precision=bfloat16: this CPU has no bfloat16 instructions "
                     "(AVX512-BF16, AMX), where MP's net predicts about 10x slower than in "
                     "float32 (EXPERIMENTS E77); perception_precision=float32 is faster here")
-            return LoadedPolicy(ModularPolicy(camera, net, precision=perception_precision),
+            return LoadedPolicy(ModularPolicy(camera, net, precision=precision),
                                 "mp")
         net, payload = load_actor(path)
     except CheckpointError as err:

@@ -15,6 +15,16 @@ def cpu_has_bfloat16() -> bool:
     return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
 
 
+def resolve_precision(precision: str) -> str:
+    """``precision`` as a key of ``PRECISIONS``: ``auto`` is bfloat16 on a CPU that computes in
+    it natively, float32 elsewhere (where bfloat16 is emulated and slower)."""
+    if precision == "auto":
+        return "bfloat16" if cpu_has_bfloat16() else "float32"
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision={precision!r}: must be one of auto, {', '.join(PRECISIONS)}")
+    return precision
+
+
 def precision_autocast(device: torch.device | str, precision: str) -> torch.autocast:
     """The autocast context a network runs in at ``precision`` (a key of ``PRECISIONS``)."""
     if precision not in PRECISIONS:
