@@ -289,13 +289,15 @@ class RLSchema:
     # trained)
     control: str = key("cil", one_of(CONTROLS))
     critic_cells: list[int] = key([256, 256], each(POSITIVE))  # hidden widths of the critic head
-    workers: int = key(2, POSITIVE)  # env processes (one per core)
-    envs_per_worker: int = key(8, POSITIVE)  # towns stepped together in each process
+    # env processes: one, on the core the learner leaves free (with collect_during_updates)
+    workers: int = key(1, POSITIVE)
+    envs_per_worker: int = key(16, POSITIVE)  # towns stepped together in each process
     steps_per_batch: int = key(5, POSITIVE)  # env steps per env between two rounds of updates
     # true: the next batch is collected while this one's updates run, by the actor's weights
-    # from before them (one batch behind, the same ones whatever the timing; its speed-up and
-    # result not settled: BENCHMARKS.md, EXPERIMENTS.md E46) | false: collect, then update
-    collect_during_updates: bool = key(False)
+    # from before them (one batch behind, the same ones whatever the timing): with one env
+    # process 0.81-0.82 of the serial stage's time, the same probe mean over three seeds
+    # (EXPERIMENTS E80; with two processes no faster) | false: collect, then update
+    collect_during_updates: bool = key(True)
     seed: int = key(0)
     # a NaN/Inf loss or gradient: stop naming the update | skip it
     nonfinite: str = key("stop", one_of(("stop", "skip")))

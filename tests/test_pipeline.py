@@ -44,7 +44,8 @@ EXPECTED_CHANGES = {
     "paper_settings": {"rl.exploration.mu": [0.0, 0.15, 0.5],
                        "rl.exploration.sigma": [0.02, 0.05, 0.0], "rl.anchor_weight": 0.0,
                        "rl.critic_warmup_frames": 0, "rl.actor_optimizer.lr": 1e-5,
-                       "rl.total_frames": 300000,
+                       "rl.total_frames": 300000, "rl.collect_during_updates": False,
+                       "rl.workers": 2, "rl.envs_per_worker": 8,
                        "env.transforms.reward.turn_steer_dead_band": 0.0},
 }
 
