@@ -295,8 +295,9 @@ class RLSchema:
     steps_per_batch: int = key(5, POSITIVE)  # env steps per env between two rounds of updates
     # true: the next batch is collected while this one's updates run, by the actor's weights
     # from before them (one batch behind, the same ones whatever the timing): with one env
-    # process 0.81-0.82 of the serial stage's time, the same probe mean over three seeds
-    # (EXPERIMENTS E80; with two processes no faster) | false: collect, then update
+    # process 0.81-0.82 of the serial stage's time, probe mean 96.5 over three seeds against
+    # the serial 94.1 (EXPERIMENTS E80; with two processes no faster) | false: collect, then
+    # update
     collect_during_updates: bool = key(True)
     seed: int = key(0)
     # a NaN/Inf loss or gradient: stop naming the update | skip it
