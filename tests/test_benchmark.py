@@ -433,5 +433,9 @@ def test_the_scoring_throughput_refuses_more_steps_than_an_episode_lasts():
     assert set(figures) == {"town_step_ms", "mp_rules_ms", "mp_perception_float32_ms",
                             "mp_perception_bfloat16_ms"}
     assert all(v > 0 for v in figures.values())
+    # a coarse camera: the nets' cost per step is what makes this drive slow (bfloat16 has
+    # no native arithmetic on AVX2-only CPUs)
+    coarse = TownEnv.default_config()
+    coarse["camera"] = {**coarse["camera"], "height_px": 20, "width_px": 24, "m_per_px": 2.0}
     with pytest.raises(ValueError, match=r"scoring_steps=5000: an episode ended at step \d+"):
-        scoring_town_steps(TownEnv.default_config(), envs=1, steps=5000)
+        scoring_town_steps(coarse, envs=1, steps=5000)
