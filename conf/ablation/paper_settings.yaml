@@ -2,7 +2,8 @@
 # The paper's RL stage to the letter where TownBench's defaults differ (README, "Deviations
 # from the paper"): the OU brake mean 0.5 and steer sigma 0.02, any wrong-way steer under a
 # turn penalised, no imitation anchor, actor lr 1e-5, no critic warm-up, 0.3M frames, each
-# batch collected by the actor of that moment (two env workers, one after the other).
+# batch collected by the actor of that moment and then learned from (two env workers of 8
+# towns).
 rl:
   total_frames: 300000
   collect_during_updates: false
