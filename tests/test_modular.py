@@ -42,6 +42,8 @@ from cirl_trl.modular.rules import (
 )
 from cirl_trl.modular.segmentation import (
     SegmentationNet,
+    fold_batch_norms,
+    images_to_input,
     load_perception,
     predict_labels,
     save_perception,
@@ -242,6 +244,30 @@ def test_the_net_predicts_in_bfloat16_nearly_as_in_float32():
     with pytest.raises(ValueError, match="precision='half': must be one of auto, float32, "
                                          "bfloat16"):
         resolve_precision("half")
+
+
+def test_the_scoring_net_with_its_batch_norms_folded_predicts_what_the_net_does():
+    env = TownEnv({"weather": "WetNoon"})
+    images = np.stack([env.reset(seed=seed)[0]["image"] for seed in range(4)])
+    env.close()
+    torch.manual_seed(0)
+    net = SegmentationNet().eval()
+    for norm in (m for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d)):
+        norm.running_mean.uniform_(-0.5, 0.5)  # a trained net's statistics, not the identity
+        norm.running_var.uniform_(0.5, 2.0)
+        norm.weight.data.uniform_(0.5, 1.5)
+        norm.bias.data.uniform_(-0.2, 0.2)
+    folded = fold_batch_norms(net)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    with torch.no_grad():
+        exact = net(images_to_input(images))
+        fast = folded(images_to_input(images))
+    torch.testing.assert_close(fast, exact, rtol=1e-4, atol=1e-4)
+    assert float((exact.argmax(1) == fast.argmax(1)).float().mean()) > 0.999
+    # the net itself is left as it was; the MP policy drives the folded copy
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())
+    assert not any(isinstance(m, torch.nn.BatchNorm2d)
+                   for m in ModularPolicy(CAMERA, net).net.modules())
 
 
 def test_a_perception_checkpoint_loads_as_the_mp_policy(perception_checkpoint, caplog):

@@ -31,14 +31,14 @@ from cirl_trl.modular.rules import (
     RuleSettings,
     initial_state,
 )
-from cirl_trl.modular.segmentation import SegmentationNet, predict_labels
+from cirl_trl.modular.segmentation import SegmentationNet, fold_batch_norms, predict_labels
 
 STATE_KEY = "mp_state"
 
 
 class ModularPolicy(TensorDictModuleBase):
-    """Perception (``net``, its convolutions in ``precision``, or the renderer's labels if
-    None) followed by ``RuleDriver``."""
+    """Perception (``net``, its batch norms folded and its convolutions in ``precision``, or
+    the renderer's labels if None) followed by ``RuleDriver``."""
 
     def __init__(self, camera: Mapping[str, Any], net: SegmentationNet | None = None,
                  settings: RuleSettings | None = None, dt_s: float = 1 / POLICY_HZ,
@@ -56,7 +56,7 @@ class ModularPolicy(TensorDictModuleBase):
         if settings is None and forward:
             settings = FORWARD_SETTINGS
         self.driver = RuleDriver(geometry, settings, dt_s)
-        self.net = net
+        self.net = None if net is None else fold_batch_norms(net)
         self.precision = precision
         self.in_keys = ["image" if net is not None else "labels", "speed", "command", "steer"]
         self.out_keys = ["action", STATE_KEY]

@@ -9,6 +9,7 @@ one-pixel lane markings and pedestrians at full resolution.
 
 from __future__ import annotations
 
+import copy
 import itertools
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -18,6 +19,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from cirl_trl.checkpoints import read_checkpoint, save_checkpoint
 from cirl_trl.envs.raster import SemanticClass
@@ -67,6 +69,21 @@ class SegmentationNet(nn.Module):
             x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
             x = stage(torch.cat([x, skip], dim=1))
         return self.head(x)
+
+
+def fold_batch_norms(net: SegmentationNet) -> SegmentationNet:
+    """An eval-mode copy of ``net`` whose batch norms are folded into the convolutions before
+    them, its weights channels-last as the camera's images are: the same function up to
+    rounding, 1.6x faster on an AVX2 CPU at a scoring batch's 25 images (BENCHMARKS.md),
+    where an eval batch norm on channels-last maps is a pass of its own. For scoring only:
+    the copy cannot train."""
+    folded = copy.deepcopy(net).eval()
+    for block in folded.modules():
+        if (isinstance(block, nn.Sequential) and len(block) == 3
+                and isinstance(block[0], nn.Conv2d) and isinstance(block[1], nn.BatchNorm2d)):
+            block[0] = fuse_conv_bn_eval(block[0], block[1])
+            block[1] = nn.Identity()
+    return folded.to(memory_format=torch.channels_last)
 
 
 def images_to_input(images: np.ndarray | torch.Tensor) -> torch.Tensor:
