@@ -289,7 +289,8 @@ class RLSchema:
     # trained)
     control: str = key("cil", one_of(CONTROLS))
     critic_cells: list[int] = key([256, 256], each(POSITIVE))  # hidden widths of the critic head
-    # env processes: one, on the core the learner leaves free (with collect_during_updates)
+    # env processes; one is stepped in the learner's process, in the collector's thread (with
+    # collect_during_updates beside the updates; in a process of its own no faster, E84)
     workers: int = key(1, POSITIVE)
     envs_per_worker: int = key(16, POSITIVE)  # towns stepped together in each process
     steps_per_batch: int = key(5, POSITIVE)  # env steps per env between two rounds of updates
