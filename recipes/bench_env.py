@@ -23,7 +23,7 @@ from cirl_trl.envs.throughput import (
     still_fraction,
 )
 from cirl_trl.envs.town_env import TownEnv
-from cirl_trl.models.precision import PRECISIONS
+from cirl_trl.models.precision import PRECISIONS, native_precisions
 
 ROWS = (
     ("stock_intersection", "(a) highway-env intersection-v0, continuous, 10 Hz"),
@@ -48,11 +48,12 @@ def main(cfg: DictConfig) -> None:
     forward_still = still_fraction(dynamic_town({"kind": "forward"}), 1000, cfg.seed)
     defaults = TownEnv.default_config()
     scoring = {}
+    precisions = native_precisions()  # an emulated format is no scoring's choice
     for name, camera in (("top_down", {**defaults["camera"], **cfg.camera}),
                          ("forward", {**defaults["camera"], "kind": "forward"})):
         print(f"measuring scoring_town_steps, {name} camera ...")
         scoring[name] = scoring_town_steps({**defaults, "camera": camera}, cfg.scoring_envs,
-                                           cfg.scoring_steps, cfg.seed)
+                                           cfg.scoring_steps, cfg.seed, precisions)
     stock = np.array(rounds["stock_intersection"])
     ratios = {
         # each round's ratio to the (a) of the same round, their median
@@ -91,16 +92,20 @@ def main(cfg: DictConfig) -> None:
     print(f"| (e) a town step in a scoring worker (TownBatchEnv, CoRL2017's rules) | "
           f"{scoring['top_down']['town_step_ms']:.3f} |")
     print(f"| (f) MP's rules on the true labels | {scoring['top_down']['mp_rules_ms']:.3f} |")
-    for p in PRECISIONS:
+    for p in precisions:
         print(f"| (i) MP's perception, its segmentation net on the camera images, {p} | "
               f"{scoring['top_down'][f'mp_perception_{p}_ms']:.3f} |")
     print(f"| (e') (e) with the forward camera (88 x 200) | "
           f"{scoring['forward']['town_step_ms']:.3f} |")
     print(f"| (f') MP's rules on the forward camera's true labels | "
           f"{scoring['forward']['mp_rules_ms']:.3f} |")
-    for p in PRECISIONS:
+    for p in precisions:
         print(f"| (i') MP's perception on the forward camera's images, {p} | "
               f"{scoring['forward'][f'mp_perception_{p}_ms']:.3f} |")
+    skipped = [p for p in PRECISIONS if p not in precisions]
+    if skipped:
+        print(f"(i), (i') not timed in {', '.join(skipped)}: this CPU has no instructions "
+              f"for it (emulated, about 10x slower; EXPERIMENTS E77)")
     print(f"(e) target <= 0.4 ms, (f) target <= 0.2 ms; (e') as town steps/s: "
           f"{1000 / scoring['forward']['town_step_ms']:,.0f} = "
           f"{ratios['e_forward_over_a']:.1f}x (a)")

@@ -438,4 +438,7 @@ def test_the_scoring_throughput_refuses_more_steps_than_an_episode_lasts():
     coarse = TownEnv.default_config()
     coarse["camera"] = {**coarse["camera"], "height_px": 20, "width_px": 24, "m_per_px": 2.0}
     with pytest.raises(ValueError, match=r"scoring_steps=5000: an episode ended at step \d+"):
-        scoring_town_steps(coarse, envs=1, steps=5000)
+        scoring_town_steps(coarse, envs=1, steps=5000, precisions=("float32",))
+    with pytest.raises(ValueError, match=r"precisions=\['float16'\]: each must be one of "
+                                         r"float32, bfloat16"):
+        scoring_town_steps(coarse, envs=1, steps=1, precisions=("float16",))

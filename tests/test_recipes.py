@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
+from cirl_trl.models.precision import cpu_has_bfloat16
+
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
@@ -46,9 +48,11 @@ def test_bench_env_prints_the_table_and_writes_json(tmp_path):
     written = json.loads((tmp_path / "bench_env.json").read_text())
     scoring = written["scoring_ms_per_town_step"]
     assert set(scoring) == {"top_down", "forward"}
+    # the net timed in the formats this CPU computes natively only
     assert all(set(s) == {"town_step_ms", "mp_rules_ms", "mp_perception_float32_ms",
-                               "mp_perception_bfloat16_ms"}
+                          *(["mp_perception_bfloat16_ms"] if cpu_has_bfloat16() else [])}
                for s in scoring.values())
+    assert ("not timed in bfloat16" in out) == (not cpu_has_bfloat16())
     assert all(v > 0 for s in scoring.values() for v in s.values())
     figures = written["steps_per_s"]
     assert set(figures) == {"stock_intersection", "empty_town", "navigation_dynamic",

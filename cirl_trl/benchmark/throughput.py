@@ -9,13 +9,14 @@ their steps), so a step costs what a driving policy's does, and a few hundred st
 episode. MP's perception, as its scoring runs it (the segmentation net at the default
 widths in eval mode, untrained: the cost does not depend on the weights; on the forward
 camera also the labels' mapping onto the ground), is timed on the same towns' images, in
-each number format its scoring allows (``evaluate``'s ``perception_precision``).
+each number format asked (``evaluate``'s ``perception_precision``; bench_env asks for those
+the CPU computes natively, as bfloat16 emulated is 10x slower and no scoring's choice).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from torchrl.envs.utils import step_mdp
@@ -27,22 +28,26 @@ from cirl_trl.modular.policy import ModularPolicy
 from cirl_trl.modular.segmentation import SegmentationNet
 
 
-def scoring_town_steps(config: Mapping[str, Any], envs: int, steps: int, seed: int = 0
-                       ) -> dict[str, float]:
+def scoring_town_steps(config: Mapping[str, Any], envs: int, steps: int, seed: int = 0,
+                       precisions: Sequence[str] = tuple(PRECISIONS)) -> dict[str, float]:
     """Milliseconds per town step of the scoring env alone (``town_step_ms``), of MP's
     rules on the renderer's true labels (``mp_rules_ms``) and of MP's perception on the
-    camera images (``mp_perception_<precision>_ms``, each of ``PRECISIONS``), each per town,
+    camera images (``mp_perception_<precision>_ms``, each of ``precisions``), each per town,
     over ``steps`` steps of ``envs`` towns of ``config`` (a town config, its camera as
     scored)."""
+    unknown = [p for p in precisions if p not in PRECISIONS]
+    if unknown:
+        raise ValueError(f"precisions={list(precisions)!r}: each must be one of "
+                         f"{', '.join(PRECISIONS)}")
     episodes = [e for _, _, e in suite_episodes(["training"], ["navigation_dynamic"])][:envs]
     env = make_episode_env({**config, "labels": True}, episodes)
     rules = ModularPolicy(config["camera"])
     net = SegmentationNet().eval()
-    perceptions = {p: ModularPolicy(config["camera"], net, precision=p) for p in PRECISIONS}
+    perceptions = {p: ModularPolicy(config["camera"], net, precision=p) for p in precisions}
     env.set_seed(seed)
     td = env.reset()
     env_s = rules_s = 0.0
-    perception_s = dict.fromkeys(PRECISIONS, 0.0)
+    perception_s = dict.fromkeys(precisions, 0.0)
     try:
         for step in range(steps):
             tick = time.perf_counter()

@@ -15,6 +15,12 @@ def cpu_has_bfloat16() -> bool:
     return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
 
 
+def native_precisions() -> tuple[str, ...]:
+    """The keys of ``PRECISIONS`` this CPU computes in natively: float32, and bfloat16 where
+    it has the instructions."""
+    return tuple(p for p in PRECISIONS if p != "bfloat16" or cpu_has_bfloat16())
+
+
 def resolve_precision(precision: str) -> str:
     """``precision`` as a key of ``PRECISIONS``: ``auto`` is bfloat16 on a CPU that computes in
     it natively, float32 elsewhere (where bfloat16 is emulated and slower)."""
