@@ -17,7 +17,7 @@ import pytest
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from cirl_trl.data.collect import collect_demos, frames_for
+from cirl_trl.data.collect import EpisodeIds, collect_demos, frames_for
 from cirl_trl.data.demos import (
     MANIFEST,
     DemoWriter,
@@ -121,6 +121,35 @@ def test_round_trip(tmp_path):
         assert torch.all(step[where].diff() == 1), e
         assert frames.get("weather_id")[where].unique().numel() == 1
     assert manifest["hours"] == pytest.approx(600 / 36000, abs=5e-5)  # rounded to 4 places
+
+
+def test_episode_ids_count_up_in_the_order_the_episodes_begin():
+    ids = EpisodeIds(first=5)
+    # two towns (rows) over three steps: trajectory 10 begins at step 1 in town 1, 9 at
+    # step 2 in town 0, though the collector counted it first
+    assert ids(torch.tensor([[7, 7, 9], [8, 10, 10]])).tolist() == [[5, 5, 8], [6, 7, 7]]
+    # the next batch goes on with the same episodes' ids
+    assert ids(torch.tensor([[9, 9, 11], [10, 10, 10]])).tolist() == [[8, 8, 9], [7, 7, 7]]
+
+
+def test_a_collection_numbers_its_episodes_from_zero_as_they_begin(tmp_path):
+    """Two workers: whichever begins an episode first in time, the ids follow the batch,
+    step and town of each episode's first frame."""
+    workers, steps = 2, 50
+    straight = [{"weather": "ClearNoon", "task": "straight"},
+                {"weather": "WetNoon", "task": "straight"}]  # short routes: episodes end
+    manifest = collect_demos(tmp_path / "d", 1200, CONFIG, variations=straight,
+                             perturbation={"fraction": 0.2}, workers=workers,
+                             envs_per_worker=1, steps_per_batch=steps, progress=False)
+    frames, _ = load_demos(tmp_path / "d")
+    episode = frames.get("episode").reshape(-1).tolist()
+    begins = {}
+    for i, e in enumerate(episode):  # frame i: batch, town (worker), step of the batch
+        batch, within = divmod(i, workers * steps)
+        town, step = divmod(within, steps)
+        begins.setdefault(e, (batch, step, town))
+    assert sorted(begins, key=begins.get) == list(range(len(begins)))
+    assert len(begins) > workers, manifest  # some episodes ended and new ones began
 
 
 def test_resume_and_extend(tmp_path):

@@ -98,12 +98,12 @@ def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
     # a resumed collection drives new episodes, not the ones already on disk
     collector.set_seed(seed + writer.frames)
     collector.reset()  # the seeds take effect at a reset
-    first_episode = writer.next_episode_id()
+    episode_ids = EpisodeIds(writer.next_episode_id())
     bar = tqdm(total=target, initial=writer.frames, unit="frame",
                desc="collecting demonstrations", disable=not progress)
     try:
         for batch in collector:
-            bar.update(writer.append(_frames(batch, first_episode), up_to=target))
+            bar.update(writer.append(_frames(batch, episode_ids), up_to=target))
             logger.info("%d of %d frames written (%d episodes finished)", writer.frames,
                         target, writer.episodes)
             if writer.frames >= target:
@@ -117,9 +117,29 @@ def collect_demos(path: str | Path, frames: int, config: Mapping[str, Any],
     return manifest
 
 
-def _frames(batch: TensorDictBase, first_episode: int) -> TensorDictBase:
+class EpisodeIds:
+    """Episode ids from ``first`` up, in the order the episodes begin: by batch, then step,
+    then town. torchrl's trajectory ids count episodes as the workers begin them, so two
+    begun in the same step by two workers took each other's ids from run to run."""
+
+    def __init__(self, first: int) -> None:
+        self.next = first
+        self.ids: dict[int, int] = {}
+
+    def __call__(self, traj_ids: torch.Tensor) -> torch.Tensor:
+        """The episode id of each frame of a batch's ``(..., steps)`` trajectory ids."""
+        by_step = traj_ids.reshape(-1, traj_ids.shape[-1]).T.reshape(-1).tolist()
+        for traj in by_step:
+            if traj not in self.ids:
+                self.ids[traj] = self.next
+                self.next += 1
+        return torch.tensor([self.ids[t] for t in traj_ids.reshape(-1).tolist()],
+                            dtype=torch.int64).reshape(traj_ids.shape)
+
+
+def _frames(batch: TensorDictBase, episode_ids: EpisodeIds) -> TensorDictBase:
     """The stored form of a collector batch: flat frames with an ``episode`` id."""
-    episode = batch.get(("collector", "traj_ids")) + first_episode
+    episode = episode_ids(batch.get(("collector", "traj_ids")))
     frames = batch.exclude(*NOT_STORED)
-    frames.set("episode", episode.to(torch.int64))
+    frames.set("episode", episode)
     return frames.reshape(-1)
