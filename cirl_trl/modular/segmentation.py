@@ -74,9 +74,9 @@ class SegmentationNet(nn.Module):
 def fold_batch_norms(net: SegmentationNet) -> SegmentationNet:
     """An eval-mode copy of ``net`` whose batch norms are folded into the convolutions before
     them, its weights channels-last as the camera's images are: the same function up to
-    rounding, 1.6x faster on an AVX2 CPU at a scoring batch's 25 images (BENCHMARKS.md),
-    where an eval batch norm on channels-last maps is a pass of its own. For scoring only:
-    the copy cannot train."""
+    rounding, without an eval batch norm's own pass over channels-last maps (MP's scoring
+    1.18x faster on an AVX2 CPU, every episode the same; EXPERIMENTS E83). For scoring
+    only: the copy cannot train."""
     folded = copy.deepcopy(net).eval()
     for block in folded.modules():
         if (isinstance(block, nn.Sequential) and len(block) == 3
