@@ -146,8 +146,11 @@ class DDPGLearner:
                                        f"times in one forward; the anchor expects once")
                 terms["loss_anchor"] = self.anchor.loss(sample, actions[0],
                                                         losses["pred_value"])
-            else:
+            elif train_actor:
                 losses = self.loss(sample)
+            else:  # the critic's loss only: the actor's would be computed for nothing
+                loss_value, metadata = self.loss.loss_value(sample)
+                losses = {"loss_value": loss_value, **metadata}
             # DDPGLoss detaches the critic inside the actor loss: one backward serves both
             self.critic_opt.zero_grad()
             self.actor_opt.zero_grad()
@@ -178,7 +181,8 @@ class DDPGLearner:
                 buffer.update_priority(sample.get("index").cpu(), priority.cpu())
         if count:
             out["train/loss_critic"] = losses["loss_value"].item()
-            out["train/loss_actor"] = losses["loss_actor"].item()
+            if "loss_actor" in losses:
+                out["train/loss_actor"] = losses["loss_actor"].item()
             out["train/q"] = losses["pred_value"].mean().item()
             if "loss_anchor" in terms:
                 out["train/loss_anchor"] = terms["loss_anchor"].item()
