@@ -698,3 +698,26 @@ def test_the_flat_soft_update_moves_the_targets_as_torchrls_soft_update():
         mine, theirs = getattr(ours, name), getattr(torchrls, name)
         assert (mine != getattr(ours, name.removeprefix("target_"))).any()  # not just copied
         torch.testing.assert_close(mine.to_dict(), theirs.to_dict())
+
+
+def test_a_critic_warm_up_update_trains_the_critic_alone():
+    from cirl_trl.reinforcement.learner import DDPGLearner
+    from cirl_trl.reinforcement.replay import DEMO_KEY
+    from cirl_trl.reinforcement.throughput import random_transitions
+
+    cfg = _cfg("init=scratch")
+    nets = town_networks(SMALL, "scratch", "frozen", [64])
+    learner = DDPGLearner(cfg.rl, nets, 1000, torch.device("cpu"), imitation_start=True)
+    buffer = instantiate(cfg.rl.replay_buffer)
+    buffer.extend(random_transitions(nets.net.feature_dim, 256).set(
+        DEMO_KEY, torch.zeros(256, dtype=torch.bool)))
+    actor = learner.loss.actor_network_params.clone()
+    critic = learner.loss.value_network_params.clone()
+    metrics = learner.update(buffer, 3, train_actor=False, done=0)
+    assert metrics["updates"] == 3 and "train/loss_actor" not in metrics
+    assert math.isfinite(metrics["train/loss_critic"]) and math.isfinite(metrics["train/q"])
+    assert (learner.loss.actor_network_params == actor).all()
+    assert not (learner.loss.value_network_params == critic).all()
+    metrics = learner.update(buffer, 1, train_actor=True, done=3)
+    assert math.isfinite(metrics["train/loss_actor"])
+    assert not (learner.loss.actor_network_params == actor).all()
